@@ -50,7 +50,7 @@ def cmd_simulate(args) -> int:
     # importing the blocks compiles their kernels (or loads them from numba's cache): counted as JIT
     from . import config as C
     from .build import build
-    from .metrics import performance_table
+    from .compare import run_metrics
 
     cfg = C.load_config(args.config)
     out = _out_dir(args.out)
@@ -66,11 +66,8 @@ def cmd_simulate(args) -> int:
     t_total = time.perf_counter() - t0
     res.save_npz(out / "result.npz")
     res.save_csv(out / "result.csv")
-    metrics = {"status": res.status, "message": res.message, "joints": {}}
-    if len(res.time) > 1:
-        perf = performance_table(res.time, res.q, res.q_ref[-1], res.tau, y_initial=res.q[0],
-                                 joint_names=list(res.joint_names))
-        metrics["joints"] = perf
+    # the one metrics definition of every command (fitsmc.metrics.evaluate_run)
+    metrics = {"status": res.status, "message": res.message, **run_metrics(res, run.arm, run.drive_torque(res))}
     metrics["wall_time_s"] = {"simulation": res.meta["wall_time_s"], "build": t_build, "jit_warmup": t_jit,
                               "total": t_total}
     metrics["meta"] = res.meta

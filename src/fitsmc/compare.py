@@ -21,22 +21,11 @@ defaults of the config tables (:class:`fitsmc.config.PIDConfig` etc.).  Everythi
 ``[actuator]``, ``[nominal]``) is shared, so the variants differ only in the controller and the
 estimator.
 
-Metrics per variant (:func:`run_metrics`), SI inside, millimetres only for the tool error:
-
-* ``settling_time_s`` - the largest 2 % settling time over the joints (MATLAB ``stepinfo`` with
-  y_final = the final reference, y_initial = q(0), measured from t = 0, so a move's duration is
-  included; NaN if a joint never settles);
-* ``overshoot_pct`` - the largest overshoot over the joints [% of the move];
-* ``itae`` - sum over joints of the integral of t |q_d(t) - q(t)| [rad s^2] (the reference
-  trajectory, not its end point);
-* ``rms_error_rad`` - RMS tracking error over all joints and samples [rad];
-* ``final_tool_error_mm`` - |p(q(T)) - p(q_d(T))| of the tool point (plant forward kinematics,
-  :meth:`fitsmc.arm.Arm.tool_position`) [mm];
-* ``max_final_error_rad`` - largest |q_d(T) - q(T)| over the joints;
-* ``peak_torque_Nm`` - largest |tau| of the *drive* (the actuator's output without the
-  external disturbance) over joints and samples;
-* ``chattering_Nm_s`` - sum over joints of the total variation per second of the drive torque
-  (:func:`fitsmc.metrics.chattering_index`).
+Metrics per variant: :func:`fitsmc.metrics.evaluate_run`, the one definition every command uses
+(error ``e = q - q_ref``, tracking metrics against the reference trajectory, step metrics only for
+joints whose reference is a step, null with a reason where a metric does not apply).  The table
+shows the aggregates of :data:`METRIC_KEYS`; ``compare_joints.csv`` and ``compare.json`` hold the
+per-joint values and the reasons.
 """
 
 from __future__ import annotations
@@ -52,15 +41,20 @@ import numpy as np
 from . import config as C
 from .io import fmt_number, md_table
 from .build import build
-from .metrics import performance_table
+from .metrics import AGGREGATE_METRICS, evaluate_run, unavailable
 from .simulation import to_jsonable
 
-METRIC_KEYS = C.TARGET_METRICS
+METRIC_KEYS = AGGREGATE_METRICS
+#: the aggregates shown in compare.md (compare.csv and compare.json hold every one)
+TABLE_KEYS = ("settling_time_s", "overshoot_pct", "itae_rad_s2", "rms_error_rad", "max_error_rad", "final_tool_error_mm",
+              "max_final_error_rad", "peak_torque_Nm", "chattering_Nm_s")
 METRIC_LABELS = {
-    "settling_time_s": "settling [s]", "overshoot_pct": "overshoot [%]", "itae": "ITAE [rad s^2]",
-    "rms_error_rad": "RMS error [rad]", "final_tool_error_mm": "final tool error [mm]",
-    "max_final_error_rad": "max final joint error [rad]", "peak_torque_Nm": "peak |tau| [N m]",
-    "chattering_Nm_s": "chattering [N m/s]",
+    "settling_time_s": "settling [s]", "overshoot_pct": "overshoot [%]", "undershoot_pct": "undershoot [%]",
+    "rise_time_s": "rise [s]", "iae_rad_s": "IAE [rad s]", "itae_rad_s2": "ITAE [rad s^2]",
+    "rms_error_rad": "RMS error [rad]", "max_error_rad": "max error [rad]",
+    "max_final_error_rad": "max final joint error [rad]", "final_tool_error_mm": "final tool error [mm]",
+    "peak_torque_Nm": "peak |tau| [N m]", "chattering_Nm_s": "chattering [N m/s]",
+    "peak_speed_rad_s": "peak |qd| [rad/s]",
 }
 DESCRIPTIONS = {
     "pid": "PID + nominal gravity compensation, no friction compensation",
@@ -96,29 +90,16 @@ def variant_config(cfg: C.Config, name: str) -> C.Config:
 
 
 def nan_metrics() -> dict:
-    return {k: math.nan for k in METRIC_KEYS}
+    """Every aggregate metric null (a run that could not be evaluated)."""
+    return {k: None for k in METRIC_KEYS}
 
 
-def run_metrics(res, arm, drive_torque) -> tuple[dict, dict]:
-    """(aggregate metrics, per-joint table) of a finished run (see the module docstring)."""
-    t = res.time
-    if len(t) < 2:
-        return nan_metrics(), {}
-    joints = performance_table(t, res.q, res.q_ref, drive_torque, y_initial=res.q[0],
-                               joint_names=list(res.joint_names))
-    rows = list(joints.values())
-    tool_err = np.linalg.norm(arm.tool_position(res.q[-1]) - arm.tool_position(res.q_ref[-1]))
-    m = {
-        "settling_time_s": float(np.max([r["settling_time"] for r in rows])),
-        "overshoot_pct": float(np.max([r["overshoot"] for r in rows])),
-        "itae": float(np.sum([r["itae"] for r in rows])),
-        "rms_error_rad": float(np.sqrt(np.mean([r["rms_error"] ** 2 for r in rows]))),
-        "final_tool_error_mm": float(tool_err * 1e3),
-        "peak_torque_Nm": float(np.max([r["peak_torque"] for r in rows])),
-        "chattering_Nm_s": float(np.sum([r["chattering"] for r in rows])),
-        "max_final_error_rad": float(np.max([abs(r["final_error"]) for r in rows])),
-    }
-    return m, joints
+def run_metrics(res, arm, drive_torque=None) -> dict:
+    """:func:`fitsmc.metrics.evaluate_run` of a finished run, or every metric null with the
+    reason when the run did not finish (a diverged or failed run's prefix is not measured)."""
+    if res.status not in ("ok", "suspect"):
+        return unavailable(f"the run did not finish ({res.status}): {res.message}", res.joint_names)
+    return evaluate_run(res, arm, drive_torque=drive_torque)
 
 
 def evaluate(cfg: C.Config, name: str) -> dict:
@@ -128,11 +109,12 @@ def evaluate(cfg: C.Config, name: str) -> dict:
     run = build(vc)
     res = run.simulate(throw=False)
     wall = time.perf_counter() - t0
-    ok = res.success
-    metrics, joints = run_metrics(res, run.arm, run.drive_torque(res)) if ok else (nan_metrics(), {})
+    ev = run_metrics(res, run.arm, run.drive_torque(res))
     rec = {
         "controller": name, "description": DESCRIPTIONS[name], "status": res.status, "message": res.message,
-        "metrics": metrics, "joints": joints, "reads_truth": res.meta["reads_truth"],
+        "metrics": ev["aggregate"], "metric_reasons": ev["aggregate_reasons"], "joints": ev["joints"],
+        "joint_reasons": ev["joint_reasons"], "step_joints": ev["step_joints"], "convention": ev["convention"],
+        "reads_truth": res.meta["reads_truth"],
         "config_hash": res.meta["config_hash"], "wall_time_s": wall,
         "blocks": {k: res.meta["blocks"][k] for k in ("controller", "estimator")},
     }
@@ -141,10 +123,10 @@ def evaluate(cfg: C.Config, name: str) -> dict:
 
 def markdown_table(records: dict) -> str:
     """The comparison as a Markdown table (one row per controller)."""
-    header = ["controller", "status"] + [METRIC_LABELS[k] for k in METRIC_KEYS] + ["reads plant truth"]
+    header = ["controller", "status"] + [METRIC_LABELS[k] for k in TABLE_KEYS] + ["reads plant truth"]
     rows = []
     for name, r in records.items():
-        rows.append([name, r["status"]] + [fmt_number(r["metrics"][k]) for k in METRIC_KEYS]
+        rows.append([name, r["status"]] + [fmt_number(r["metrics"][k]) for k in TABLE_KEYS]
                     + ["yes" if r["reads_truth"] else "no"])
     return md_table(header, rows)
 
@@ -192,12 +174,17 @@ def compare(cfg: C.Config, *, controllers=None, out=None, plots: bool = True, pr
     return {"records": records, "results": results, "markdown": md, "wall_time_s": total}
 
 
+def _cell(x) -> str:
+    """A CSV cell: the float's repr, empty for a metric that does not apply (reason in compare.json)."""
+    return "" if x is None else repr(x)
+
+
 def _write(out: Path, cfg, records, md, total, source):
     with (out / "compare.csv").open("w", newline="") as fh:
         w = csv.writer(fh)
         w.writerow(["controller", "status"] + list(METRIC_KEYS) + ["reads_truth", "message"])
         for nm, r in records.items():
-            w.writerow([nm, r["status"]] + [repr(r["metrics"][k]) for k in METRIC_KEYS]
+            w.writerow([nm, r["status"]] + [_cell(r["metrics"][k]) for k in METRIC_KEYS]
                        + [";".join(r["reads_truth"]), r["message"]])
     with (out / "compare_joints.csv").open("w", newline="") as fh:
         w = csv.writer(fh)
@@ -207,7 +194,7 @@ def _write(out: Path, cfg, records, md, total, source):
                 if keys is None:
                     keys = list(row)
                     w.writerow(["controller", "joint"] + keys)
-                w.writerow([nm, joint] + [repr(row[k]) for k in keys])
+                w.writerow([nm, joint] + [_cell(row[k]) for k in keys])
     doc = {"format": "fitsmc-compare", "version": 1, "source": source, "scenario": _scenario(cfg),
            "controllers": records, "wall_time_s": total}
     (out / "compare.json").write_text(json.dumps(to_jsonable(doc), indent=2, allow_nan=False) + "\n")
@@ -219,11 +206,19 @@ def _write(out: Path, cfg, records, md, total, source):
              f"{s.t_final:g} s, plant step {s.dt_plant:g} s, control period {s.control_period or s.dt_plant:g} s; "
              f"all {len(records)} runs took {total:.1f} s.\n",
              md + "\n",
-             "Settling: largest 2 % settling time over the joints, from t = 0 (a move's duration included); overshoot: "
-             "largest over the joints; ITAE: sum over joints against the reference trajectory; RMS: over all joints and "
-             "samples; tool error: |p(q(T)) - p(q_d(T))|; peak |tau| and chattering (total variation per second, summed "
-             "over joints) of the drive torque without the external disturbance.  `fitsmc_ideal` reads the plant's "
-             "friction torque (an upper bound, not a realisable controller).\n"]
+             "Metrics: `fitsmc.metrics.evaluate_run` (the same for simulate, compare, montecarlo and reproduce); error "
+             "e = q - q_d against the reference trajectory.  Settling, overshoot: MATLAB stepinfo (2 % band) on the joints "
+             "whose reference is a step, the largest over them, n/a for a move or a sine; ITAE: sum over joints; RMS: over "
+             "all joints and samples; tool error: |p(q(T)) - p(q_d(T))|; peak |tau| and chattering (total variation per "
+             "second, summed over joints) of the drive torque without the external disturbance.  `fitsmc_ideal` reads the "
+             "plant's friction torque (an upper bound, not a realisable controller).\n"]
+    why = {}
+    for r in records.values():
+        for k, reason in r.get("metric_reasons", {}).items():
+            if k in TABLE_KEYS:
+                why.setdefault(k, reason)
+    for k, reason in why.items():
+        lines.append(f"* {METRIC_LABELS[k]} n/a: {reason}")
     for nm, r in records.items():
         if r["status"] != "ok":
             lines.append(f"* `{nm}` failed: {r['message']}")

@@ -18,6 +18,8 @@ from typing import Annotated, Literal, Union, get_args, get_origin
 
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
 
+from .metrics import AGGREGATE_METRICS
+
 MAX_CONFIG_BYTES = 1 << 20
 
 
@@ -84,6 +86,23 @@ class FrictionConfig(_Table):
         return self
 
 
+def horizon_error(t_final: float, period: float, period_key: str, what: str) -> str | None:
+    """Why ``t_final`` is not a whole number of ``period`` (with the nearest valid horizons), or None.
+
+    The loop runs whole control periods and logs every ``log_period``: any other horizon would be
+    simulated (or logged) to a different end than the one asked for."""
+    r = t_final / period
+    if not math.isfinite(r):
+        return f"sim.t_final / {period_key} = {r} is not finite"
+    k = round(r)
+    if k >= 1 and abs(k * period - t_final) <= 1e-9 * t_final:
+        return None
+    lo, hi = math.floor(r), math.ceil(r)
+    near = [f"{m * period:.12g} s" for m in sorted({max(lo, 1), max(hi, 1)})]
+    return (f"sim.t_final = {t_final:.12g} s is not a whole number of {what} ({period_key} = {period:.12g} s); "
+            f"nearest valid horizons: {' or '.join(near)}")
+
+
 class SimConfig(_Table):
     """``[sim]``: timing and initial state."""
 
@@ -108,6 +127,14 @@ class SimConfig(_Table):
                 raise ValueError(f"sim.{key} = {val:g} s must be a positive integer multiple of sim.dt_plant = {self.dt_plant:g} s")
         if self.t_final / self.dt_plant > 2e9:
             raise ValueError(f"sim.t_final / sim.dt_plant = {self.t_final / self.dt_plant:.3g} steps exceeds 2e9")
+        if self.control_period is None:
+            period, key, what = self.dt_plant, "sim.dt_plant", "plant steps"
+        else:
+            period, key, what = self.control_period, "sim.control_period", "control periods"
+        for p, k, w in ((period, key, what), (self.log_period, "sim.log_period", "log periods")):
+            msg = None if p is None else horizon_error(self.t_final, p, k, w)
+            if msg:
+                raise ValueError(msg)
         return self
 
 
@@ -391,9 +418,9 @@ Estimator = Annotated[Union[NoEstimatorConfig, IdealEstimatorConfig, LuGreObserv
 # ============================================================================ experiments
 #: controller variants of ``fitsmc compare`` / ``fitsmc montecarlo`` (see fitsmc.compare)
 COMPARE_CONTROLLERS = ("pid", "ctc", "smc", "fitsmc", "fitsmc_nocomp", "fitsmc_ideal")
-#: per-run metrics a Monte Carlo target may bound (value <= target); see fitsmc.compare.run_metrics
-TARGET_METRICS = ("settling_time_s", "overshoot_pct", "itae", "rms_error_rad", "final_tool_error_mm",
-                  "peak_torque_Nm", "chattering_Nm_s", "max_final_error_rad")
+#: per-run metrics a Monte Carlo target may bound (value <= target): the aggregates of
+#: fitsmc.metrics.evaluate_run, the one metrics definition of every command
+TARGET_METRICS = AGGREGATE_METRICS
 
 _GAIN_TABLES = {"pid": PIDConfig, "ctc": CTCConfig, "smc": SMCConfig, "fitsmc": FITSMCConfig}
 
@@ -559,7 +586,16 @@ class Config(_Table):
                     raise ValueError(f"{table}.{key} must have length {n} (arm.joints), got {len(val)}")
         self._check_nominal_friction()
         self._check_sample_keys()
+        self._check_reference_time()
         return self
+
+    def _check_reference_time(self):
+        # a step or a move that starts at or after the horizon is never seen by the run
+        ref, T = self.reference, self.sim.t_final
+        key = {"step": "t_step", "quintic": "t_start"}.get(ref.kind)
+        if key is not None and getattr(ref, key) >= T:
+            raise ValueError(f"reference.{key} = {getattr(ref, key):g} s must be < sim.t_final = {T:g} s "
+                             f"(the {ref.kind} would start after the run ends)")
 
     def _check_nominal_friction(self):
         n = self.arm.joints

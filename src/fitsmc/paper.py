@@ -28,16 +28,18 @@ import numpy as np
 
 from . import config as C
 from .io import md_table
-from .build import build
-from .metrics import step_info
+from .build import build, build_arm
+from .metrics import evaluate_run
 from .simulation import SimResult, to_jsonable
 
 #: Table 3's joint names -> the arm's joint names
 TABLE_JOINTS = {"waist": "waist", "shoulder": "shoulder", "elbow": "elbow", "wrist": "wrist_pitch"}
 TABLE4_JOINTS = ("waist", "shoulder")
-#: Table 3 metric keys -> step_info keys
-METRICS = {"settling_time_s": "settling_time", "overshoot_pct": "overshoot", "undershoot_pct": "undershoot",
-           "rise_time_s": "rise_time", "peak_time_s": "peak_time"}
+#: Table 3's metrics (keys of fitsmc.metrics.evaluate_run's step metrics)
+METRICS = ("settling_time_s", "overshoot_pct", "undershoot_pct", "rise_time_s", "peak_time_s")
+#: friction-estimate errors of the adaptation comparison are split at this time [s]: every joint of
+#: the paper run has settled (2 % band) by ~0.19 s, so the later window is the joints at rest
+ADAPT_SPLIT_S = 0.3
 METRIC_LABELS = {"settling_time_s": "Settling time t_s [s]", "overshoot_pct": "Overshoot [%]",
                  "undershoot_pct": "Undershoot [%]", "rise_time_s": "Rise time t_r [s]",
                  "peak_time_s": "Peak time t_p [s]"}
@@ -53,21 +55,39 @@ def paper_values() -> dict:
     return tomllib.loads(text)
 
 
-def joint_metrics(res: SimResult) -> dict:
-    """Table 3 metrics per paper joint (MATLAB stepinfo with y_final = reference, y_initial = q0),
-    plus peak |tau| and peak |qd|."""
-    out = {}
-    for tj, aj in TABLE_JOINTS.items():
-        if aj not in res.joint_names:
-            continue
-        j = res.joint_names.index(aj)
-        si = step_info(res.time, res.q[:, j], y_final=float(res.q_ref[-1, j]), y_initial=float(res.q[0, j]))
-        row = {k: float(si[v]) for k, v in METRICS.items()}
-        row["peak_torque_Nm"] = float(np.max(np.abs(res.tau[:, j])))
-        row["peak_speed_rad_s"] = float(np.max(np.abs(res.qd[:, j])))
-        row["final_error_rad"] = float(res.q[-1, j] - res.q_ref[-1, j])
-        out[tj] = row
-    return out
+def joint_metrics(res: SimResult, arm=None) -> dict:
+    """Table 3 metrics per paper joint, taken from :func:`fitsmc.metrics.evaluate_run` (the metrics
+    of every command: MATLAB stepinfo with y_final = the reference, y_initial = q0, error
+    q - q_ref), plus peak |tau|, peak |qd| and the final error.  A metric that does not exist
+    (e.g. not settled) is None."""
+    ev = evaluate_run(res, arm)
+    keys = METRICS + ("peak_torque_Nm", "peak_speed_rad_s", "final_error_rad")
+    return {tj: {k: ev["joints"][aj][k] for k in keys} for tj, aj in TABLE_JOINTS.items() if aj in ev["joints"]}
+
+
+def _num(x) -> float:
+    """None (a metric that does not exist) as NaN, for arithmetic."""
+    return math.nan if x is None else float(x)
+
+
+def check_paper_config(cfg: C.Config, source) -> None:
+    """Refuse a config the paper's experiment cannot be run on (one-line ValueError)."""
+    names = build_arm(cfg.arm).joint_names
+    missing = [aj for aj in TABLE_JOINTS.values() if aj not in names]
+    if missing:
+        raise ValueError(f"{source}: the paper experiment needs the joints {', '.join(TABLE_JOINTS.values())} of the "
+                         f"ED-7220C (arm.joints >= 4), got {cfg.arm.joints} joints ({', '.join(names)})")
+    ref = cfg.reference
+    if ref.kind != "step":
+        raise ValueError(f"{source}: the paper experiment needs a step reference (Table 3 is stepinfo of step "
+                         f"responses), got reference.kind = {ref.kind!r}")
+    n = len(names)
+    ini = np.broadcast_to(np.asarray(ref.initial, float), (n,))
+    fin = np.broadcast_to(np.asarray(ref.final, float), (n,))
+    flat = [aj for aj in TABLE_JOINTS.values() if ini[names.index(aj)] == fin[names.index(aj)]]
+    if flat:
+        raise ValueError(f"{source}: the paper experiment needs a nonzero step on {', '.join(TABLE_JOINTS.values())}, "
+                         f"got reference.initial = reference.final on {', '.join(flat)}")
 
 
 def _variant(base: dict, **tables) -> C.Config:
@@ -111,6 +131,7 @@ def reproduce(out, *, config_path=None, quiet: bool = False) -> str:
     out.mkdir(parents=True, exist_ok=True)
     cfg_path = Path(config_path) if config_path else paper_config_path()
     cfg = C.load_config(cfg_path)
+    check_paper_config(cfg, cfg_path)
     base = C.config_to_dict(cfg)
     s = cfg.sim
     variants = {
@@ -134,6 +155,7 @@ def reproduce(out, *, config_path=None, quiet: bool = False) -> str:
     }
     jobs = list(variants.items()) + [(k, v[1]) for k, v in ablations.items()]
     results: dict[str, SimResult] = {}
+    arms = {}
     wall: dict[str, float] = {}
     bar = tqdm(jobs, desc="reproduce", unit="run", disable=quiet or None, leave=False)
     for name, c in bar:
@@ -141,11 +163,14 @@ def reproduce(out, *, config_path=None, quiet: bool = False) -> str:
         t0 = time.perf_counter()
         run = build(c)
         results[name] = run.simulate(throw=False)
+        arms[name] = run.arm
         wall[name] = time.perf_counter() - t0
     bar.close()
 
     main = results["with_red"]
-    ours = {name: joint_metrics(r) for name, r in results.items()}
+    # one evaluation per run (fitsmc.metrics.evaluate_run); Table 3 is its step metrics
+    evals = {name: evaluate_run(r, arms[name]) for name, r in results.items()}
+    ours = {name: joint_metrics(r, arms[name]) for name, r in results.items()}
     paper = paper_values()
     metrics = {
         "table3": ours["with_red"],
@@ -159,7 +184,10 @@ def reproduce(out, *, config_path=None, quiet: bool = False) -> str:
         "targets": _targets(ours["with_red"], paper["table3"]),
         "ablations": {k: {"description": ablations[k][0], "status": results[k].status, "table3": ours[k]} for k in ablations},
         "runs": {k: {"status": r.status, "message": r.message, "wall_time_s": wall[k],
-                     "reads_truth": r.meta["reads_truth"], "config_hash": r.meta["config_hash"]} for k, r in results.items()},
+                     "reads_truth": r.meta["reads_truth"], "config_hash": r.meta["config_hash"],
+                     "sanity": r.meta.get("sanity", []), "metrics": evals[k]} for k, r in results.items()},
+        "adaptation": _adaptation(main, results["nn_frozen"], ours["with_red"], ours["nn_frozen"],
+                                  base["estimator"].get("adapt_rate")),
         "velocity_estimate": _velocity_errors(main),
         "friction_estimate": _friction_errors(main),
         "meta": main.meta,
@@ -218,7 +246,7 @@ def _convergence(a: dict, b: dict, ra: SimResult, rb: SimResult) -> dict:
     ok = True
     for j in a:
         for k in METRICS:
-            x, y = a[j][k], b[j][k]
+            x, y = _num(a[j][k]), _num(b[j][k])
             if not (math.isfinite(x) and math.isfinite(y)):
                 same = not math.isfinite(x) and not math.isfinite(y)
                 rel = 0.0 if same else math.inf
@@ -238,8 +266,8 @@ def _convergence(a: dict, b: dict, ra: SimResult, rb: SimResult) -> dict:
 def _targets(t3: dict, p3: dict) -> dict:
     res = {}
     for j, row in t3.items():
-        res[j] = {"settling_below_paper": bool(row["settling_time_s"] < p3[j]["settling_time_s"]),
-                  "overshoot_at_most_1pct": bool(row["overshoot_pct"] <= 1.0)}
+        res[j] = {"settling_below_paper": bool(_num(row["settling_time_s"]) < p3[j]["settling_time_s"]),
+                  "overshoot_at_most_1pct": bool(_num(row["overshoot_pct"]) <= 1.0)}
     res["all_met"] = all(v["settling_below_paper"] and v["overshoot_at_most_1pct"] for v in res.values())
     return res
 
@@ -273,11 +301,32 @@ def _friction_errors(r: SimResult) -> dict:
     return out
 
 
+def _adaptation(adaptive: SimResult, frozen: SimResult, m_adapt: dict, m_frozen: dict, rate) -> dict:
+    """The online adaptation's effect in numbers: the adaptive net (the main run) against the frozen
+    offline net (zeta1 = 0), per Table 3 joint: friction-estimate RMS error before and after
+    :data:`ADAPT_SPLIT_S` and the overshoot."""
+    out = {"adapt_rate": rate, "split_s": ADAPT_SPLIT_S, "joints": {}}
+    for tj, aj in TABLE_JOINTS.items():
+        row = {}
+        for label, r in (("adaptive", adaptive), ("frozen", frozen)):
+            j = r.joint_names.index(aj)
+            e = r.friction_hat[:, j] - r.friction[:, j]
+            early = r.time < ADAPT_SPLIT_S
+            row[f"{label}_rms_before_Nm"] = _rms(e[early])
+            row[f"{label}_rms_after_Nm"] = _rms(e[~early])
+        row["adaptive_overshoot_pct"] = m_adapt[tj]["overshoot_pct"]
+        row["frozen_overshoot_pct"] = m_frozen[tj]["overshoot_pct"]
+        with np.errstate(divide="ignore", invalid="ignore"):
+            row["after_ratio"] = float(np.float64(row["adaptive_rms_after_Nm"]) / row["frozen_rms_after_Nm"])
+        out["joints"][tj] = row
+    return out
+
+
 def _write_table3(path, ours, paper):
     rows = [["metric", "joint", "fitsmc", "paper", "difference"]]
     for k in METRICS:
         for j in TABLE_JOINTS:
-            a, b = ours[j][k], paper[j][k]
+            a, b = _num(ours[j][k]), paper[j][k]
             rows.append([k, j, repr(a), repr(b), repr(a - b)])
     for k in ("peak_torque_Nm", "peak_speed_rad_s"):
         for j in TABLE_JOINTS:
@@ -391,14 +440,22 @@ def _report(cfg, cfg_path, metrics, ours, paper, results, ablations, wall, total
              "sliding mode (|q_(k+1) - q_k - Ts x2_k| <= Ts^2 k2), where its update reduces to x1 = q_k and "
              "x2 = (q_k - q_(k-1))/Ts. The RED earns its keep only with measurement noise or quantisation, which the paper's "
              "simulation does not have.")
-    fz = ours["nn_frozen"]
-    L.append("* **Online adaptation (Eq. 56).** With the paper-preset rate zeta1 = 1e-3 the adaptation barely acts: "
-             "the frozen offline net gives the same Table 3 within "
-             + f"{max(abs(fz[j]['settling_time_s'] - t3[j]['settling_time_s']) for j in TABLE_JOINTS) * 1e3:.2f} ms of settling time, "
-             "because the offline LM fit already reproduces the LuGre torque (a linear map of [z, dz, v]) to a few "
-             "hundredths of a N m. Adaptation matters when the offline net is wrong: `tests/test_estimator_closed_loop.py` "
-             "starts from a perturbed net and needs zeta1 ~ 30 to cut the friction error from ~6 N m to ~1 N m; with the "
-             "printed (+) sign of Eq. 56 the same run diverges.")
+    ad = metrics["adaptation"]
+    aj = ad["joints"]
+
+    def arrow(key):
+        return ", ".join(f"{j} {_fmt(aj[j]['frozen_' + key])} -> {_fmt(aj[j]['adaptive_' + key])}" for j in TABLE_JOINTS)
+
+    ratios = [aj[j]["after_ratio"] for j in TABLE_JOINTS if math.isfinite(aj[j]["after_ratio"])]
+    worse = sum(r > 1.0 for r in ratios)
+    verdict = (f"after {ad['split_s']:g} s the adaptive estimate is worse than the frozen one on {worse} of {len(ratios)} "
+               f"joints (adaptive / frozen RMS error {min(ratios):.3g} to {max(ratios):.3g})" if ratios else
+               f"no samples after {ad['split_s']:g} s")
+    L.append(f"* **Online adaptation (Eq. 56), zeta1 = {ad['adapt_rate']}, against the frozen offline net (zeta1 = 0)** "
+             f"(`nn_frozen`; frozen -> adaptive): friction-estimate RMS error before {ad['split_s']:g} s [N m]: "
+             f"{arrow('rms_before_Nm')}; after {ad['split_s']:g} s [N m]: {arrow('rms_after_Nm')}; overshoot [%]: "
+             f"{arrow('overshoot_pct')}.  So {verdict}.  Adaptation from a wrong offline net is exercised in "
+             "`tests/test_estimator_closed_loop.py` (a perturbed net; the printed (+) sign of Eq. 56 diverges there).")
     L.append("* **Torques and speed.** The 1 rad steps demand peak torques of "
              + ", ".join(f"{j} {t3[j]['peak_torque_Nm']:.0f} N m" for j in TABLE_JOINTS)
              + " and joint speeds up to "
@@ -408,19 +465,27 @@ def _report(cfg, cfg_path, metrics, ours, paper, results, ablations, wall, total
 
     L.append("## Ablations (same scenario, one change each)\n")
     rows = []
+    suspect = []
     for k, (desc, _) in ablations.items():
         m = ours[k]
         r = results[k]
+        # the label is the run's own status, with its sanity checks (fitsmc.simulation.SanityCheck)
         if r.status != "ok" or not m:
             rows.append([k, desc, r.status, "", "", ""])
+            suspect.append(f"* `{k}` ({r.status}): {r.message}")
             continue
         rows.append([k, desc, r.status,
                      " / ".join(_fmt(m[j]["settling_time_s"], 3) for j in TABLE_JOINTS),
                      " / ".join(_fmt(m[j]["overshoot_pct"], 2) for j in TABLE_JOINTS),
                      "yes" if r.meta["reads_truth"] else "no"])
     L.append(md_table(["run", "change", "status", "t_s [s] waist/shoulder/elbow/wrist", "OS [%]", "reads plant truth"], rows) + "\n")
+    if suspect:
+        L.append("Runs without numbers above did not pass the run's checks; their metrics are not reported:\n")
+        L.extend(suspect)
+        L.append("")
     if "reaching_outside_mass" in results:
-        L.append("The Eq. 38 variant (reaching terms outside M) with the same Upsilon values acts through M^-1: on the light "
+        L.append(f"The Eq. 38 variant (reaching terms outside M) ended `{results['reaching_outside_mass'].status}`. With the "
+                 "same Upsilon values it acts through M^-1: on the light "
                  "joints (M_ii ~ 0.1-0.3 kg m^2) the initial reaching acceleration Upsilon_1 |s(0)| / M_ii reaches several "
                  "thousand rad/s^2, above the RED's gain k2 = gamma_2/2 (the bound on |qdd| it can follow exactly), so the "
                  "velocity estimate loses its sliding mode and the loop goes unstable. With the true velocity the same variant "

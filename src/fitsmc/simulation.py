@@ -17,6 +17,7 @@ import platform
 import time as _time
 import types
 from dataclasses import dataclass, field
+from enum import Enum
 from pathlib import Path
 
 import numpy as np
@@ -28,11 +29,125 @@ from .plant import make_plant_work, plant_friction, plant_rk4, plant_truth
 
 DIVERGENCE_LIMIT = 1e10
 
-STATUS_OK = 0
-STATUS_DIVERGED = 1
-STATUS_BLOCK_ERROR = 2
-STATUS_SINGULAR = 3
-STATUS_NAMES = {0: "ok", 1: "diverged", 2: "block error", 3: "singular mass matrix"}
+
+
+class RunStatus(Enum):
+    """The status of a run (``SimResult.status`` holds the ``label``); diffrax ``RESULTS`` style:
+    each member carries its kernel code, its label and what it means."""
+
+    OK = (0, "ok", "finished; every sanity check passed")
+    DIVERGED = (1, "diverged", "a state became non-finite or exceeded the divergence limit")
+    BLOCK_ERROR = (2, "block error", "a block returned an error code")
+    SINGULAR = (3, "singular mass matrix", "the mass matrix lost positive definiteness")
+    SUSPECT = (4, "suspect", "finished, but a sanity check failed: the numbers do not mean what they say")
+
+    def __init__(self, code: int, label: str, text: str):
+        self.code = code
+        self.label = label
+        self.text = text
+
+    @classmethod
+    def from_code(cls, code: int) -> "RunStatus":
+        return next(s for s in cls if s.code == code)
+
+
+STATUS_OK = RunStatus.OK.code
+STATUS_DIVERGED = RunStatus.DIVERGED.code
+STATUS_BLOCK_ERROR = RunStatus.BLOCK_ERROR.code
+STATUS_SINGULAR = RunStatus.SINGULAR.code
+STATUS_NAMES = {s.code: s.label for s in RunStatus}
+
+
+class SanityCheck(Enum):
+    """Checks run on a finished run's log (:func:`sanity_checks`); any failure makes the run
+    :attr:`RunStatus.SUSPECT`.  Each member carries its name and what it tests.
+
+    Thresholds (why these numbers):
+
+    * ``joint_range``: |q| beyond ``arm.limits`` by more than :data:`RANGE_MARGIN` = 0.5 rad
+      (29 deg).  The plant has no joint stops, so a controller may overshoot a limit a little
+      in a legitimate run; half a radian past a mechanical stop is no longer the modelled arm.
+    * ``velocity_estimate``: RMS(qd_hat - qd) > max(RMS(qd), :data:`VELOCITY_FLOOR`) on a joint:
+      the estimate is further from the velocity than zero is, so it carries no information.
+      The floor, 0.1 rad/s, keeps a joint at rest behind a quantised encoder from failing on
+      count-edge spikes (configs/realistic.toml: about 0.07 rad/s RMS on moving joints).
+    * ``friction_estimate``: RMS(T_F_hat - T_F) > max(RMS(T_F), :data:`FRICTION_FLOOR`) on a
+      joint with a nonzero estimate (no compensation, T_F_hat = 0, is a choice, not an error).
+      The floor, 1 N m, is about 1/7 of the Table 2 Coulomb level (6.98 N m): below it an
+      estimate error is small against the friction the controller must overcome anyway.
+    * ``non_finite``: a logged signal (state, torque, reference, estimates, controller
+      signals) is NaN or infinite.
+    """
+
+    JOINT_RANGE = ("joint_range", "q stays within the joint range (+ 0.5 rad)")
+    VELOCITY_ESTIMATE = ("velocity_estimate", "the velocity-estimate error is smaller than the velocity")
+    FRICTION_ESTIMATE = ("friction_estimate", "the friction-estimate error is smaller than the friction")
+    NON_FINITE = ("non_finite", "every logged signal is finite")
+
+    def __init__(self, label: str, text: str):
+        self.label = label
+        self.text = text
+
+
+RANGE_MARGIN = 0.5       # rad, see SanityCheck
+VELOCITY_FLOOR = 0.1     # rad/s, see SanityCheck
+FRICTION_FLOOR = 1.0     # N m, see SanityCheck
+
+
+def _rms_cols(x: np.ndarray) -> np.ndarray:
+    return np.sqrt(np.mean(x * x, axis=0)) if x.shape[0] else np.zeros(x.shape[1] if x.ndim == 2 else 0)
+
+
+def sanity_checks(res: "SimResult", arm) -> list:
+    """The failed :class:`SanityCheck` s of a finished run, as JSON-ready dicts
+    ``{"check", "joint", "value", "bound", "message"}`` (an empty list when it passes)."""
+    fails = []
+    names = list(res.joint_names)
+
+    def fail(check, j, value, bound, msg):
+        fails.append({"check": check.label, "joint": names[j] if j is not None else None,
+                      "value": float(value), "bound": float(bound), "message": f"{check.label}: {msg}"})
+
+    series = {k: getattr(res, k) for k in SimResult.ARRAYS}
+    series.update({f"signal {k}": v for k, v in res.signals.items()})
+    for k, v in series.items():
+        bad = ~np.isfinite(np.asarray(v, dtype=float))
+        if bad.any():
+            idx = np.argwhere(bad)[0]
+            j = int(idx[1]) if bad.ndim == 2 else None
+            fail(SanityCheck.NON_FINITE, j, math.nan, 0.0, f"logged {k} is not finite from t = {res.time[idx[0]]:.6g} s"
+                 + (f" on {names[j]}" if j is not None else ""))
+    if fails:
+        return fails  # the checks below would compare NaNs
+    if len(res.time) == 0:
+        return fails
+    lim = np.asarray(arm.limits, dtype=float)
+    for j in range(res.n):
+        lo, hi = lim[j]
+        below, above = lo - np.min(res.q[:, j]), np.max(res.q[:, j]) - hi
+        excess = max(below, above)
+        if excess > RANGE_MARGIN:
+            qx = np.min(res.q[:, j]) if below >= above else np.max(res.q[:, j])
+            fail(SanityCheck.JOINT_RANGE, j, excess, RANGE_MARGIN,
+                 f"{names[j]} reached q = {qx:.4g} rad, {excess:.3g} rad beyond its range [{lo:.4g}, {hi:.4g}] rad "
+                 f"(allowed margin {RANGE_MARGIN:g} rad)")
+    v_err, v_sig = _rms_cols(res.qd_hat - res.qd), _rms_cols(res.qd)
+    for j in range(res.n):
+        bound = max(v_sig[j], VELOCITY_FLOOR)
+        if v_err[j] > bound:
+            fail(SanityCheck.VELOCITY_ESTIMATE, j, v_err[j], bound,
+                 f"{names[j]} RMS(qd_hat - qd) = {v_err[j]:.4g} rad/s > max(RMS(qd) = {v_sig[j]:.4g}, "
+                 f"floor {VELOCITY_FLOOR:g}) rad/s")
+    f_err, f_sig = _rms_cols(res.friction_hat - res.friction), _rms_cols(res.friction)
+    for j in range(res.n):
+        if not np.any(res.friction_hat[:, j]):
+            continue
+        bound = max(f_sig[j], FRICTION_FLOOR)
+        if f_err[j] > bound:
+            fail(SanityCheck.FRICTION_ESTIMATE, j, f_err[j], bound,
+                 f"{names[j]} RMS(T_F_hat - T_F) = {f_err[j]:.4g} N m > max(RMS(T_F) = {f_sig[j]:.4g}, "
+                 f"floor {FRICTION_FLOOR:g}) N m")
+    return fails
 
 # status vector layout: [code, plant step, joint, block index, block code, samples logged]
 _ST_CODE, _ST_STEP, _ST_JOINT, _ST_BLOCK, _ST_BCODE, _ST_NLOG = range(6)
@@ -176,7 +291,8 @@ class SimResult:
     q_ref, qd_ref, qdd_ref : reference; q_meas : sensor output
     q_hat, qd_hat : observer output; friction_hat : estimator output
     signals : dict name -> (K, n) controller signals
-    status : {"ok", "diverged", "block error", "singular mass matrix"}
+    status : a :class:`RunStatus` label: "ok", "suspect" (finished, a :class:`SanityCheck`
+        failed; ``meta["sanity"]`` lists which), "diverged", "block error", "singular mass matrix"
     message : str; success : bool
     config : dict that produced the run; meta : versions, config hash, seed, timings
     """
@@ -424,10 +540,16 @@ def simulate(arm, friction, *, reference, controller, observer=None, estimator=N
     log_every = round(log_period / dt_plant)
     if log_every < 1 or abs(log_every * dt_plant - log_period) > 1e-9 * log_period:
         raise ValueError(f"sim.log_period must be a positive integer multiple of sim.dt_plant = {dt_plant:g} s, got {log_period:g} s")
-    n_steps_total = round(t_final / dt_plant)
-    if n_steps_total < 1:
-        raise ValueError(f"sim.t_final must be at least sim.dt_plant = {dt_plant:g} s, got {t_final:g} s")
-    n_ctl = int(math.ceil(n_steps_total / n_sub))
+    from .config import horizon_error
+
+    # the loop runs whole control periods and the log ends on its grid: any other horizon would be
+    # simulated to a different end than the one asked for (and reported)
+    for period, key, what in ((control_period, "sim.control_period", "control periods"),
+                              (log_period, "sim.log_period", "log periods")):
+        why = horizon_error(t_final, period, key, what)
+        if why:
+            raise ValueError(why)
+    n_ctl = round(t_final / control_period)
     n_steps_total = n_ctl * n_sub
     if n_steps_total > 2_000_000_000:
         raise ValueError(f"sim.t_final / sim.dt_plant = {n_steps_total} steps is beyond the 2e9 limit")
@@ -517,7 +639,7 @@ def simulate(arm, friction, *, reference, controller, observer=None, estimator=N
     code = int(status[_ST_CODE])
     names = ("reference", "sensor", "observer", "estimator", "controller", "actuator")
     if code == STATUS_OK:
-        msg = f"finished {n_steps_total} plant steps ({t_final:g} s) in {wall:.3f} s"
+        msg = f"finished {n_steps_total} plant steps ({n_steps_total * dt_plant:.12g} s) in {wall:.3f} s"
     elif code in (STATUS_DIVERGED, STATUS_SINGULAR):
         stp = int(status[_ST_STEP])
         j = int(status[_ST_JOINT])
@@ -546,6 +668,16 @@ def simulate(arm, friction, *, reference, controller, observer=None, estimator=N
         signals={nm: lsig[:, i] for i, nm in enumerate(sig_names)}, joint_names=arm.joint_names,
         status=STATUS_NAMES[code], message=msg, config=cfg, meta=meta,
     )
+    res.meta["sanity"] = []
+    if code == STATUS_OK:
+        # monitors on the finished log (Drake style: checks outside the components)
+        fails = sanity_checks(res, arm)
+        res.meta["sanity"] = fails
+        if fails:
+            res.status = RunStatus.SUSPECT.label
+            res.message = (f"{RunStatus.SUSPECT.label}: " + "; ".join(f["message"] for f in fails[:4])
+                           + (f"; and {len(fails) - 4} more" if len(fails) > 4 else "") + f" ({msg})")
+            code = RunStatus.SUSPECT.code
     if code != STATUS_OK and throw:
         raise SimulationError(msg, res)
     return res
