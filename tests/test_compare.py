@@ -85,7 +85,8 @@ def test_run_metrics_tool_error_in_millimetres(tmp_path):
     run = build(cfg)
     res = run.simulate()
     res.q[-1, 0] += 1e-3                      # 1 mrad of waist at the tool's ~0.46 m radius
-    m, joints = run_metrics(res, run.arm, res.tau)
+    ev = run_metrics(res, run.arm, res.tau)
+    m, joints = ev["aggregate"], ev["joints"]
     r = np.hypot(*run.arm.tool_position(res.q_ref[-1])[:2])
     assert m["final_tool_error_mm"] == pytest.approx(2 * r * math.sin(5e-4) * 1e3, rel=1e-6)
     assert set(m) == set(METRIC_KEYS) and set(joints) == set(res.joint_names)

@@ -22,7 +22,6 @@ from fitsmc.metrics import (
     iae,
     itae,
     peak_abs,
-    performance_table,
     rms_error,
     step_info,
 )
@@ -367,19 +366,6 @@ def test_tracking_validation(func, args, exc, match):
         func(*args)
 
 
-def test_performance_table_validation():
-    t = T_OK
-    y = np.column_stack([Y_OK, Y_OK])
-    with pytest.raises(ValueError, match=r"ref must be a scalar, have one value per joint"):
-        performance_table(t, y, np.ones(3))
-    with pytest.raises(ValueError, match=r"tau must have the shape of y"):
-        performance_table(t, y, 1.0, tau=np.ones(11))
-    with pytest.raises(ValueError, match=r"joint_names must have 2 entries"):
-        performance_table(t, y, 1.0, joint_names=["a"])
-    with pytest.raises(ValueError, match=r"joint_names must be unique"):
-        performance_table(t, y, 1.0, joint_names=["a", "a"])
-
-
 # ---------------------------------------------------------------------------
 # Property-based tests
 # ---------------------------------------------------------------------------
@@ -502,47 +488,8 @@ def test_chattering_index_square_wave():
     assert chattering_index(2.0 * t + 7.0, tau) == pytest.approx(2.0 * A * f)
 
 
-# ---------------------------------------------------------------------------
-# performance_table
-# ---------------------------------------------------------------------------
-def test_performance_table():
-    t = np.linspace(0.0, 5.0, 5001)
-    q0 = np.array([0.0, 0.2])
-    q_ref = np.array([1.0, -0.5])
-    y = q0 + (q_ref - q0) * np.column_stack([_second_order(t, 4.0, 0.3), 1.0 - np.exp(-0.5 * t)])
-    tau = np.column_stack([np.sin(20.0 * t), np.cos(3.0 * t)])
-    table = performance_table(t, y, q_ref, tau, y_initial=q0, joint_names=["shoulder", "elbow"])
-    assert list(table) == ["shoulder", "elbow"]
-    direct = step_info(t, y, y_final=q_ref, y_initial=q0)
-    E = q_ref - y
-    for j, name in enumerate(table):
-        row = table[name]
-        for key in STEP_INFO_KEYS:
-            np.testing.assert_equal(row[key], direct[key][j])
-        assert row["iae"] == pytest.approx(iae(t, E[:, j]))
-        assert row["itae"] == pytest.approx(itae(t, E[:, j]))
-        assert row["rms_error"] == pytest.approx(rms_error(E[:, j]))
-        assert row["final_error"] == pytest.approx(E[-1, j])
-        assert row["peak_torque"] == pytest.approx(peak_abs(tau[:, j]))
-        assert row["chattering"] == pytest.approx(chattering_index(t, tau[:, j]))
-        assert all(isinstance(v, float) for v in row.values())
-    # slow joint: not settled within 5 s -> NaN; peak at the end of the window
-    assert math.isnan(table["elbow"]["settling_time"])
-    assert table["elbow"]["peak_time"] == pytest.approx(5.0)  # monotone: end-of-window artefact
-    # trajectory reference of the same shape gives the same step metrics
-    traj = np.broadcast_to(q_ref, y.shape)
-    table2 = performance_table(t, y, traj, y_initial=q0)
-    assert list(table2) == ["joint1", "joint2"]
-    assert "peak_torque" not in table2["joint1"]
-    assert table2["joint1"]["overshoot"] == table["shoulder"]["overshoot"]
-
-
-def test_performance_table_1d():
-    t = np.linspace(0.0, 5.0, 501)
-    y = 1.0 - np.exp(-2.0 * t)
-    table = performance_table(t, y, 1.0)
-    assert list(table) == ["joint1"]
-    assert table["joint1"]["rise_time"] == pytest.approx(math.log(9.0) / 2.0, rel=1e-4)
+# performance_table was removed: fitsmc.metrics.evaluate_run (tests/test_evaluate.py) is the one
+# per-joint table, with step metrics only for step joints.
 
 
 def test_module_doctests():

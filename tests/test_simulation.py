@@ -176,8 +176,9 @@ def test_unforced_frictionless_arm_conserves_energy(arm5):
     n = 5
     res = simulate(arm5, LuGre(n, enabled=False), reference=Step(n, 0.0, 0.0),
                    controller=ZeroTorque(n), t_final=5.0, dt_plant=1e-4, log_period=1e-2,
-                   q0=[0.3, -0.6, 0.9, -0.4, 0.2], qd0=[0.8, -0.5, 0.6, 1.0, -1.5])
-    assert res.success, res.message
+                   q0=[0.3, -0.6, 0.9, -0.4, 0.2], qd0=[0.8, -0.5, 0.6, 1.0, -1.5], throw=False)
+    # the free arm swings through its joint stops (the plant has none): the run is flagged
+    assert res.status == "suspect" and {f["check"] for f in res.meta["sanity"]} == {"joint_range"}, res.message
     assert len(res.time) == 501
     TU = np.array([arm5.energy(q, qd) for q, qd in zip(res.q, res.qd)])
     E = TU.sum(axis=1)
@@ -194,7 +195,7 @@ def test_unforced_frictionless_arm_conserves_energy(arm5):
 DET_CONFIG = {
     "name": "determinism",
     "arm": {"joints": 4},
-    "sim": {"t_final": 0.0251, "dt_plant": 1e-4, "control_period": 2e-4, "log_period": 3e-4,
+    "sim": {"t_final": 0.0252, "dt_plant": 1e-4, "control_period": 2e-4, "log_period": 3e-4,
             "q0": [0.0, 0.1, -0.1, 0.0], "seed": 3},
     "reference": {"final": [1.0, -1.0, 1.0, 1.0]},
     "controller": {"kind": "fitsmc"},
@@ -363,7 +364,7 @@ def test_simulate_rejects_mismatched_friction_and_blocks(arm4, arm5):
 # ============================================================================ result I/O
 @pytest.fixture(scope="module")
 def small_result():
-    return build(parse_config({**DET_CONFIG, "sim": {**DET_CONFIG["sim"], "t_final": 0.005}})).simulate()
+    return build(parse_config({**DET_CONFIG, "sim": {**DET_CONFIG["sim"], "t_final": 0.0048}})).simulate()
 
 
 def test_npz_round_trip(small_result, tmp_path):
@@ -455,7 +456,7 @@ def test_log_decimation_gives_the_grid_and_ends_at_t_final(arm4):
 
 
 def test_results_record_versions_hash_and_seed():
-    cfg = parse_config({**DET_CONFIG, "sim": {**DET_CONFIG["sim"], "t_final": 0.002, "seed": 1234}})
+    cfg = parse_config({**DET_CONFIG, "sim": {**DET_CONFIG["sim"], "t_final": 0.0024, "seed": 1234}})
     res = build(cfg).simulate()
     m = res.meta
     assert m["fitsmc"] == fitsmc.__version__
@@ -464,7 +465,7 @@ def test_results_record_versions_hash_and_seed():
     assert m["seed"] == 1234
     assert m["config_hash"] == config_hash(config_to_dict(cfg))
     assert len(m["config_hash"]) == 16 and int(m["config_hash"], 16) >= 0
-    other = build(parse_config({**DET_CONFIG, "sim": {**DET_CONFIG["sim"], "t_final": 0.002, "seed": 1235}}))
+    other = build(parse_config({**DET_CONFIG, "sim": {**DET_CONFIG["sim"], "t_final": 0.0024, "seed": 1235}}))
     assert other.simulate().meta["config_hash"] != m["config_hash"]
     assert res.config == config_to_dict(cfg)
     assert m["blocks"]["controller"]["name"] == "fitsmc" and m["blocks"]["observer"]["name"] == "red"

@@ -47,7 +47,7 @@ from .simulation import config_hash, to_jsonable
 RUNS_FILE = "runs.jsonl"
 PERCENTILES = (5, 25, 50, 75, 95)
 #: metrics shown in the Markdown summary and the plots
-SUMMARY_METRICS = ("final_tool_error_mm", "itae", "rms_error_rad", "settling_time_s", "overshoot_pct",
+SUMMARY_METRICS = ("final_tool_error_mm", "itae_rad_s2", "rms_error_rad", "settling_time_s", "overshoot_pct",
                    "peak_torque_Nm", "chattering_Nm_s")
 NOISE_KEY = "sensor.seed"
 
