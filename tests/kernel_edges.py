@@ -619,7 +619,7 @@ def simulation_check_state():
     return flat(out)
 
 
-def _loop(blocks, qd0, z0, t_final=0.0005, dt=1e-4, control_period=2e-4, friction=None):
+def _loop(blocks, qd0, z0, t_final=0.0006, dt=1e-4, control_period=2e-4, friction=None):
     arm = arm4()
     friction = LuGre(4) if friction is None else friction
     res = simm.simulate(arm, friction, t_final=t_final, dt_plant=dt, control_period=control_period, log_period=dt,

@@ -342,7 +342,7 @@ def mutation(draw, data):
         vs = MAPS[p]
         ms = members(vs)
         key = draw(st.sampled_from(["sim.t_final", "nominal.mass_scale", "controller.alpha", "sim.seed", "name", "x.y",
-                                    "final_tool_error_mm", "itae", "bogus", ""]))
+                                    "final_tool_error_mm", "itae_rad_s2", "bogus", ""]))
         if ms:
             m, disc, tag = draw(st.sampled_from(ms))
             entry = {disc: tag} if disc else {}

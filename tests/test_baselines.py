@@ -153,7 +153,7 @@ def test_ideal_compensation_bounds_the_ffnn_on_the_paper_preset():
     nn, ideal = ev["fitsmc"]["record"], ev["fitsmc_ideal"]["record"]
     assert nn["status"] == ideal["status"] == "ok"
     assert nn["blocks"]["estimator"]["name"] == "nn" and ideal["blocks"]["estimator"]["name"] == "ideal"
-    assert ideal["metrics"]["itae"] <= nn["metrics"]["itae"]
+    assert ideal["metrics"]["itae_rad_s2"] <= nn["metrics"]["itae_rad_s2"]
 
     def late_rms(res):
         m = res.time >= 0.5

@@ -283,10 +283,14 @@ def test_sanity_velocity_and_friction_estimates():
     res = _result(t, np.zeros_like(qd), z, qd=qd, ref_block={"name": "step"})
     res.qd_hat = -qd * 1.2                      # error 2.2 x the signal
     res.friction = 5.0 * np.sign(qd)
-    res.friction_hat = -res.friction            # error 2 x the signal
+    res.friction_hat = -1.1 * res.friction      # error 2.1 x the signal
     fails = sanity_checks(res, _Arm([[-3, 3]]))
     assert {f["check"] for f in fails} == {"velocity_estimate", "friction_estimate"}
     assert any("RMS(qd_hat - qd) = " in f["message"] for f in fails)
+    # an estimate as poor as zero (error = the signal, e.g. an observer's first milliseconds) passes
+    res.qd_hat = -0.9 * qd
+    res.friction_hat = -0.9 * res.friction
+    assert sanity_checks(res, _Arm([[-3, 3]])) == []
     # small errors below the floors never fail, whatever the signal
     res.qd = 0 * qd
     res.qd_hat = 0.05 * np.ones_like(qd)

@@ -172,7 +172,7 @@ def test_a_diverging_run_is_recorded_as_failed_and_the_batch_goes_on(tmp_path):
         assert all(v is None for v in recs[i]["controllers"]["pid"]["metrics"].values())
     assert s["failed_runs"] == sorted(failed)
     c = s["controllers"]["pid"]
-    assert c["failed_runs"] == len(failed) and c["metrics"]["itae"]["n"] == len(ok)
+    assert c["failed_runs"] == len(failed) and c["metrics"]["itae_rad_s2"]["n"] == len(ok)
     # a failed run never meets a target
     assert c["targets"]["final_tool_error_mm"]["count"] <= len(ok)
     assert (tmp_path / "div" / "mc_hist.png").stat().st_size > 0 and (tmp_path / "div" / "mc_box.png").stat().st_size > 0

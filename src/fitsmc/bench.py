@@ -89,7 +89,7 @@ def kernel_scenario(t_final=5.0, dt=1e-4):
     arm = fitsmc.ed7220c(joints=4)
     fr = LuGre(4)
     kw = dict(reference=Step(4, 0.0, Q_FINAL), controller=FITSMC(arm, feedback="none", **KERNEL_GAINS),
-              observer=TrueState(4), t_final=t_final, dt_plant=dt, control_period=dt, log_period=1e-3)
+              observer=TrueState(4), t_final=t_final, dt_plant=dt, control_period=dt, log_period=min(1e-3, t_final))
     return arm, fr, kw
 
 

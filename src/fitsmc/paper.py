@@ -424,7 +424,7 @@ def _report(cfg, cfg_path, metrics, ours, paper, results, ablations, wall, total
              "inverse dynamics there is no initial motion against the step. An undershoot needs a model or friction error "
              "at t = 0 (the research note's prototype produced one only with the reaching terms outside M).")
     wr, wo, wd = (metrics["table4"][c] for c in ("with_red", "without_red", "without_red_differenced"))
-    worse = all(wo[j]["settling_time_s"] > wr[j]["settling_time_s"] + 1e-3 for j in TABLE4_JOINTS)
+    worse = all(_num(wo[j]["settling_time_s"]) > _num(wr[j]["settling_time_s"]) + 1e-3 for j in TABLE4_JOINTS)
     L.append(f"* **Table 4: without RED is {'worse' if worse else 'NOT worse'} than with RED here.** With the true "
              f"velocity the waist settles in {_fmt(wo['waist']['settling_time_s'])} s (with RED "
              f"{_fmt(wr['waist']['settling_time_s'])} s) and overshoots {_fmt(wo['waist']['overshoot_pct'], 3)} % "

@@ -67,21 +67,27 @@ class SanityCheck(Enum):
     * ``joint_range``: |q| beyond ``arm.limits`` by more than :data:`RANGE_MARGIN` = 0.5 rad
       (29 deg).  The plant has no joint stops, so a controller may overshoot a limit a little
       in a legitimate run; half a radian past a mechanical stop is no longer the modelled arm.
-    * ``velocity_estimate``: RMS(qd_hat - qd) > max(RMS(qd), :data:`VELOCITY_FLOOR`) on a joint:
-      the estimate is further from the velocity than zero is, so it carries no information.
-      The floor, 0.1 rad/s, keeps a joint at rest behind a quantised encoder from failing on
-      count-edge spikes (configs/realistic.toml: about 0.07 rad/s RMS on moving joints).
-    * ``friction_estimate``: RMS(T_F_hat - T_F) > max(RMS(T_F), :data:`FRICTION_FLOOR`) on a
-      joint with a nonzero estimate (no compensation, T_F_hat = 0, is a choice, not an error).
-      The floor, 1 N m, is about 1/7 of the Table 2 Coulomb level (6.98 N m): below it an
-      estimate error is small against the friction the controller must overcome anyway.
+    * ``velocity_estimate``: RMS(qd_hat - qd) > max(:data:`ESTIMATE_RATIO` RMS(qd),
+      :data:`VELOCITY_FLOOR`) on a joint.  An estimate of zero has an error equal to the signal;
+      twice the signal means the estimate adds more wrong motion than there is motion, i.e. it
+      carries no information.  The factor is 2, not 1, because an estimate merely as poor as zero
+      is legitimate in a short transient (the first milliseconds of a run, before an observer has
+      converged: measured up to 1.12x on 5 ms to 0.2 s test runs that are otherwise fine).  The
+      floor, 0.1 rad/s, keeps a joint at rest behind a quantised encoder from failing on
+      count-edge spikes (configs/realistic.toml: 0.03 to 0.2 rad/s RMS).
+    * ``friction_estimate``: RMS(T_F_hat - T_F) > max(:data:`ESTIMATE_RATIO` RMS(T_F),
+      :data:`FRICTION_FLOOR`) on a joint with a nonzero estimate (no compensation, T_F_hat = 0,
+      is a choice, not an error); the factor as for the velocity.  The floor, 1 N m, is about
+      1/7 of the Table 2 Coulomb level (6.98 N m): an error below it is small against the
+      friction the controller must overcome anyway (realistic.toml: 0.9 to 1.5 N m on 6.3 to
+      6.5 N m of friction).
     * ``non_finite``: a logged signal (state, torque, reference, estimates, controller
       signals) is NaN or infinite.
     """
 
     JOINT_RANGE = ("joint_range", "q stays within the joint range (+ 0.5 rad)")
-    VELOCITY_ESTIMATE = ("velocity_estimate", "the velocity-estimate error is smaller than the velocity")
-    FRICTION_ESTIMATE = ("friction_estimate", "the friction-estimate error is smaller than the friction")
+    VELOCITY_ESTIMATE = ("velocity_estimate", "the velocity-estimate error is at most twice the velocity")
+    FRICTION_ESTIMATE = ("friction_estimate", "the friction-estimate error is at most twice the friction")
     NON_FINITE = ("non_finite", "every logged signal is finite")
 
     def __init__(self, label: str, text: str):
@@ -90,6 +96,7 @@ class SanityCheck(Enum):
 
 
 RANGE_MARGIN = 0.5       # rad, see SanityCheck
+ESTIMATE_RATIO = 2.0     # estimate error / signal, see SanityCheck
 VELOCITY_FLOOR = 0.1     # rad/s, see SanityCheck
 FRICTION_FLOOR = 1.0     # N m, see SanityCheck
 
@@ -133,20 +140,20 @@ def sanity_checks(res: "SimResult", arm) -> list:
                  f"(allowed margin {RANGE_MARGIN:g} rad)")
     v_err, v_sig = _rms_cols(res.qd_hat - res.qd), _rms_cols(res.qd)
     for j in range(res.n):
-        bound = max(v_sig[j], VELOCITY_FLOOR)
+        bound = max(ESTIMATE_RATIO * v_sig[j], VELOCITY_FLOOR)
         if v_err[j] > bound:
             fail(SanityCheck.VELOCITY_ESTIMATE, j, v_err[j], bound,
-                 f"{names[j]} RMS(qd_hat - qd) = {v_err[j]:.4g} rad/s > max(RMS(qd) = {v_sig[j]:.4g}, "
-                 f"floor {VELOCITY_FLOOR:g}) rad/s")
+                 f"{names[j]} RMS(qd_hat - qd) = {v_err[j]:.4g} rad/s > max({ESTIMATE_RATIO:g} x RMS(qd) = "
+                 f"{ESTIMATE_RATIO * v_sig[j]:.4g}, floor {VELOCITY_FLOOR:g}) rad/s")
     f_err, f_sig = _rms_cols(res.friction_hat - res.friction), _rms_cols(res.friction)
     for j in range(res.n):
         if not np.any(res.friction_hat[:, j]):
             continue
-        bound = max(f_sig[j], FRICTION_FLOOR)
+        bound = max(ESTIMATE_RATIO * f_sig[j], FRICTION_FLOOR)
         if f_err[j] > bound:
             fail(SanityCheck.FRICTION_ESTIMATE, j, f_err[j], bound,
-                 f"{names[j]} RMS(T_F_hat - T_F) = {f_err[j]:.4g} N m > max(RMS(T_F) = {f_sig[j]:.4g}, "
-                 f"floor {FRICTION_FLOOR:g}) N m")
+                 f"{names[j]} RMS(T_F_hat - T_F) = {f_err[j]:.4g} N m > max({ESTIMATE_RATIO:g} x RMS(T_F) = "
+                 f"{ESTIMATE_RATIO * f_sig[j]:.4g}, floor {FRICTION_FLOOR:g}) N m")
     return fails
 
 # status vector layout: [code, plant step, joint, block index, block code, samples logged]
@@ -679,5 +686,5 @@ def simulate(arm, friction, *, reference, controller, observer=None, estimator=N
                            + (f"; and {len(fails) - 4} more" if len(fails) > 4 else "") + f" ({msg})")
             code = RunStatus.SUSPECT.code
     if code != STATUS_OK and throw:
-        raise SimulationError(msg, res)
+        raise SimulationError(res.message, res)
     return res
