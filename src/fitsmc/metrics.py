@@ -117,6 +117,15 @@ n_channels)``):
 
 Integrals use the trapezoidal rule, ``scipy.integrate.trapezoid``.
 
+The metrics of a run (``evaluate_run``)
+---------------------------------------
+:func:`evaluate_run` is the one definition that ``fitsmc simulate`` (``metrics.json``),
+``compare`` (``compare.json``), ``montecarlo`` (``runs.jsonl``) and ``reproduce`` (Table 3)
+report: the error is ``e = q - q_ref`` (:data:`ERROR_CONVENTION`) against the reference
+trajectory; step metrics (``step_info``) only on joints whose reference is a nonzero step; a
+metric that does not apply is ``None`` with a reason, never a number.  Names carry their units
+(``settling_time_s``, ``overshoot_pct``, ``itae_rad_s2``, ``rms_error_rad``, ...).
+
 References
 ----------
 .. [1] MathWorks, "stepinfo -- Rise time, settling time, and other
