@@ -363,3 +363,12 @@ def test_reproduce_refuses_a_non_paper_config(tmp_path, capsys, change, match):
     assert main(["reproduce", "--config", str(cfg), "--out", str(tmp_path / "r"), "--quiet"]) == 2
     err = capsys.readouterr().err.strip()
     assert len(err.splitlines()) == 1 and re.search(match, err), err
+
+
+def test_compare_table_has_no_numbers_for_a_suspect_run(tmp_path):
+    cfg = _suspect_config(tmp_path)
+    main(["compare", str(cfg), "--out", str(tmp_path / "c"), "--quiet", "--no-plots"])
+    md = (tmp_path / "c" / "compare.md").read_text()
+    row = next(line for line in md.splitlines() if line.startswith("| ctc |"))
+    assert row.startswith("| ctc | suspect | - | - |")
+    assert "* `ctc` suspect: suspect: joint_range: waist" in md

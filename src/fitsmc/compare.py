@@ -126,7 +126,9 @@ def markdown_table(records: dict) -> str:
     header = ["controller", "status"] + [METRIC_LABELS[k] for k in TABLE_KEYS] + ["reads plant truth"]
     rows = []
     for name, r in records.items():
-        rows.append([name, r["status"]] + [fmt_number(r["metrics"][k]) for k in TABLE_KEYS]
+        # a run that is not ok has no numbers in the table (they stay in compare.json for diagnosis)
+        cells = [fmt_number(r["metrics"][k]) if r["status"] == "ok" else "-" for k in TABLE_KEYS]
+        rows.append([name, r["status"]] + cells
                     + ["yes" if r["reads_truth"] else "no"])
     return md_table(header, rows)
 
@@ -221,7 +223,7 @@ def _write(out: Path, cfg, records, md, total, source):
         lines.append(f"* {METRIC_LABELS[k]} n/a: {reason}")
     for nm, r in records.items():
         if r["status"] != "ok":
-            lines.append(f"* `{nm}` failed: {r['message']}")
+            lines.append(f"* `{nm}` {r['status']}: {r['message']}")
     (out / "compare.md").write_text("\n".join(lines) + "\n")
 
 
