@@ -89,7 +89,8 @@ def test_simulate_writes_every_output(tmp_path, capsys, monkeypatch):
     assert cap.err == ""
     # the wall time is reported
     assert re.search(r"plant steps simulated in \d+\.\d+ s", cap.out), cap.out
-    assert sorted(p.name for p in out.iterdir()) == ["metrics.json", "response.png", "result.csv", "result.npz"]
+    assert sorted(p.name for p in out.iterdir()) == ["manifest.json", "metrics.json", "response.png", "result.csv",
+                                                     "result.npz"]
     assert listing(work) == set()                    # nothing written in the working directory
 
     res = SimResult.load_npz(out / "result.npz")
@@ -130,7 +131,8 @@ def test_console_script_writes_only_under_out(tmp_path):
     assert "Traceback" not in proc.stdout + proc.stderr
     after = listing(work)
     new = after - before
-    assert new == {"run", "run/result.npz", "run/result.csv", "run/metrics.json", "run/response.png"}, new
+    assert new == {"run", "run/result.npz", "run/result.csv", "run/metrics.json", "run/response.png",
+                   "run/manifest.json"}, new
     assert re.search(r"simulated in \d+\.\d+ s", proc.stdout)
 
 

@@ -1,8 +1,16 @@
 """Command-line interface: ``fitsmc simulate | compare | montecarlo | reproduce | bench | info``.
 
-Every input error (a config, a file, a flag) prints one line ``fitsmc: error: ...`` naming the
-field, the value and the allowed range, and exits with code 2; no traceback.  Files are written
-only under ``--out``.
+Exit codes: 0 ok; 1 a run failed (or its outputs could not be written: a full disk); 2 bad input
+(a config, a file, a flag: one line ``fitsmc: error: ...`` naming the field, the value and the
+allowed range); 3 an internal error (one line naming the file the full traceback was written to).
+No traceback is ever printed.
+
+Files are written only under ``--out``, each atomically (temporary name, fsync, rename).  The
+commands that write ``--out`` (simulate, compare, montecarlo, reproduce) hold a lock on it (a second
+writer is refused, exit 2, naming the holder's pid) and write ``manifest.json`` last: the command,
+the config's SHA-256, the fitsmc version and every file of this run with its size and SHA-256.  A
+folder without a manifest holds no complete set (the old manifest is removed before anything is
+written); files of an earlier run that this run did not rewrite are removed.
 """
 
 from __future__ import annotations
@@ -17,6 +25,10 @@ from pathlib import Path
 EXIT_OK = 0
 EXIT_RUN_FAILED = 1
 EXIT_USAGE = 2
+EXIT_INTERNAL = 3
+
+# the command being run by main(): _out_dir opens its output session with it
+_RUN: dict = {}
 
 
 class UsageError(Exception):
@@ -36,13 +48,32 @@ def _out_dir(path: str) -> Path:
         p.mkdir(parents=True, exist_ok=True)
     except OSError as exc:
         raise UsageError(f"--out {path}: cannot create the directory ({exc.strerror or exc})") from None
+    from . import io
+
+    if _RUN.get("command") and io._ACTIVE is None:
+        # one writer per --out: the lock is held until main() has written the manifest
+        try:
+            io.OutputSession(p, command=_RUN["command"], info={"argv": _RUN.get("argv", [])}).__enter__()
+        except io.OutputBusy as exc:
+            raise UsageError(str(exc)) from None
+        except OSError as exc:
+            raise UsageError(f"--out {path}: cannot lock the directory ({exc.strerror or exc})") from None
     return p
 
 
+def _note(**info) -> None:
+    """Add facts (e.g. the config hash) to the manifest of the running command."""
+    from . import io
+
+    if io._ACTIVE is not None:
+        io._ACTIVE.info.update(info)
+
+
 def _json_dump(obj, path: Path):
+    from .io import write_json_atomic
     from .simulation import to_jsonable
 
-    path.write_text(json.dumps(to_jsonable(obj), indent=2, allow_nan=False) + "\n")
+    write_json_atomic(path, to_jsonable(obj))
 
 
 def cmd_simulate(args) -> int:
@@ -75,6 +106,7 @@ def cmd_simulate(args) -> int:
                               "total": t_total}
     metrics["meta"] = res.meta
     _json_dump(metrics, out / "metrics.json")
+    _note(config_hash=res.meta.get("config_hash"), status=res.status)
     if not args.no_plots and len(res.time) > 1:
         from .plots import plot_result
 
@@ -138,6 +170,9 @@ def cmd_montecarlo(args) -> int:
     out = _out_dir(args.out)
     s = run_montecarlo(cfg, args.runs, out, seed=args.seed, workers=args.workers, scheduler=args.scheduler,
                        resume=args.resume, progress=not args.quiet, plots=not args.no_plots, source=str(args.config))
+    from .io import record_output
+
+    record_output(out / "runs.jsonl")     # appended record by record, fsync'd; listed in the manifest
     ex = s["execution"]
     print(f"{cfg.name}: {s['recorded']} runs ({ex['computed_runs']} computed, {ex['resumed_runs']} resumed) in "
           f"{ex['wall_time_s']:.1f} s ({ex['mode']}); {len(s['failed_runs'])} failed")
@@ -280,28 +315,93 @@ def make_parser() -> argparse.ArgumentParser:
 def main(argv=None) -> int:
     os.environ.setdefault("MPLBACKEND", "Agg")
     parser = make_parser()
+    code = EXIT_INTERNAL
     try:
         args = parser.parse_args(argv)
         if not getattr(args, "command", None):
             cmds = ", ".join(sorted(parser._subparsers._group_actions[0].choices))
             raise UsageError(f"a COMMAND is required, one of {cmds} (see 'fitsmc --help')")
-        return args.func(args)
+        _RUN.clear()
+        _RUN.update(command=args.command, argv=list(sys.argv[1:] if argv is None else argv),
+                    config=getattr(args, "config", None))
+        code = args.func(args)
     except UsageError as exc:
-        print(f"fitsmc: error: {exc}", file=sys.stderr)
-        return EXIT_USAGE
+        code = _error(str(exc), EXIT_USAGE)
     except (ValueError, TypeError) as exc:
         # config/file/argument validation errors from the API carry a one-line message
-        msg = " | ".join(str(exc).splitlines())
-        print(f"fitsmc: error: {msg}", file=sys.stderr)
-        return EXIT_USAGE
+        code = _error(str(exc), EXIT_USAGE)
     except OSError as exc:
-        # a file that cannot be read or written (permissions, a full disk, a path through a file)
-        where = f" {exc.filename}" if getattr(exc, "filename", None) else ""
-        print(f"fitsmc: error:{where}: {exc.strerror or exc}", file=sys.stderr)
-        return EXIT_USAGE
+        from .io import OutputError
+
+        if isinstance(exc, OutputError):     # a full disk while writing: the run's outputs are incomplete
+            code = _error(exc.strerror or str(exc), EXIT_RUN_FAILED)
+        else:
+            # a file that cannot be read or written (permissions, a path through a file)
+            where = f"{exc.filename}: " if getattr(exc, "filename", None) else ""
+            code = _error(f"{where}{exc.strerror or exc}", EXIT_USAGE)
     except KeyboardInterrupt:
         print("fitsmc: interrupted", file=sys.stderr)
-        return 130
+        code = 130
+    except Exception as exc:            # a bug: one line, the traceback goes to a file
+        code = _internal(exc)
+    finally:
+        code = _finish_outputs(code)
+        _RUN.clear()
+    return code
+
+
+def _error(msg: str, code: int) -> int:
+    msg = " | ".join(str(msg).splitlines())
+    if len(msg) > 2000:
+        msg = msg[:2000] + f"... ({len(msg)} chars)"
+    print(f"fitsmc: error: {msg}", file=sys.stderr)
+    return code
+
+
+def _internal(exc: BaseException) -> int:
+    """Exit 3: one line naming the exception and the file holding the full traceback."""
+    import tempfile
+    import traceback
+
+    text = "".join(traceback.format_exception(exc))
+    where = "(the traceback could not be written)"
+    try:
+        fd, trace = tempfile.mkstemp(prefix="fitsmc-trace-", suffix=".txt")
+        with os.fdopen(fd, "w", encoding="utf-8") as fh:
+            fh.write(f"fitsmc {' '.join(_RUN.get('argv', []))}\n{text}")
+        where = f"full traceback in {trace}"
+    except Exception:                   # a full temp dir must not turn this into a traceback
+        pass
+    msg = " ".join(f"{type(exc).__name__}: {exc}".split())[:300]
+    print(f"fitsmc: internal error: {msg}; {where} (please report it)", file=sys.stderr)
+    return EXIT_INTERNAL
+
+
+def _finish_outputs(code: int) -> int:
+    """Write the manifest (last) if the command ran to its end (exit 0 or 1); release the lock."""
+    from . import io
+
+    session = io._ACTIVE
+    if session is None:
+        return code
+    try:
+        if code in (EXIT_OK, EXIT_RUN_FAILED):
+            info = {"exit_code": code}
+            cfg = _RUN.get("config")
+            if cfg is None and _RUN.get("command") == "reproduce":
+                from .paper import paper_config_path
+
+                cfg = paper_config_path()
+            if cfg is not None and Path(str(cfg)).is_file():
+                cfg = Path(str(cfg))
+                info["config"] = {"path": str(cfg), "sha256": io.sha256_file(cfg)}
+            session.commit(**info)
+    except OSError as exc:
+        code = _error(f"cannot write {session.out / io.MANIFEST_NAME}: {exc.strerror or exc}; "
+                      "the outputs are not a complete set", EXIT_RUN_FAILED)
+    finally:
+        session.close()
+    return code
 
 
 if __name__ == "__main__":  # pragma: no cover

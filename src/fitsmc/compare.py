@@ -193,13 +193,15 @@ def compare(cfg: C.Config, *, controllers=None, out=None, plots: bool = True, pr
 
 
 def _write(out: Path, cfg, records, md, total, source):
-    with (out / "compare.csv").open("w", newline="") as fh:
+    from .io import atomic_open, write_json_atomic, write_text_atomic
+
+    with atomic_open(out / "compare.csv", "w", newline="") as fh:
         w = csv.writer(fh)
         w.writerow(["controller", "status"] + list(METRIC_KEYS) + ["reads_truth", "message"])
         for nm, r in records.items():
             w.writerow([nm, r["status"]] + [repr(r["metrics"][k]) for k in METRIC_KEYS]
                        + [";".join(r["reads_truth"]), r["message"]])
-    with (out / "compare_joints.csv").open("w", newline="") as fh:
+    with atomic_open(out / "compare_joints.csv", "w", newline="") as fh:
         w = csv.writer(fh)
         keys = None
         for nm, r in records.items():
@@ -210,7 +212,7 @@ def _write(out: Path, cfg, records, md, total, source):
                 w.writerow([nm, joint] + [repr(row[k]) for k in keys])
     doc = {"format": "fitsmc-compare", "version": 1, "source": source, "scenario": _scenario(cfg),
            "controllers": records, "wall_time_s": total}
-    (out / "compare.json").write_text(json.dumps(to_jsonable(doc), indent=2, allow_nan=False) + "\n")
+    write_json_atomic(out / "compare.json", to_jsonable(doc))
     s = cfg.sim
     lines = [f"# Controller comparison: {cfg.name}\n",
              f"{cfg.description}\n" if cfg.description else "",
@@ -227,7 +229,7 @@ def _write(out: Path, cfg, records, md, total, source):
     for nm, r in records.items():
         if r["status"] != "ok":
             lines.append(f"* `{nm}` failed: {r['message']}")
-    (out / "compare.md").write_text("\n".join(lines) + "\n")
+    write_text_atomic(out / "compare.md", "\n".join(lines) + "\n")
 
 
 def plot_comparison(results: dict, out: Path) -> list:

@@ -41,7 +41,7 @@ from pathlib import Path
 import numpy as np
 
 from . import config as C
-from .io import fmt_number, md_table
+from .io import fmt_number, md_table, write_json_atomic, write_text_atomic
 from .simulation import config_hash, to_jsonable
 
 RUNS_FILE = "runs.jsonl"
@@ -284,8 +284,8 @@ def run_montecarlo(cfg: C.Config, runs: int, out, *, seed: int | None = None, wo
                             "mode": "dask" if scheduler else ("in-process" if workers == 1 else "local processes")}
     summary["source"] = source
     summary["experiment"] = exp
-    (out / "summary.json").write_text(json.dumps(to_jsonable(summary), indent=2, allow_nan=False) + "\n")
-    (out / "summary.md").write_text(summary_markdown(cfg, summary))
+    write_json_atomic(out / "summary.json", to_jsonable(summary))
+    write_text_atomic(out / "summary.md", summary_markdown(cfg, summary))
     if plots:
         plot_summary(cfg, [records[i] for i in range(runs) if i in records], out)
     return summary

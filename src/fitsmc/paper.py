@@ -27,7 +27,7 @@ from pathlib import Path
 import numpy as np
 
 from . import config as C
-from .io import md_table
+from .io import atomic_open, md_table, write_json_atomic, write_text_atomic
 from .build import build
 from .metrics import step_info
 from .simulation import SimResult, to_jsonable
@@ -96,7 +96,7 @@ def _fl(v) -> str:
 
 
 def _write_csv(path: Path, rows: list[list]):
-    with path.open("w", newline="") as fh:
+    with atomic_open(path, "w", newline="") as fh:
         csv.writer(fh).writerows(rows)
 
 
@@ -164,7 +164,7 @@ def reproduce(out, *, config_path=None, quiet: bool = False) -> str:
         "friction_estimate": _friction_errors(main),
         "meta": main.meta,
     }
-    (out / "metrics.json").write_text(json.dumps(to_jsonable(metrics), indent=2, allow_nan=False) + "\n")
+    write_json_atomic(out / "metrics.json", to_jsonable(metrics))
     _write_table3(out / "table3.csv", ours["with_red"], paper["table3"])
     _write_table4(out / "table4.csv", metrics["table4"], paper["table4"])
     main.save_npz(out / "with_red.npz")
@@ -199,7 +199,7 @@ def reproduce(out, *, config_path=None, quiet: bool = False) -> str:
                                        title="Fig. 10 - shoulder with and without RED")
     total = time.perf_counter() - t_start
     report = _report(cfg, cfg_path, metrics, ours, paper, results, ablations, wall, total)
-    (out / "report.md").write_text(report)
+    write_text_atomic(out / "report.md", report)
     t3 = ours["with_red"]
     lines = [f"reproduced in {total:.1f} s -> {out}/report.md",
              "joint     t_s [s] (paper)      OS [%] (paper)     t_r [s] (paper)"]

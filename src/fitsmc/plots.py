@@ -11,6 +11,8 @@ from pathlib import Path
 
 import numpy as np
 
+from .io import atomic_path
+
 PALETTE = ["#0072B2", "#D55E00", "#009E73", "#CC79A7", "#E69F00", "#56B4E9", "#F0E442", "#000000"]
 RAD2DEG = 180.0 / math.pi
 
@@ -82,7 +84,8 @@ def plot_result(res, path, *, t_max: float | None = None, title: str | None = No
     fig.suptitle(title or f"{res.config.get('name', 'run')}: {res.status}", fontsize=11)
     fig.tight_layout()
     path = Path(path)
-    fig.savefig(path)
+    with atomic_path(path) as tmp:       # the format comes from the temporary name's suffix
+        fig.savefig(tmp)
     plt.close(fig)
     return path
 
@@ -92,7 +95,8 @@ def _finish(fig, path, title=None):
         fig.suptitle(title, fontsize=11)
     fig.tight_layout()
     path = Path(path)
-    fig.savefig(path)
+    with atomic_path(path) as tmp:       # the format comes from the temporary name's suffix
+        fig.savefig(tmp)
     import matplotlib.pyplot as plt
 
     plt.close(fig)

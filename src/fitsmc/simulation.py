@@ -230,7 +230,10 @@ class SimResult:
             "signals": list(self.signals),
         }
         payload["header"] = np.array(json.dumps(header, default=_json_default))
-        np.savez_compressed(path, **payload)
+        from .io import atomic_path
+
+        with atomic_path(path) as tmp:       # never a torn .npz under the final name
+            np.savez_compressed(tmp, **payload)
         return path
 
     @classmethod
@@ -241,17 +244,28 @@ class SimResult:
         data = load_npz_safe(path, required=("header",) + cls.ARRAYS)
         try:
             header = json.loads(str(data["header"][()]))
-        except (json.JSONDecodeError, TypeError, ValueError) as exc:
-            raise ValueError(f"{path}: header is not valid JSON ({exc})") from None
+        except (json.JSONDecodeError, TypeError, ValueError, RecursionError) as exc:
+            raise ValueError(f"{path}: header is not valid JSON ({str(exc)[:200]})") from None
         if not isinstance(header, dict):
             raise ValueError(f"{path}: header must be a JSON object, got {type(header).__name__}")
+        def short(v):
+            r = repr(v)
+            return r if len(r) <= 80 else r[:80] + "..."
+
         if header.get("format") != "fitsmc-result":
-            raise ValueError(f"{path}: not a fitsmc result file (format={header.get('format')!r})")
+            raise ValueError(f"{path}: not a fitsmc result file (format={short(header.get('format'))})")
         for key, typ in (("joint_names", list), ("status", str), ("message", str), ("signals", list)):
             if not isinstance(header.get(key), typ):
-                raise ValueError(f"{path}: header.{key} must be a {typ.__name__}, got {header.get(key)!r}")
-        names = tuple(str(x) for x in header["joint_names"])
-        kw = {k: data[k] for k in cls.ARRAYS}
+                raise ValueError(f"{path}: header.{key} must be a {typ.__name__}, got {short(header.get(key))}")
+        if not all(isinstance(x, str) for x in header["joint_names"] + header["signals"]):
+            raise ValueError(f"{path}: header.joint_names and header.signals must be lists of strings")
+        if header.get("version") != 1:
+            raise ValueError(f"{path}: unsupported result version {short(header.get('version'))} (this code reads 1)")
+        for k, v in data.items():
+            if k != "header" and v.dtype.kind not in "fiu":
+                raise ValueError(f"{path}: {k} must be a real number array, got dtype {v.dtype}")
+        names = tuple(header["joint_names"])
+        kw = {k: data[k].astype(np.float64, copy=False) for k in cls.ARRAYS}
         K, n = kw["time"].shape[0] if kw["time"].ndim == 1 else -1, len(names)
         if K < 0:
             raise ValueError(f"{path}: time must be 1-D, got shape {kw['time'].shape}")
@@ -265,7 +279,7 @@ class SimResult:
                 raise ValueError(f"{path}: signal {name!r} is listed in the header but missing")
             if data[key].shape != (K, n):
                 raise ValueError(f"{path}: {key} must have shape ({K}, {n}), got {data[key].shape}")
-            sig[name] = data[key]
+            sig[name] = data[key].astype(np.float64, copy=False)
         config = header.get("config", {})
         meta = header.get("meta", {})
         return cls(signals=sig, joint_names=names, status=header["status"], message=header["message"],
@@ -288,7 +302,10 @@ class SimResult:
             data.append(np.asarray(arr))
         table = np.hstack(data) if len(self.time) else np.zeros((0, len(cols)))
         header = "time [s]," + ",".join(cols[1:])
-        np.savetxt(path, table, delimiter=",", header=header, comments="", fmt="%.10g")
+        from .io import atomic_open
+
+        with atomic_open(path, "w", newline="") as fh:
+            np.savetxt(fh, table, delimiter=",", header=header, comments="", fmt="%.10g")
         return path
 
 

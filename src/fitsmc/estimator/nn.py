@@ -70,13 +70,15 @@ import inspect
 import json
 import math
 import os
-import zipfile
+import errno
 from pathlib import Path
 
 import numpy as np
 from scipy.optimize import least_squares
 
 from .._jit import kernel
+
+MAX_FILE_BYTES = 64 << 20    # uncompressed bytes of a weights file (a 3-H-1 net is a few kB)
 from ..friction import LuGre, lugre_step
 
 __all__ = [
@@ -257,6 +259,12 @@ class _MaxIter(Exception):
 
 
 # ============================================================================ estimator
+def _short(v, n: int = 80) -> str:
+    """``repr(v)`` cut to ``n`` characters (a hostile file must not be echoed whole)."""
+    r = repr(v)
+    return r if len(r) <= n else r[:n] + f"... ({len(r)} chars)"
+
+
 def _check_int(name, value, lo):
     if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < lo:
         raise ValueError(f"{name} must be an integer >= {lo}, got {value!r}")
@@ -593,7 +601,9 @@ class FrictionNN:
             "loss": self.loss_, "validation_loss": self.validation_loss_,
         }
         arrays = {k: np.asarray(v, dtype=np.float64) for k, v in arrays.items()}
-        with open(path, "wb") as fh:
+        from ..io import atomic_open
+
+        with atomic_open(path, "wb") as fh:
             np.savez(fh, meta=np.array(json.dumps(meta, sort_keys=True)), **arrays)
         return path
 
@@ -603,37 +613,42 @@ class FrictionNN:
         if not isinstance(path, (str, os.PathLike)):
             raise TypeError(f"FrictionNN.load: path must be a str or os.PathLike, got {type(path).__name__}")
         path = os.fspath(path)
+        if not os.path.exists(path):
+            raise FileNotFoundError(errno.ENOENT, "no such file", path)
+        from ..io import load_npz_safe
+
+        # bounded: sizes checked from the zip directory before inflating; a flipped byte, a bad CRC,
+        # truncation or pickled content is a one-line ValueError
         try:
-            data = np.load(path, allow_pickle=False)
-        except (ValueError, OSError, EOFError, zipfile.BadZipFile) as exc:
-            if isinstance(exc, FileNotFoundError):
-                raise
-            raise ValueError(f"FrictionNN.load: {path!r} is not a FrictionNN .npz file ({exc})") from None
-        if not isinstance(data, np.lib.npyio.NpzFile):
-            raise ValueError(f"FrictionNN.load: {path!r} is a single .npy array, not a FrictionNN .npz file")
-        with data:
-            arrays = {}
-            for key in ["meta", *cls._ARRAYS]:
-                if key not in data.files:
-                    raise ValueError(f"FrictionNN.load: {path!r} lacks key {key!r}")
-                try:
-                    arrays[key] = data[key]
-                except ValueError as exc:   # object arrays need pickle: refused
-                    raise ValueError(f"FrictionNN.load: key {key!r} of {path!r} cannot be read without pickle ({exc})") from None
+            arrays = load_npz_safe(path, max_bytes=MAX_FILE_BYTES, kind="FrictionNN .npz")
+        except ValueError as exc:
+            why = str(exc).removeprefix(f"{path}: ")
+            raise ValueError(f"FrictionNN.load: {path!r} is not a FrictionNN .npz file ({why})") from None
+        for key in ["meta", *cls._ARRAYS]:
+            if key not in arrays:
+                raise ValueError(f"FrictionNN.load: {path!r} lacks key {key!r}")
         meta_arr = arrays.pop("meta")
         if meta_arr.shape != () or meta_arr.dtype.kind != "U":
             raise ValueError(f"FrictionNN.load: key 'meta' must be a 0-d unicode array, got dtype {meta_arr.dtype}, shape {meta_arr.shape}")
         try:
             meta = json.loads(str(meta_arr))
-        except json.JSONDecodeError as exc:
+        except (json.JSONDecodeError, RecursionError) as exc:
             raise ValueError(f"FrictionNN.load: key 'meta' is not valid JSON ({exc})") from None
         if not isinstance(meta, dict) or meta.get("format") != FORMAT_NAME:
             raise ValueError(f"FrictionNN.load: key 'meta' does not describe a {FORMAT_NAME} file")
         if meta.get("version") != FORMAT_VERSION:
-            raise ValueError(f"FrictionNN.load: unsupported format version {meta.get('version')!r} (this code reads {FORMAT_VERSION})")
+            raise ValueError(f"FrictionNN.load: unsupported format version {_short(meta.get('version'))} "
+                             f"(this code reads {FORMAT_VERSION})")
         params = meta.get("params")
         if not isinstance(params, dict) or set(params) - set(cls._get_param_names()):
-            raise ValueError(f"FrictionNN.load: key 'meta' has invalid params {params!r}")
+            raise ValueError(f"FrictionNN.load: key 'meta' has invalid params {_short(params)}")
+        n_iter = meta.get("n_iter", 0)
+        if isinstance(n_iter, bool) or not isinstance(n_iter, int) or not 0 <= n_iter < 2**31:
+            raise ValueError(f"FrictionNN.load: meta.n_iter must be an integer in [0, 2^31), got {_short(n_iter)}")
+        rs = params.get("random_state")
+        if not (rs is None or (isinstance(rs, int) and not isinstance(rs, bool) and 0 <= rs < 2**32)):
+            raise ValueError(f"FrictionNN.load: meta.params.random_state must be null or an integer in [0, 2^32), "
+                             f"got {_short(rs)}")
         for key in cls._ARRAYS:
             if arrays[key].dtype.kind not in "fiu":
                 raise ValueError(f"FrictionNN.load: key {key!r} must be a float array, got dtype {arrays[key].dtype}")
@@ -648,6 +663,11 @@ class FrictionNN:
         if np.any(arrays["x_max"] <= arrays["x_min"]) or not arrays["y_max"] > arrays["y_min"]:
             raise ValueError("FrictionNN.load: keys 'x_max'/'y_max' must exceed 'x_min'/'y_min'")
         est = cls(**params)
+        try:
+            if est._validate_hyper()[0] != H:
+                raise ValueError(f"hidden_units = {_short(est.hidden_units)} but the weights have {H} hidden units")
+        except (ValueError, TypeError, OverflowError) as exc:
+            raise ValueError(f"FrictionNN.load: meta.params: {str(exc)[:200]}") from None
         est.coefs_hidden_ = arrays["coefs_hidden"]
         est.intercepts_hidden_ = arrays["intercepts_hidden"]
         est.coefs_out_ = arrays["coefs_out"]
@@ -656,8 +676,8 @@ class FrictionNN:
         est.y_min_, est.y_max_ = float(arrays["y_min"]), float(arrays["y_max"])
         est.loss_ = float(arrays["loss"])
         est.validation_loss_ = float(arrays["validation_loss"])
-        est.n_iter_ = int(meta.get("n_iter", 0))
-        est.stop_reason_ = str(meta.get("stop_reason", ""))
+        est.n_iter_ = n_iter
+        est.stop_reason_ = str(meta.get("stop_reason", ""))[:200]
         est.n_features_in_ = N_INPUTS
         return est
 
