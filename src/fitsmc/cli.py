@@ -335,6 +335,7 @@ def main(argv=None) -> int:
 
         if isinstance(exc, OutputError):     # a full disk while writing: the run's outputs are incomplete
             code = _error(exc.strerror or str(exc), EXIT_RUN_FAILED)
+            _RUN["incomplete"] = True
         else:
             # a file that cannot be read or written (permissions, a path through a file)
             where = f"{exc.filename}: " if getattr(exc, "filename", None) else ""
@@ -385,7 +386,7 @@ def _finish_outputs(code: int) -> int:
     if session is None:
         return code
     try:
-        if code in (EXIT_OK, EXIT_RUN_FAILED):
+        if code in (EXIT_OK, EXIT_RUN_FAILED) and not _RUN.get("incomplete"):
             info = {"exit_code": code}
             cfg = _RUN.get("config")
             if cfg is None and _RUN.get("command") == "reproduce":
