@@ -327,7 +327,7 @@ def read_json_bounded(path, *, kind: str, limit: int = MAX_MANIFEST_BYTES):
     return doc
 
 
-def load_npz_safe(path, required=(), *, max_bytes: int = MAX_NPZ_BYTES, kind: str = ".npz") -> dict:
+def load_npz_safe(path, required=(), *, max_bytes: int | None = None, kind: str = ".npz") -> dict:
     """Load every array of an ``.npz`` without pickle, in bounded memory.
 
     The zip directory is checked before anything is decompressed: at most ``MAX_NPZ_MEMBERS``
@@ -338,6 +338,7 @@ def load_npz_safe(path, required=(), *, max_bytes: int = MAX_NPZ_BYTES, kind: st
     """
     if not isinstance(path, (str, os.PathLike)):
         raise TypeError(f"path must be a file path (str or os.PathLike), got {type(path).__name__}")
+    max_bytes = MAX_NPZ_BYTES if max_bytes is None else max_bytes
     path = Path(path)
     if not path.is_file():
         raise ValueError(f"{path}: " + ("not a file" if path.exists() else "no such file"))

@@ -97,6 +97,16 @@ def _read_arm_file(path) -> dict:
     return read_toml(path, kind="arm", limit=MAX_ARM_FILE_BYTES)
 
 
+def _finite_number(v) -> bool:
+    """A real number that is finite as a float (an integer of 400 digits is not: OverflowError)."""
+    if isinstance(v, bool) or not isinstance(v, (int, float)):
+        return False
+    try:
+        return math.isfinite(float(v))
+    except OverflowError:
+        return False
+
+
 def _check_entry(where: str, key: str, value, kind, unit: str) -> None:
     """One arm-file value against its declared kind: "string", "number", "table" or a shape."""
     u = f" [{unit}]" if unit else ""
@@ -107,12 +117,12 @@ def _check_entry(where: str, key: str, value, kind, unit: str) -> None:
         ok = isinstance(value, dict)
         what = "a table"
     elif kind == "number":
-        ok = isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value)
+        ok = _finite_number(value)
         what = f"a finite number{u}"
     else:
         def fits(v, shape):
             if not shape:
-                return isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)
+                return _finite_number(v)
             return isinstance(v, list) and len(v) == shape[0] and all(fits(x, shape[1:]) for x in v)
 
         ok = fits(value, kind)
@@ -121,7 +131,8 @@ def _check_entry(where: str, key: str, value, kind, unit: str) -> None:
         else:
             what = f"a {'x'.join(map(str, kind))} nested list of finite numbers{u}"
     if not ok:
-        raise ValueError(f"{where}: {key} must be {what}, got {value!r}")
+        r = repr(value)
+        raise ValueError(f"{where}: {key} must be {what}, got {r if len(r) <= 80 else r[:80] + '...'}")
 
 
 def _check_arm_data(data: dict, source: str) -> None:
