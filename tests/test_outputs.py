@@ -296,9 +296,10 @@ def test_full_disk_during_simulate_is_one_line_and_no_torn_file(tmp_path, monkey
     err = capsys.readouterr().err.splitlines()
     assert code == 1
     assert len(err) == 1 and victim in err[0] and "No space left on device" in err[0], err
-    assert not (out / io.MANIFEST_NAME).exists()
     assert (out / victim).read_bytes() == before[victim]        # the old file, whole
-    assert_consistent(out)
+    man = assert_consistent(out)
+    # before the first rename the earlier set is untouched and still complete; after it, no manifest
+    assert man is None or man["config"]["sha256"] == io.sha256_file(cfg)
 
 
 def test_internal_error_exit_3_with_a_trace_file(tmp_path, monkeypatch, capsys):
@@ -319,3 +320,34 @@ def test_internal_error_exit_3_with_a_trace_file(tmp_path, monkeypatch, capsys):
     assert "Traceback" in text and "ZeroDivisionError" in text and "boom" in text
     trace.unlink()
     assert not (out / io.MANIFEST_NAME).exists() and not (out / io.LOCK_NAME).exists()
+
+
+# ============================================================================ the other writers
+def test_compare_and_montecarlo_write_a_manifest(tmp_path, capsys):
+    cfg = short_config(tmp_path)
+    out = tmp_path / "cmp"
+    assert main(["compare", str(cfg), "--controllers", "pid,ctc", "--out", str(out), "--quiet"]) == 0
+    man = assert_consistent(out)
+    assert man["command"] == "compare"
+    assert {f["name"] for f in man["files"]} == {"compare.csv", "compare.json", "compare.md", "compare_joints.csv",
+                                                 "compare_position.png", "compare_error.png", "compare_torque.png"}
+    mc = tmp_path / "mc.toml"
+    mc.write_text(cfg.read_text() + '\n[montecarlo]\nseed = 0\ncontrollers = ["ctc"]\n')
+    out = tmp_path / "mc"
+    assert main(["montecarlo", str(mc), "--runs", "2", "--workers", "1", "--out", str(out), "--quiet",
+                 "--no-plots"]) == 0
+    man = assert_consistent(out)
+    assert man["command"] == "montecarlo"
+    assert {f["name"] for f in man["files"]} == {"runs.jsonl", "summary.json", "summary.md"}
+    capsys.readouterr()
+
+
+def test_a_refused_command_leaves_the_earlier_set_complete(tmp_path, capsys):
+    """A command that fails before writing (a missing arm file) keeps the earlier manifest."""
+    out = tmp_path / "out"
+    assert main(["simulate", str(short_config(tmp_path)), "--out", str(out), "--quiet"]) == 0
+    bad = tmp_path / "bad.toml"
+    bad.write_text(short_config(tmp_path).read_text().replace('preset = "ed7220c"', 'file = "no-such-arm.toml"'))
+    assert main(["simulate", str(bad), "--out", str(out), "--quiet"]) == 2
+    assert [f["name"] for f in assert_consistent(out)["files"]] == FILES
+    capsys.readouterr()

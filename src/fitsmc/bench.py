@@ -392,7 +392,9 @@ def run_bench(*, json_out: bool = False, markdown: str | None = None, quick: boo
     if markdown:
         p = Path(markdown)
         p.parent.mkdir(parents=True, exist_ok=True)
-        p.write_text(markdown_table(result))
+        from .io import write_text_atomic
+
+        write_text_atomic(p, markdown_table(result))
         _log(f"wrote {p}")
     if json_out:
         from .simulation import to_jsonable

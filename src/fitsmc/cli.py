@@ -168,6 +168,10 @@ def cmd_montecarlo(args) -> int:
     if args.scheduler is not None and args.workers is not None:
         raise UsageError("--workers and --scheduler exclude each other (the cluster has its own workers)")
     out = _out_dir(args.out)
+    from .io import _ACTIVE
+
+    if _ACTIVE is not None:      # runs.jsonl is appended in place, not replaced: drop the old manifest now
+        _ACTIVE.start_writing()
     s = run_montecarlo(cfg, args.runs, out, seed=args.seed, workers=args.workers, scheduler=args.scheduler,
                        resume=args.resume, progress=not args.quiet, plots=not args.no_plots, source=str(args.config))
     from .io import record_output
@@ -395,7 +399,7 @@ def _finish_outputs(code: int) -> int:
                 cfg = paper_config_path()
             if cfg is not None and Path(str(cfg)).is_file():
                 cfg = Path(str(cfg))
-                info["config"] = {"path": str(cfg), "sha256": io.sha256_file(cfg)}
+                info["config"] = {"path": str(cfg.resolve()), "sha256": io.sha256_file(cfg)}
             session.commit(**info)
     except OSError as exc:
         code = _error(f"cannot write {session.out / io.MANIFEST_NAME}: {exc.strerror or exc}; "

@@ -100,6 +100,8 @@ def atomic_path(path):
             os.fsync(fd)
         finally:
             os.close(fd)
+        if _ACTIVE is not None and _ACTIVE.owns(path):
+            _ACTIVE.start_writing()
         os.replace(tmp, path)
     except BaseException as exc:
         with contextlib.suppress(OSError):
@@ -151,7 +153,8 @@ class OutputSession:
     """The exclusive writer of one output folder for one command.
 
     Opening takes a non-blocking ``flock`` on ``<out>/.fitsmc.lock`` (:class:`OutputBusy` names the
-    holder's pid), removes the old manifest and the temporary files of a killed run.  Files written
+    holder's pid) and removes the temporary files of a killed run; the old manifest is removed just
+    before the first file of this run replaces anything (:meth:`start_writing`).  Files written
     through :func:`atomic_path` while the session is active are recorded; :meth:`commit` removes the
     files that the previous manifest listed and this run did not rewrite, then writes the manifest
     last.  :meth:`close` removes the lock file while holding it, then releases it (an opener
@@ -193,14 +196,21 @@ that locked the removed file sees that and retries).
         self._fd = fd
         os.ftruncate(fd, 0)
         os.pwrite(fd, f"{os.getpid()}\n".encode(), 0)
-        self.previous = self._previous_files()
-        # no manifest while this run writes: a killed run never leaves one that lists a mixture
-        with contextlib.suppress(FileNotFoundError):
-            (self.out / MANIFEST_NAME).unlink()
+        self.previous: list[str] | None = None
         for p in self.out.iterdir():      # we hold the lock: any temporary file is an orphan
             if TMP_TAG in p.name and p.is_file():
                 with contextlib.suppress(OSError):
                     p.unlink()
+
+    def start_writing(self) -> None:
+        """Before this run's first file replaces anything: remove the old manifest (remembering
+        what it listed), so a killed run never leaves a manifest that lists a mixture.  A command
+        refused before it writes leaves the earlier complete set as it was."""
+        if self.previous is not None:
+            return
+        self.previous = self._previous_files()
+        with contextlib.suppress(FileNotFoundError):
+            (self.out / MANIFEST_NAME).unlink()
         _fsync_dir(self.out)
 
     def _previous_files(self) -> list[str]:
@@ -222,13 +232,18 @@ that locked the removed file sees that and retries).
         self.close()
         return False
 
-    def add(self, path) -> None:
+    def owns(self, path) -> bool:
         path = Path(os.fspath(path))
-        if path.parent.resolve() == self.out.resolve() and path.name not in (MANIFEST_NAME, LOCK_NAME):
-            self.written[path.name] = path
+        return path.parent.resolve() == self.out.resolve() and path.name not in (MANIFEST_NAME, LOCK_NAME)
+
+    def add(self, path) -> None:
+        if self.owns(path):
+            self.start_writing()
+            self.written[Path(path).name] = Path(path)
 
     def commit(self, **info) -> Path:
         """Remove the previous run's leftovers, then write ``manifest.json`` (last)."""
+        self.start_writing()
         for name in self.previous:
             if name not in self.written and name not in (MANIFEST_NAME, LOCK_NAME):
                 p = self.out / name

@@ -248,6 +248,9 @@ class SimResult:
             raise ValueError(f"{path}: header is not valid JSON ({str(exc)[:200]})") from None
         if not isinstance(header, dict):
             raise ValueError(f"{path}: header must be a JSON object, got {type(header).__name__}")
+        from .io import _check_nesting
+
+        _check_nesting(header, f"{path}: header")
         def short(v):
             r = repr(v)
             return r if len(r) <= 80 else r[:80] + "..."
