@@ -344,6 +344,24 @@ def test_hostile_result_npz(result_file, tmp_path, monkeypatch):
     SimResult.load_npz(result_file)
 
 
+def test_safe_reader_round_trips_what_numpy_writes(tmp_path):
+    """load_npz_safe's own .npy reader gives what np.load gives (dtypes, 0-d, Fortran order, empty)."""
+    rng = np.random.default_rng(1)
+    arrays = {"f8": rng.normal(size=(3, 4)), "fortran": np.asfortranarray(rng.normal(size=(3, 5))),
+              "i4": np.arange(7, dtype=np.int32), "big_endian": np.arange(4, dtype=">f8"),
+              "u0": np.array("text é"), "b": np.array([True, False]), "empty": np.zeros((0, 3)),
+              "scalar": np.float64(2.5)}
+    for writer in (np.savez, np.savez_compressed):
+        p = tmp_path / f"{writer.__name__}.npz"
+        writer(p, **arrays)
+        got = io.load_npz_safe(p)
+        with np.load(p) as ref:
+            assert sorted(got) == sorted(ref.files)
+            for k in ref.files:
+                assert got[k].dtype == ref[k].dtype and got[k].shape == ref[k].shape, k
+                np.testing.assert_array_equal(got[k], ref[k])
+
+
 def test_bomb_is_refused_before_inflating(tmp_path, monkeypatch):
     """The directory's sizes are checked first: inflating is never attempted."""
     bomb = _zip_bomb(tmp_path / "b.npz", "q.npy", 80 << 20)
@@ -406,7 +424,7 @@ _B3 = {"run-Infinity", "run-1e400", "run-NaN", "run-a-string", "run-a-float", "r
 
 @pytest.mark.parametrize("case", sorted(runs_corpus(json.dumps(
     {"run": 0, "controllers": {"c": {"metrics": {}}}}))))
-def test_hostile_runs_jsonl(mc_done, tmp_path, capsys, case, request):
+def test_hostile_runs_jsonl(mc_done, tmp_path, capsys, case):
     cfg, good = mc_done
     out = tmp_path / "out"
     shutil.copytree(good, out)

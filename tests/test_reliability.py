@@ -335,8 +335,11 @@ def test_every_np_load_in_the_package_passes_allow_pickle_false():
                 kws = {k.arg: k.value for k in call.keywords}
                 ok = "allow_pickle" in kws and isinstance(kws["allow_pickle"], ast.Constant) and kws["allow_pickle"].value is False
                 loads.append((f"{rel}:{call.lineno}", ok))
-    assert len(loads) >= 2, loads              # SimResult (via io.load_npz_safe) and FrictionNN.load
     assert all(ok for _, ok in loads), loads
+    # every .npz is read by io.load_npz_safe (its own .npy reader: bounded, never unpickles)
+    readers = [rel for rel, _, tree in _sources() for call in _calls(tree)
+               if getattr(call.func, "id", getattr(call.func, "attr", None)) == "load_npz_safe"]
+    assert len(readers) >= 2, readers          # SimResult.load_npz and FrictionNN.load
 
 
 class _Unpickled:
