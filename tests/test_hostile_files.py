@@ -456,3 +456,66 @@ def test_console_script_answers_hostile_files_in_one_line(tmp_path, weights):
                               capture_output=True, text=True, timeout=120)
         assert proc.returncode == 2, proc.stderr
         assert len(proc.stderr.splitlines()) == 1 and "Traceback" not in proc.stderr, proc.stderr
+
+
+# ============================================================================ byte-level fuzz of every loader
+from hypothesis import HealthCheck, given, settings  # noqa: E402
+from hypothesis import strategies as st  # noqa: E402
+
+_edits = st.lists(st.tuples(st.sampled_from(["flip", "delete", "insert", "truncate"]),
+                            st.floats(0.0, 1.0, allow_nan=False), st.integers(0, 255)), min_size=1, max_size=4)
+
+
+def _mutate(raw: bytes, edits) -> bytes:
+    b = bytearray(raw)
+    for op, where, byte in edits:
+        if not b:
+            break
+        i = min(int(where * len(b)), len(b) - 1)
+        if op == "flip":
+            b[i] ^= byte or 1
+        elif op == "delete":
+            del b[i]
+        elif op == "insert":
+            b.insert(i, byte)
+        else:
+            del b[i:]
+    return bytes(b)
+
+
+def _loads_or_one_line_error(load, path):
+    """The loader returns, or raises ValueError/TypeError with a bounded message (a config lists
+    one line per bad field; the CLI joins them into one); nothing else."""
+    try:
+        with alarm(30):
+            load(path)
+    except (ValueError, TypeError) as exc:
+        msg = str(exc)
+        assert msg and len(msg) < 20_000 and all(len(line) < 2000 for line in msg.splitlines()), msg[:300]
+
+
+def _loader_cases(tmp, weights, result_file):
+    from fitsmc import config as C
+    from fitsmc.arm.model import Arm
+
+    cfg = tmp / "good.toml"
+    cfg.write_text(short_config_text())
+    return {"config": (C.load_config, cfg), "arm": (Arm.from_file, ARM),
+            "weights": (FrictionNN.load, weights), "result": (SimResult.load_npz, result_file)}
+
+
+@pytest.mark.parametrize("loader", ["config", "arm", "weights", "result"])
+def test_byte_fuzz_of_every_loader(loader, weights, result_file, tmp_path_factory):
+    """Random flips, insertions, deletions and truncations of a good file (200 per loader)."""
+    tmp = tmp_path_factory.mktemp(f"fuzz-{loader}")
+    load, good = _loader_cases(tmp, weights, result_file)[loader]
+    raw = Path(good).read_bytes()
+    target = tmp / ("f" + Path(good).suffix)
+
+    @settings(max_examples=200, suppress_health_check=list(HealthCheck))
+    @given(_edits)
+    def check(edits):
+        target.write_bytes(_mutate(raw, edits))
+        _loads_or_one_line_error(load, target)
+
+    check()

@@ -351,3 +351,36 @@ def test_a_refused_command_leaves_the_earlier_set_complete(tmp_path, capsys):
     assert main(["simulate", str(bad), "--out", str(out), "--quiet"]) == 2
     assert [f["name"] for f in assert_consistent(out)["files"]] == FILES
     capsys.readouterr()
+
+
+def test_a_hostile_old_manifest_removes_nothing_outside_out(tmp_path, capsys):
+    """Stale-file removal only touches plain file names inside --out that the old manifest listed."""
+    out = tmp_path / "out"
+    out.mkdir()
+    victim = tmp_path / "victim.txt"
+    victim.write_text("keep")
+    (out / "sub").mkdir()
+    (out / "mine.txt").write_text("mine")
+    names = ["../victim.txt", str(victim), "sub", "", ".", "a/../../victim.txt", io.LOCK_NAME, "mine.txt"]
+    (out / io.MANIFEST_NAME).write_text(json.dumps({"format": io.MANIFEST_FORMAT, "files": [{"name": n} for n in names]
+                                                    + [{"name": 3}, "x", None]}))
+    assert main(["simulate", str(short_config(tmp_path)), "--out", str(out), "--quiet", "--no-plots"]) == 0
+    assert victim.read_text() == "keep" and (out / "sub").is_dir()
+    assert not (out / "mine.txt").exists()          # listed by the earlier run, not rewritten: removed
+    assert_consistent(out)
+    # a manifest that is not JSON, or nested 100,000 deep, is simply replaced
+    for text in ("{", "[" * 100_000 + "]" * 100_000):
+        (out / io.MANIFEST_NAME).write_text(text)
+        assert main(["simulate", str(short_config(tmp_path)), "--out", str(out), "--quiet", "--no-plots"]) == 0
+        assert assert_consistent(out) is not None
+    capsys.readouterr()
+
+
+def test_writers_keep_their_names_without_a_suffix(tmp_path):
+    from fitsmc import config as C
+    from fitsmc.build import build
+
+    res = build(C.load_config(short_config(tmp_path, t_final=0.002))).simulate()
+    assert res.save_npz(tmp_path / "r") == tmp_path / "r.npz"
+    SimResult.load_npz(tmp_path / "r.npz")
+    assert sorted(p.name for p in tmp_path.iterdir() if p.suffix != ".toml") == ["r.npz"]

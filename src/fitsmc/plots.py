@@ -85,7 +85,7 @@ def plot_result(res, path, *, t_max: float | None = None, title: str | None = No
     fig.tight_layout()
     path = Path(path)
     with atomic_path(path) as tmp:       # the format comes from the temporary name's suffix
-        fig.savefig(tmp)
+        fig.savefig(tmp, format=path.suffix[1:] or "png")
     plt.close(fig)
     return path
 
@@ -96,7 +96,7 @@ def _finish(fig, path, title=None):
     fig.tight_layout()
     path = Path(path)
     with atomic_path(path) as tmp:       # the format comes from the temporary name's suffix
-        fig.savefig(tmp)
+        fig.savefig(tmp, format=path.suffix[1:] or "png")
     import matplotlib.pyplot as plt
 
     plt.close(fig)

@@ -230,10 +230,12 @@ class SimResult:
             "signals": list(self.signals),
         }
         payload["header"] = np.array(json.dumps(header, default=_json_default))
-        from .io import atomic_path
+        from .io import atomic_open
 
-        with atomic_path(path) as tmp:       # never a torn .npz under the final name
-            np.savez_compressed(tmp, **payload)
+        if path.suffix != ".npz":            # as np.savez_compressed names it
+            path = path.with_name(path.name + ".npz")
+        with atomic_open(path, "wb") as fh:  # never a torn .npz under the final name
+            np.savez_compressed(fh, **payload)
         return path
 
     @classmethod
