@@ -412,11 +412,17 @@ def _read_member(zf: zipfile.ZipFile, info: zipfile.ZipInfo, path: Path) -> np.n
         if nbytes != info.file_size - header:
             raise ValueError(f"{path}: member {info.filename!r} declares shape {shape} ({nbytes} bytes) but holds "
                              f"{info.file_size - header} bytes")
-        raw = fh.read(nbytes + 1)
-    if len(raw) != nbytes:
-        raise ValueError(f"{path}: member {info.filename!r} is truncated")
-    arr = np.frombuffer(raw, dtype=dtype, count=count)
-    return arr.reshape(shape, order="F" if fortran else "C").copy()
+        buf = bytearray(nbytes)               # read in place: one copy of the data in memory
+        view, got = memoryview(buf), 0
+        while got < nbytes:
+            k = fh.readinto(view[got:])
+            if not k:
+                raise ValueError(f"{path}: member {info.filename!r} is truncated")
+            got += k
+        if fh.read(1):
+            raise ValueError(f"{path}: member {info.filename!r} holds more data than its header declares")
+    arr = np.frombuffer(buf, dtype=dtype, count=count)
+    return arr.reshape(shape, order="F" if fortran else "C")
 
 
 def read_toml(path, *, kind: str, limit: int = 1 << 20, error=ValueError) -> dict:
