@@ -79,7 +79,7 @@ def test_run_i_sample_is_a_function_of_seed_run_and_key():
 def test_sample_keys_and_distributions_are_validated():
     for sample, needle in (({"nominal.mass": {"dist": "uniform", "low": 0, "high": 1}}, 'montecarlo.sample."nominal.mass"'),
                            ({"sim.seed": {"dist": "uniform", "low": 0, "high": 1}}, "cannot be sampled"),
-                           ({"controller.switch": {"dist": "uniform", "low": 0, "high": 1}}, "is not a number"),
+                           ({"compare.pid.kind": {"dist": "uniform", "low": 0, "high": 1}}, "is not a number"),
                            ({"nominal.mass_scale": {"dist": "uniform", "low": 2, "high": 1}}, "must be >= low"),
                            ({"nominal.mass_scale": {"dist": "beta"}}, ".dist: must be one of 'uniform', 'normal'")):
         d = mc_dict()
@@ -178,23 +178,42 @@ def test_a_diverging_run_is_recorded_as_failed_and_the_batch_goes_on(tmp_path):
     assert (tmp_path / "div" / "mc_hist.png").stat().st_size > 0 and (tmp_path / "div" / "mc_box.png").stat().st_size > 0
 
 
-def test_an_invalid_sample_is_a_failed_run(tmp_path):
-    d = mc_dict(**{"nominal.payload": {"dist": "normal", "mean": 0.0, "std": 1.0}})   # negative payloads are invalid
-    s = run_montecarlo(C.parse_config(d), 6, tmp_path / "inv", workers=1, progress=False, plots=False)
-    recs = read_runs(tmp_path / "inv" / RUNS_FILE)
-    bad = [r for r in recs.values() if r["sample"]["nominal.payload"] < 0]
-    assert bad and all(r["status"] == "failed" and "nominal.payload" in r["message"] for r in bad)
-    assert len(recs) == 6 and len(s["failed_runs"]) == len(bad)
+def test_an_invalid_sample_is_refused_before_the_first_run(tmp_path):
+    # negative payloads are invalid: the normal's -6 std extreme is found before anything runs
+    d = mc_dict(**{"nominal.payload": {"dist": "normal", "mean": 0.0, "std": 1.0}})
+    with pytest.raises(C.ConfigError, match=r'montecarlo\.sample\."nominal\.payload" = -6: .*nominal\.payload'):
+        run_montecarlo(C.parse_config(d), 6, tmp_path / "inv", workers=1, progress=False, plots=False)
+    assert not (tmp_path / "inv" / RUNS_FILE).exists()
+    # clipped to the valid range it runs
+    d["montecarlo"]["sample"]["nominal.payload"].update(low=0.0, high=2.0)
+    s = run_montecarlo(C.parse_config(d), 2, tmp_path / "ok", workers=1, progress=False, plots=False)
+    assert s["failed_count"] == 0
 
 
 # ============================================================================ files, summary, CLI
+def _rec(i, **kw):
+    """A valid synthetic run record."""
+    r = {"run": i, "experiment": "e", "seed": 0, "sample": {}, "noise_seed": None, "status": "ok", "message": "",
+         "controllers": {"pid": {"status": "ok", "message": "", "metrics": {"itae": 0.1, "settling_time_s": None}}},
+         "wall_time_s": 0.5, "finished_at": 1.0, "worker": "h:1"}
+    r.update(kw)
+    return r
+
+
+def _line(r):
+    return json.dumps(r, sort_keys=True) + "\n"
+
+
 def test_read_runs_ignores_a_torn_last_line_and_rejects_a_corrupt_one(tmp_path):
     p = tmp_path / RUNS_FILE
-    p.write_text('{"run": 0, "x": 1}\n{"run": 1, "x": 2}\n{"run": 2, "x"')
+    torn = '{"run": 2, "x"'
+    p.write_text(_line(_rec(0)) + _line(_rec(1)) + torn)
     assert sorted(read_runs(p)) == [0, 1]
-    read_runs(p, truncate_torn=True)
-    assert p.read_text() == '{"run": 0, "x": 1}\n{"run": 1, "x": 2}\n'
-    p.write_text('{"run": 0}\nnot json\n{"run": 1}\n')
+    notes = []
+    read_runs(p, truncate_torn=True, report=notes.append)
+    assert p.read_text() == _line(_rec(0)) + _line(_rec(1))
+    assert notes == [f"{RUNS_FILE}: dropped a torn last line of {len(torn)} bytes"]
+    p.write_text(_line(_rec(0)) + "not json\n" + _line(_rec(1)))
     with pytest.raises(ValueError, match="line 2"):
         read_runs(p)
 

@@ -17,6 +17,7 @@ from pathlib import Path
 EXIT_OK = 0
 EXIT_RUN_FAILED = 1
 EXIT_USAGE = 2
+EXIT_TERMINATED = 143   # 128 + SIGTERM
 
 
 class UsageError(Exception):
@@ -130,14 +131,20 @@ def cmd_compare(args) -> int:
 
 def cmd_montecarlo(args) -> int:
     from . import config as C
-    from .montecarlo import run_montecarlo
+    from .montecarlo import Terminated, run_montecarlo
 
     cfg = C.load_config(args.config)
     if args.scheduler is not None and args.workers is not None:
         raise UsageError("--workers and --scheduler exclude each other (the cluster has its own workers)")
     out = _out_dir(args.out)
-    s = run_montecarlo(cfg, args.runs, out, seed=args.seed, workers=args.workers, scheduler=args.scheduler,
-                       resume=args.resume, progress=not args.quiet, plots=not args.no_plots, source=str(args.config))
+    try:
+        s = run_montecarlo(cfg, args.runs, out, seed=args.seed, workers=args.workers, scheduler=args.scheduler,
+                           resume=args.resume, progress=not args.quiet, plots=not args.no_plots,
+                           source=str(args.config))
+    except Terminated:
+        print(f"fitsmc: terminated (SIGTERM): workers stopped; finished runs are in {out}/runs.jsonl, "
+              "--resume continues", file=sys.stderr)
+        return EXIT_TERMINATED
     ex = s["execution"]
     print(f"{cfg.name}: {s['recorded']} runs ({ex['computed_runs']} computed, {ex['resumed_runs']} resumed) in "
           f"{ex['wall_time_s']:.1f} s ({ex['mode']}); {len(s['failed_runs'])} failed")
@@ -147,7 +154,13 @@ def cmd_montecarlo(args) -> int:
         if itae.get("n"):
             parts.append(f"ITAE p5/p50/p95 {itae['p5']:.4g}/{itae['p50']:.4g}/{itae['p95']:.4g} rad s^2")
         print(f"  {ctl}: " + "; ".join(parts))
-    print(f"wrote {out}/runs.jsonl, summary.json, summary.md" + ("" if args.no_plots else ", mc_hist.png, mc_box.png"))
+    print(f"wrote {out}/experiment.json, runs.jsonl, summary.json, summary.md"
+          + ("" if args.no_plots else ", mc_hist.png, mc_box.png"))
+    if s["failed_count"]:
+        first = "; ".join(f"run {f['run']}: {f['message']}" for f in s["first_failures"][:3])
+        print(f"fitsmc: run failed: {s['failed_count']} of {s['recorded']} runs failed (first: {first}); "
+              f"see {out}/runs.jsonl", file=sys.stderr)
+        return EXIT_RUN_FAILED
     return EXIT_OK
 
 

@@ -576,18 +576,46 @@ class Config(_Table):
                                  f"tau_coulomb ({b:g} N m) on joint {i}")
 
     def _check_sample_keys(self):
+        mc_kinds = {"fitsmc" if c.startswith("fitsmc") else c for c in self.montecarlo.controllers}
         for key in self.montecarlo.sample:
             obj = self
             parts = key.split(".")
             where = f'montecarlo.sample."{key}"'
             if len(parts) < 2 or not all(parts):
                 raise ValueError(f"{where}: must be a dotted config key such as \"nominal.mass_scale\"")
+            if parts[0] == "controller":
+                # every controller of a batch takes its gains from [compare.<kind>] (else from
+                # [controller] when of that kind): a [controller] key would reach one kind only,
+                # or silently none, so gains are sampled per controller kind
+                has = sorted(k for k in mc_kinds if parts[1] in _GAIN_TABLES[k].model_fields)
+                hint = ("write " + " or ".join(f'"compare.{k}.{".".join(parts[1:])}"' for k in has) if has else
+                        f"and no controller kind of the batch has a gain {parts[1]!r}")
+                raise ValueError(f"{where}: controller gains are sampled per controller kind, {hint} "
+                                 f"(montecarlo.controllers = {list(self.montecarlo.controllers)})")
+            if parts[0] == "compare" and parts[1] in _GAIN_TABLES:
+                kind = parts[1]
+                if kind not in mc_kinds:
+                    raise ValueError(f"{where}: no controller of montecarlo.controllers "
+                                     f"({', '.join(self.montecarlo.controllers)}) is of kind {kind}: nothing would use it")
+                table = getattr(self.compare, kind)
+                if table is None:
+                    # the gains that kind runs with: [controller] when of that kind, else the defaults
+                    table = self.controller if self.controller.kind == kind else _GAIN_TABLES[kind](kind=kind)
+                obj, parts, done = table, parts[2:], parts[:2]
+                if not parts:
+                    raise ValueError(f"{where}: must name a gain of the table, e.g. \"compare.{kind}.{next(iter(_GAIN_TABLES[kind].model_fields))}\"")
+            else:
+                done = []
+            if parts and parts[0] == "estimator" and not done and "fitsmc" not in self.montecarlo.controllers:
+                raise ValueError(f"{where}: only the controller fitsmc uses [estimator] and montecarlo.controllers "
+                                 f"({', '.join(self.montecarlo.controllers)}) does not run it: nothing would use it")
             for k, part in enumerate(parts):
                 fields = type(obj).model_fields if isinstance(obj, BaseModel) else {}
                 if part not in fields:
                     known = ", ".join(sorted(fields)) or "(none: not a table)"
-                    raise ValueError(f"{where}: {'.'.join(parts[:k + 1])} is not a key of this config "
-                                     f"(keys of {'.'.join(parts[:k]) or 'the top level'}: {known})")
+                    path = done + parts[:k]
+                    raise ValueError(f"{where}: {'.'.join(path + [part])} is not a key of this config "
+                                     f"(keys of {'.'.join(path) or 'the top level'}: {known})")
                 obj = getattr(obj, part)
             if isinstance(obj, BaseModel) or isinstance(obj, str) or isinstance(obj, bool):
                 raise ValueError(f"{where}: {key} is not a number (cannot be sampled)")
