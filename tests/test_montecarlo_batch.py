@@ -363,9 +363,10 @@ def test_sigterm_of_the_parent_stops_its_workers_and_exits_143(tmp_path):
     try:
         proc.send_signal(signal.SIGTERM)
         rc = proc.wait(30)
-        err = proc.stderr.read().decode()
+        alive = _gone(kids)                  # before reading stderr: a live worker holds the pipe open
+        assert not alive, f"workers outlived their parent: {[p.pid for p in alive]}"
+        err = proc.communicate(timeout=10)[1].decode()
         assert rc == 143 and "terminated (SIGTERM)" in err and "Traceback" not in err, err
-        assert not _gone(kids)
     finally:
         for k in kids:
             try:
@@ -385,7 +386,7 @@ def test_a_lost_worker_is_retried_once_then_reported_failed(tmp_path, monkeypatc
     assert sorted(recs) == [0, 1, 2] and all(r["status"] == "ok" for r in recs.values()), recs
     assert s["failed_count"] == 0
     assert any(n.startswith("--workers 64 capped to") for n in notes), notes
-    assert any("a worker was lost" in n for n in notes), notes
+    assert any("a worker process was lost" in n and "retried alone" in n for n in notes), notes
     # dies at every attempt: failed after the retry, the others ok, no traceback
     monkeypatch.setenv(MC.CRASH_ENV, "1")
     s = run_montecarlo(cfg, 3, tmp_path / "twice", workers=2, progress=False, plots=False, report=notes.append)
@@ -393,3 +394,4 @@ def test_a_lost_worker_is_retried_once_then_reported_failed(tmp_path, monkeypatc
     assert recs[1]["status"] == "failed" and recs[1]["message"] == "worker lost twice"
     assert recs[0]["status"] == "ok" and recs[2]["status"] == "ok"
     assert s["failed_runs"] == [1]
+    assert any("run(s) 1 failed (worker lost twice)" in n for n in notes), notes

@@ -103,8 +103,9 @@ CRASH_ENV = "FITSMC_MC_TEST_CRASH"
 MESSAGE_CHARS = 300
 
 
-class Terminated(Exception):
-    """The batch received SIGTERM (its workers were stopped)."""
+class Terminated(BaseException):
+    """The batch received SIGTERM (its workers were stopped).  A BaseException, so that the
+    per-controller ``except Exception`` of :func:`run_one` cannot record it as a failed run."""
 
 
 def _stream(key: str) -> int:
@@ -326,6 +327,8 @@ def run_one(base: dict, i: int, seed: int, expect: dict | None = None) -> dict:
         bad_env = f"it cannot read an input file: {exc}"
     if expect is not None:
         rec["experiment"] = expect["id"]
+    elif rec["experiment"] is None:
+        rec["experiment"] = "unknown"
     if bad_env is not None:
         rec.update(status="failed", message=_short(f"worker {socket.gethostname()} differs from the experiment: {bad_env}"))
         rcfg = None
@@ -577,7 +580,7 @@ def cap_workers(requested: int, cfg: C.Config, *, cores=None, available=None) ->
     return n, msg
 
 
-_STARTED = None
+_STARTED = None       # in a worker: the file each task appends its run index to when it starts
 
 
 def _die_with_parent(parent_pid: int):
@@ -602,7 +605,7 @@ def _die_with_parent(parent_pid: int):
     threading.Thread(target=watch, name="fitsmc-parent-watch", daemon=True).start()
 
 
-def _worker_init(parent_pid: int, started):
+def _worker_init(parent_pid: int, started: str):
     global _STARTED
     _STARTED = started
     # the parent handles Ctrl-C and stops the workers: a worker must not die with a traceback
@@ -612,7 +615,13 @@ def _worker_init(parent_pid: int, started):
 
 def _pool_task(base, i, seed, attempt, expect):
     if _STARTED is not None:
-        _STARTED.put(i)
+        # one small O_APPEND write: atomic, and nothing a killed worker can leave half-written for
+        # the parent to block on (a pipe or queue could)
+        fd = os.open(_STARTED, os.O_WRONLY | os.O_APPEND)
+        try:
+            os.write(fd, f"{int(i)}\n".encode())
+        finally:
+            os.close(fd)
     crash = os.environ.get(CRASH_ENV)
     if crash:
         run, _, at = crash.partition("@")
@@ -639,6 +648,7 @@ def _kill_pool(pool):
 def _run_pool(base, todo, seed, workers, sink, expect, report):
     """Run ``todo`` in local processes; a lost run is retried once alone (see the module docstring)."""
     import multiprocessing as mp
+    import tempfile
     from concurrent.futures import ProcessPoolExecutor, as_completed
     from concurrent.futures.process import BrokenProcessPool
 
@@ -650,7 +660,8 @@ def _run_pool(base, todo, seed, workers, sink, expect, report):
             batch, n, queue = queue, min(workers, len(queue)), []
         else:
             batch, n = [alone.pop(0)], 1
-        started = ctx.SimpleQueue()
+        fd, started = tempfile.mkstemp(prefix="fitsmc-mc-started-", suffix=".txt")
+        os.close(fd)
         pool = ProcessPoolExecutor(max_workers=n, mp_context=ctx, initializer=_worker_init,
                                    initargs=(os.getpid(), started))
         lost = []
@@ -665,23 +676,32 @@ def _run_pool(base, todo, seed, workers, sink, expect, report):
                 sink(rec)
         except BaseException:
             _kill_pool(pool)
+            os.unlink(started)
             raise
         pool.shutdown(wait=True)
+        try:
+            with open(started, "rb") as fh:
+                began = {int(x) for x in fh.read().split() if x.isdigit()}
+        finally:
+            os.unlink(started)
         if not lost:
             continue
-        began = set()
-        while not started.empty():
-            began.add(started.get())
+        again, retry, dead = [], [], []
         for i in sorted(lost):
             if i not in began:
-                queue.append(i)                     # never started: not an attempt
+                again.append(i)                     # never started: not an attempt
             elif attempts[i] >= 1:
+                dead.append(i)
                 sink(_lost_record(base, i, seed, expect))
             else:
                 attempts[i] += 1
-                alone.append(i)
-        report(f"a worker was lost (killed or out of memory); retrying {len(lost)} run(s)"
-               + (f", {sum(attempts[i] >= 1 for i in lost)} of them alone" if lost else ""))
+                retry.append(i)
+        queue += again
+        alone += retry
+        parts = ([f"run(s) {', '.join(map(str, retry[:10]))} retried alone"] if retry else []) \
+            + ([f"{len(again)} queued run(s) resubmitted"] if again else []) \
+            + ([f"run(s) {', '.join(map(str, dead[:10]))} failed (worker lost twice)"] if dead else [])
+        report("a worker process was lost (killed or out of memory): " + "; ".join(parts))
 
 
 # ============================================================================ Dask
@@ -837,7 +857,7 @@ def run_montecarlo(cfg: C.Config, runs: int, out, *, seed: int | None = None, wo
     if has_runs and not resume:
         raise ValueError(f"{path} exists: pass --resume to continue it, or choose another --out")
     notes = []
-    if resume and (has_runs or exp_path.exists()):
+    if resume and has_runs:
         # decide that the folder is this experiment's before changing anything in it
         try:
             old = json.loads(exp_path.read_text(encoding="utf-8"), parse_constant=_reject_constant)
