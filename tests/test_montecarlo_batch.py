@@ -395,3 +395,12 @@ def test_a_lost_worker_is_retried_once_then_reported_failed(tmp_path, monkeypatc
     assert recs[0]["status"] == "ok" and recs[2]["status"] == "ok"
     assert s["failed_runs"] == [1]
     assert any("run(s) 1 failed (worker lost twice)" in n for n in notes), notes
+
+
+def test_the_number_of_sample_keys_is_bounded():
+    d = mc_dict()
+    d["montecarlo"]["sample"] = {f"nominal.k{i}": {"dist": "uniform", "low": 0, "high": 1} for i in range(C.MAX_SAMPLE_KEYS + 1)}
+    t0 = time.monotonic()
+    with pytest.raises(C.ConfigError, match=f"montecarlo.sample has {C.MAX_SAMPLE_KEYS + 1} keys; at most {C.MAX_SAMPLE_KEYS}"):
+        C.parse_config(d)
+    assert time.monotonic() - t0 < 10

@@ -486,6 +486,7 @@ class ChoiceDist(_Dist):
 
 
 Distribution = Annotated[Union[UniformDist, NormalDist, LogUniformDist, ChoiceDist], Field(discriminator="dist")]
+MAX_SAMPLE_KEYS = 256
 SAMPLE_FORBIDDEN = ("name", "description", "montecarlo", "compare.controllers", "sensor.seed", "sim.seed")
 
 
@@ -509,6 +510,9 @@ class MonteCarloConfig(_Table):
         for key in self.targets:
             if key not in TARGET_METRICS:
                 raise ValueError(f"montecarlo.targets.{key}: unknown metric; must be one of " + ", ".join(TARGET_METRICS))
+        if len(self.sample) > MAX_SAMPLE_KEYS:
+            raise ValueError(f"montecarlo.sample has {len(self.sample)} keys; at most {MAX_SAMPLE_KEYS} "
+                             "(each is validated at its extremes for every controller before a batch)")
         for key in self.sample:
             if key in SAMPLE_FORBIDDEN or key.split(".")[0] in SAMPLE_FORBIDDEN:
                 raise ValueError(f'montecarlo.sample."{key}" cannot be sampled (seeds are derived per run; '
