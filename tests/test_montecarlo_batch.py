@@ -9,6 +9,7 @@ import json
 import os
 import signal
 import socket
+import struct
 import subprocess
 import sys
 import threading
@@ -257,7 +258,10 @@ class _Server:
 
 @pytest.mark.parametrize("reply, needle", [(None, "sent no Dask handshake within 2 s"),
                                            (b"HTTP/1.1 400 Bad Request\r\nContent-Length: 0\r\n\r\n" * 3,
-                                            "not the Dask protocol")])
+                                            "not the Dask protocol"),
+                                           # plausible lengths, garbage inside (distributed would size a buffer by it)
+                                           (struct.pack("<QQQ", 16, 1, 2**60), "not a Dask handshake"),
+                                           (struct.pack("<QQQ", 17, 1, 1) + b"\xff", "not a Dask handshake")])
 def test_scheduler_that_never_answers_or_answers_garbage_is_a_one_line_error(tmp_path, capsys, monkeypatch, reply, needle):
     monkeypatch.setattr(MC, "CONNECT_TIMEOUT_S", 2.0)
     srv = _Server(reply)
@@ -271,6 +275,7 @@ def test_scheduler_that_never_answers_or_answers_garbage_is_a_one_line_error(tmp
         srv.close()
     err = capsys.readouterr().err.strip().splitlines()
     assert rc == 2 and len(err) == 1 and needle in err[0] and "Dask scheduler" in err[0], err
+    assert "Traceback" not in capsys.readouterr().err
 
 
 def test_scheduler_port_without_a_server_is_a_one_line_error(tmp_path, capsys):

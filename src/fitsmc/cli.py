@@ -243,8 +243,10 @@ def make_parser() -> argparse.ArgumentParser:
     m = sub.add_parser("montecarlo", help="sample parameters and noise, run N times, summarise",
                        description="Monte Carlo over the distributions of [montecarlo.sample]: run i is seeded by "
                                    "(seed, i), each finished run is appended to --out/runs.jsonl (fsync'd), "
-                                   "--resume computes only the missing runs; writes summary.json, summary.md, "
-                                   "mc_hist.png and mc_box.png.")
+                                   "--resume computes only the missing runs of the same experiment (experiment.json: config, "
+                                   "seed, input-file hashes, versions); writes summary.json, summary.md, "
+                                   "mc_hist.png and mc_box.png.  Gains are sampled per controller kind "
+                                   "(\"compare.fitsmc.alpha\").  Exit 1 when a run failed.")
     m.add_argument("config", help="TOML config file with a [montecarlo] table (e.g. configs/realistic.toml)")
     m.add_argument("--runs", type=int, required=True, help="number of runs N (runs 0..N-1)")
     m.add_argument("--seed", type=int, default=None, help="base seed (default: montecarlo.seed)")

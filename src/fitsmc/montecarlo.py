@@ -709,8 +709,9 @@ def _probe_dask(address: str, timeout: float):
     """Check that ``address`` answers the Dask TCP handshake within ``timeout`` seconds.
 
     A Dask server writes its handshake right after accepting: an 8-byte little-endian length
-    and that many bytes of msgpack frames.  Silence, a closed connection or an absurd length
-    (an HTTP server, another protocol) is a ``ValueError``."""
+    and that many bytes of frames (a count, their lengths, a msgpack map).  Silence, a closed
+    connection or anything else (an HTTP server, another protocol, random bytes) is a
+    ``ValueError``: garbage must not reach ``distributed``, which sizes buffers from it."""
     hostport = address.split("://", 1)[1] if "://" in address else address
     host, _, port = hostport.rpartition(":")
     host = host.strip("[]")
@@ -736,10 +737,18 @@ def _probe_dask(address: str, timeout: float):
                 return buf
             try:
                 (size,) = struct.unpack("<Q", read(8))
-                if not 8 <= size <= 1 << 24:
+                if not 16 <= size <= 1 << 20:
                     raise ValueError(f"{where}: the server answered, but not the Dask protocol "
                                      f"(its first 8 bytes announce {size} bytes); is this a Dask scheduler?")
-                read(size)
+                msg = read(size)
+                # the message: uint64 frame count, the frames' uint64 lengths, then the frames; the
+                # handshake is one msgpack map (the local info: compression, python, pickle-protocol)
+                (nf,) = struct.unpack_from("<Q", msg)
+                lengths = struct.unpack_from(f"<{nf}Q", msg, 8) if 1 <= nf <= 16 and 8 * (1 + nf) < size else ()
+                head = 8 * (1 + nf)
+                if not lengths or head + sum(lengths) != size or not (0x80 <= msg[head] <= 0x8F or msg[head] in (0xDE, 0xDF)):
+                    raise ValueError(f"{where}: the server answered, but its first message is not a Dask handshake; "
+                                     "is this a Dask scheduler?")
             except TimeoutError:
                 raise ValueError(f"{where}: the server accepted the connection but sent no Dask handshake within "
                                  f"{timeout:g} s; is this a Dask scheduler?") from None
