@@ -49,7 +49,7 @@ finished, not retried).
 
 Execution: in this process for ``workers = 1``; local processes
 (``concurrent.futures.ProcessPoolExecutor``, spawn) otherwise, capped by the CPU cores and the
-available memory (~250 MB + the run's log per worker; the cap is reported); or a Dask
+available memory (~300 MB + the run's log per worker; the cap is reported); or a Dask
 distributed cluster (``scheduler = "tcp://host:port"``, which must answer the Dask handshake
 within :data:`CONNECT_TIMEOUT_S`).  Local workers end with their parent (``PR_SET_PDEATHSIG``
 on Linux, and a thread watching the parent pid everywhere); SIGTERM of the parent stops its
@@ -96,8 +96,9 @@ VOLATILE_KEYS = ("wall_time_s", "finished_at", "worker")
 NORMAL_EXTREME_STD = 6.0
 #: seconds a --scheduler has to answer the Dask handshake (and to hand out a client)
 CONNECT_TIMEOUT_S = 10.0
-#: memory of one worker process beyond its run's log (interpreter, numpy, numba, kernels) [bytes]
-WORKER_BASE_BYTES = 250 * 2**20
+#: memory of one worker process beyond its run's log (interpreter, numpy, numba, kernels, the
+#: FFNN fit) [bytes]; measured: 277 MB peak RSS for one run of configs/realistic.toml (3 controllers)
+WORKER_BASE_BYTES = 300 * 2**20
 #: test hook: "RUN" kills the worker computing RUN at every attempt, "RUN@0" at the first only
 CRASH_ENV = "FITSMC_MC_TEST_CRASH"
 MESSAGE_CHARS = 300
