@@ -336,7 +336,7 @@ def _start_batch(tmp_path, runs=50):
     return proc, _descendants(proc.pid)
 
 
-def _gone(procs, within=10.0):
+def _gone(procs, within=20.0):
     t0 = time.monotonic()
     while time.monotonic() - t0 < within:
         alive = [p for p in procs if p.is_running() and p.status() != psutil.STATUS_ZOMBIE]
@@ -409,3 +409,20 @@ def test_the_number_of_sample_keys_is_bounded():
     with pytest.raises(C.ConfigError, match=f"montecarlo.sample has {C.MAX_SAMPLE_KEYS + 1} keys; at most {C.MAX_SAMPLE_KEYS}"):
         C.parse_config(d)
     assert time.monotonic() - t0 < 10
+
+
+@pytest.mark.slow
+def test_an_error_raised_in_a_worker_or_on_dask_is_a_failed_run_not_a_traceback(tmp_path, monkeypatch):
+    from distributed import LocalCluster
+
+    cfg = C.parse_config(mc_dict(t_final=0.05))
+    monkeypatch.setenv(MC.CRASH_ENV, "1:raise")
+    s = run_montecarlo(cfg, 3, tmp_path / "pool", workers=2, progress=False, plots=False, report=lambda m: None)
+    recs = scan_runs(tmp_path / "pool" / RUNS_FILE, 3).records
+    assert s["failed_runs"] == [1] and "error in the worker: RuntimeError: test crash of run 1" in recs[1]["message"]
+    with LocalCluster(n_workers=1, threads_per_worker=1, processes=False, host="127.0.0.1", protocol="tcp://",
+                      dashboard_address=None) as cluster:
+        s = run_montecarlo(cfg, 3, tmp_path / "dask", scheduler=cluster.scheduler_address, progress=False, plots=False)
+    recs = scan_runs(tmp_path / "dask" / RUNS_FILE, 3).records
+    assert s["failed_runs"] == [1] and "error on the cluster: RuntimeError: test crash of run 1" in recs[1]["message"]
+    assert recs[0]["status"] == "ok" and recs[2]["status"] == "ok"

@@ -99,7 +99,8 @@ CONNECT_TIMEOUT_S = 10.0
 #: memory of one worker process beyond its run's log (interpreter, numpy, numba, kernels, the
 #: FFNN fit) [bytes]; measured: 277 MB peak RSS for one run of configs/realistic.toml (3 controllers)
 WORKER_BASE_BYTES = 300 * 2**20
-#: test hook: "RUN" kills the worker computing RUN at every attempt, "RUN@0" at the first only
+#: test hook: "RUN" kills the worker computing RUN at every attempt, "RUN@0" at the first only;
+#: "RUN:raise" raises an error in the task instead
 CRASH_ENV = "FITSMC_MC_TEST_CRASH"
 MESSAGE_CHARS = 300
 
@@ -359,15 +360,16 @@ def run_one(base: dict, i: int, seed: int, expect: dict | None = None) -> dict:
     return to_jsonable(rec)
 
 
-def _lost_record(base: dict, i: int, seed: int, expect: dict) -> dict:
-    """The record of a run whose worker was lost twice (no metrics)."""
+def _lost_record(base: dict, i: int, seed: int, expect: dict, message: str = "worker lost twice") -> dict:
+    """The failed record of a run that returned no record (its worker lost twice, or an error
+    raised in the worker: ``message``)."""
     from .compare import nan_metrics
 
     cfg = C.parse_config(base, source="montecarlo config")
     rec = {"run": int(i), "experiment": expect["id"], "seed": int(seed), "sample": sample_run(cfg, seed, i),
            "noise_seed": noise_seed(seed, i) if cfg.sensor.kind == "encoder" else None,
-           "status": "failed", "message": "worker lost twice",
-           "controllers": {n: {"status": "failed", "message": "worker lost twice", "metrics": nan_metrics()}
+           "status": "failed", "message": _short(message),
+           "controllers": {n: {"status": "failed", "message": _short(message), "metrics": nan_metrics()}
                            for n in cfg.montecarlo.controllers},
            "wall_time_s": None, "finished_at": time.time(), "worker": f"{socket.gethostname()}:lost"}
     return to_jsonable(rec)
@@ -625,8 +627,11 @@ def _pool_task(base, i, seed, attempt, expect):
             os.close(fd)
     crash = os.environ.get(CRASH_ENV)
     if crash:
-        run, _, at = crash.partition("@")
+        spec, _, mode = crash.partition(":")
+        run, _, at = spec.partition("@")
         if int(run) == i and (not at or int(at) == attempt):
+            if mode == "raise":
+                raise RuntimeError(f"test crash of run {i}")
             os.kill(os.getpid(), signal.SIGKILL)
     return run_one(base, i, seed, expect)
 
@@ -674,6 +679,8 @@ def _run_pool(base, todo, seed, workers, sink, expect, report):
                 except BrokenProcessPool:
                     lost.append(futs[fut])
                     continue
+                except Exception as exc:  # noqa: BLE001 - a bug in one run must not end the batch
+                    rec = _lost_record(base, futs[fut], seed, expect, f"error in the worker: {type(exc).__name__}: {exc}")
                 sink(rec)
         except BaseException:
             _kill_pool(pool)
@@ -795,13 +802,28 @@ def connect_dask(address: str, timeout: float | None = None):
 def _run_dask(base, todo, seed, scheduler, sink, expect):
     from distributed import as_completed
 
+    from concurrent.futures import CancelledError as CfCancelled
+    from asyncio import CancelledError as AioCancelled
+
     client = connect_dask(scheduler)
     try:
-        futs = [client.submit(run_one, base, i, seed, expect, pure=False, key=f"fitsmc-mc-{expect['id']}-{i}") for i in todo]
+        futs = {client.submit(_pool_task, base, i, seed, 0, expect, pure=False, key=f"fitsmc-mc-{expect['id']}-{i}"): i
+                for i in todo}
         for fut in as_completed(futs):
-            sink(fut.result())
+            try:
+                rec = fut.result()
+            except (CfCancelled, AioCancelled, OSError, TimeoutError) as exc:
+                # the scheduler went away: nothing is recorded for the missing runs, --resume computes them
+                raise ValueError(f"--scheduler {scheduler[:200]}: lost the cluster ({type(exc).__name__}: "
+                                 f"{_short(exc, 120)}); finished runs are recorded, --resume continues") from None
+            except Exception as exc:  # noqa: BLE001 - KilledWorker (the task killed its workers) or a worker error
+                rec = _lost_record(base, futs[fut], seed, expect, f"error on the cluster: {type(exc).__name__}: {exc}")
+            sink(rec)
     finally:
-        client.close()
+        try:
+            client.close(timeout=CONNECT_TIMEOUT_S)
+        except Exception:  # noqa: BLE001 - closing a client of a dead scheduler
+            pass
 
 
 def _execute(base, todo, seed, workers, scheduler, sink, expect=None, report=print):
