@@ -425,3 +425,19 @@ def test_an_error_raised_in_a_worker_or_on_dask_is_a_failed_run_not_a_traceback(
     recs = scan_runs(tmp_path / "dask" / RUNS_FILE, 3).records
     assert s["failed_runs"] == [1] and "error on the cluster: RuntimeError: test crash of run 1" in recs[1]["message"]
     assert recs[0]["status"] == "ok" and recs[2]["status"] == "ok"
+
+
+def test_resume_without_or_with_a_corrupt_experiment_file_is_refused(tmp_path):
+    d = mc_dict(t_final=0.05)
+    out = tmp_path / "o"
+    run_montecarlo(C.parse_config(d), 1, out, **_quiet())
+    before = (out / RUNS_FILE).read_bytes()
+    for text, needle in ((None, "missing, so the runs"), ("[1, ", "unreadable"), ('{"id": NaN}', "unreadable"),
+                         ("[]", "not a JSON object")):
+        if text is None:
+            (out / EXPERIMENT_FILE).unlink()
+        else:
+            (out / EXPERIMENT_FILE).write_text(text)
+        with pytest.raises(ValueError, match=needle):
+            run_montecarlo(C.parse_config(d), 2, out, resume=True, **_quiet())
+        assert (out / RUNS_FILE).read_bytes() == before
