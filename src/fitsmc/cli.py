@@ -26,6 +26,7 @@ EXIT_OK = 0
 EXIT_RUN_FAILED = 1
 EXIT_USAGE = 2
 EXIT_INTERNAL = 3
+EXIT_TERMINATED = 143   # 128 + SIGTERM
 
 # the command being run by main(): _out_dir opens its output session with it
 _RUN: dict = {}
@@ -159,21 +160,27 @@ def cmd_compare(args) -> int:
 
 def cmd_montecarlo(args) -> int:
     from . import config as C
-    from .montecarlo import run_montecarlo
+    from .montecarlo import Terminated, run_montecarlo
 
     cfg = C.load_config(args.config)
     if args.scheduler is not None and args.workers is not None:
         raise UsageError("--workers and --scheduler exclude each other (the cluster has its own workers)")
     out = _out_dir(args.out)
-    from .io import _ACTIVE
+    from .io import _ACTIVE, record_output
 
-    if _ACTIVE is not None:      # runs.jsonl is appended in place, not replaced: drop the old manifest now
-        _ACTIVE.start_writing()
-    s = run_montecarlo(cfg, args.runs, out, seed=args.seed, workers=args.workers, scheduler=args.scheduler,
-                       resume=args.resume, progress=not args.quiet, plots=not args.no_plots, source=str(args.config))
-    from .io import record_output
-
+    # runs.jsonl is appended in place, not replaced: drop the old manifest once the batch is
+    # known to be ours, just before its first change
+    on_write = _ACTIVE.start_writing if _ACTIVE is not None else None
+    try:
+        s = run_montecarlo(cfg, args.runs, out, seed=args.seed, workers=args.workers, scheduler=args.scheduler,
+                           resume=args.resume, progress=not args.quiet, plots=not args.no_plots,
+                           source=str(args.config), on_write=on_write)
+    except Terminated:
+        print(f"fitsmc: terminated (SIGTERM): workers stopped; finished runs are in {out}/runs.jsonl, "
+              "--resume continues", file=sys.stderr)
+        return EXIT_TERMINATED
     record_output(out / "runs.jsonl")     # appended record by record, fsync'd; listed in the manifest
+    record_output(out / "experiment.json")
     ex = s["execution"]
     print(f"{cfg.name}: {s['recorded']} runs ({ex['computed_runs']} computed, {ex['resumed_runs']} resumed) in "
           f"{ex['wall_time_s']:.1f} s ({ex['mode']}); {len(s['failed_runs'])} failed")
@@ -183,7 +190,13 @@ def cmd_montecarlo(args) -> int:
         if itae.get("n"):
             parts.append(f"ITAE p5/p50/p95 {itae['p5']:.4g}/{itae['p50']:.4g}/{itae['p95']:.4g} rad s^2")
         print(f"  {ctl}: " + "; ".join(parts))
-    print(f"wrote {out}/runs.jsonl, summary.json, summary.md" + ("" if args.no_plots else ", mc_hist.png, mc_box.png"))
+    print(f"wrote {out}/experiment.json, runs.jsonl, summary.json, summary.md"
+          + ("" if args.no_plots else ", mc_hist.png, mc_box.png"))
+    if s["failed_count"]:
+        first = "; ".join(f"run {f['run']}: {f['message']}" for f in s["first_failures"][:3])
+        print(f"fitsmc: run failed: {s['failed_count']} of {s['recorded']} runs failed (first: {first}); "
+              f"see {out}/runs.jsonl", file=sys.stderr)
+        return EXIT_RUN_FAILED
     return EXIT_OK
 
 
@@ -266,8 +279,10 @@ def make_parser() -> argparse.ArgumentParser:
     m = sub.add_parser("montecarlo", help="sample parameters and noise, run N times, summarise",
                        description="Monte Carlo over the distributions of [montecarlo.sample]: run i is seeded by "
                                    "(seed, i), each finished run is appended to --out/runs.jsonl (fsync'd), "
-                                   "--resume computes only the missing runs; writes summary.json, summary.md, "
-                                   "mc_hist.png and mc_box.png.")
+                                   "--resume computes only the missing runs of the same experiment (experiment.json: config, "
+                                   "seed, input-file hashes, versions); writes summary.json, summary.md, "
+                                   "mc_hist.png and mc_box.png.  Gains are sampled per controller kind "
+                                   "(\"compare.fitsmc.alpha\").  Exit 1 when a run failed.")
     m.add_argument("config", help="TOML config file with a [montecarlo] table (e.g. configs/realistic.toml)")
     m.add_argument("--runs", type=int, required=True, help="number of runs N (runs 0..N-1)")
     m.add_argument("--seed", type=int, default=None, help="base seed (default: montecarlo.seed)")
