@@ -338,7 +338,7 @@ def test_compare_and_montecarlo_write_a_manifest(tmp_path, capsys):
                  "--no-plots"]) == 0
     man = assert_consistent(out)
     assert man["command"] == "montecarlo"
-    assert {f["name"] for f in man["files"]} == {"runs.jsonl", "summary.json", "summary.md"}
+    assert {f["name"] for f in man["files"]} == {"experiment.json", "runs.jsonl", "summary.json", "summary.md"}
     capsys.readouterr()
 
 
