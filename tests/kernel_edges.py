@@ -232,13 +232,14 @@ def _plant(arm, fric, q, qd, z, tau, dt):
     tf = np.zeros(arm.n)
     truth = np.zeros((5, arm.n))
     pl.plant_truth(fric.model, q, qd, z, truth)
-    pl.plant_friction(fric.model, pw, qd, z, dt, tf)
-    s1 = pl.plant_rk4(arm.model, fric.model, pw, q, qd, z, tau, dt)
+    s1 = pl.plant_solve(arm.model, fric.model, pw, q, qd, z, tau, dt, tf)
+    pl.plant_commit(pw, q, qd, z)
     s2 = pl.plant_step(arm.model, fric.model, pw, q, qd, z, tau, dt, tf)
     return flat(truth, tf, s1, s2, q, qd, z)
 
 
-@case("plant.plant_truth", "plant.plant_friction", "plant.plant_rk4", "plant.plant_step", "plant._accel")
+@case("plant.plant_truth", "plant.plant_solve", "plant.plant_commit", "plant.plant_step", "plant._accel",
+      "plant._friction_newton", "plant._chol_subst", "friction.lugre_held", "friction._phi12_d")
 def plant_edges():
     arm = arm4()
     fric = LuGre(4, exponent=[1.0, 2.0, 1.5, 1.0], enabled=[True, True, True, False])
@@ -251,7 +252,7 @@ def plant_edges():
     return out
 
 
-@case("plant.plant_rk4", "plant.plant_step", "plant._accel")
+@case("plant.plant_solve", "plant.plant_step", "plant._accel")
 def plant_zero_masses():
     # singular M: status 1 from every stage, no exception
     arm = massless(arm4())

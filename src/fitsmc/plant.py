@@ -1,15 +1,28 @@
 """The true plant of Fig. 2: arm dynamics (Eq. 1) with per-joint LuGre friction (Eqs. 6-10).
 
-State ``(q, qd, z)`` (paper r_1, r_2, r_z of Eq. 10).  One plant step of length ``dt``:
+State ``(q, qd, z)`` (paper r_1, r_2, r_z of Eq. 10).  One plant step of length ``h``:
 
-1. advance the bristle state exactly with the joint velocity held (see :mod:`fitsmc.friction`)
-   and form the held bristle torque ``sigma0 z_mean + sigma1 dz_mean``;
-2. advance ``(q, qd)`` by classical RK4 under the held input torque and bristle torque, with the
-   viscous term ``sigma2 qd`` evaluated at every stage velocity.
+1. **friction, implicit** (:func:`plant_friction`): the friction torque held over the step is
+   the mean of Eq. 8 over the exact bristle update (see :mod:`fitsmc.friction`) with the joint
+   velocity held at ``v``, ``T(v)``, and ``v`` is the velocity at the *end* of the step, from the
+   backward-Euler equation of the rigid body coupled through the mass matrix::
 
-Splitting the stiff bristle off keeps the step free of its time constant (g / (sigma0 |v|),
-down to 0.25 ms at 10 rad/s); the price is first-order coupling between the bristle torque and
-the rigid body within a step, which the convergence check of the paper run measures.
+       M(q0) (v - qd0) = h (tau - C(q0, qd0) qd0 - G(q0) - T(v))
+
+   solved by :data:`NEWTON_ITERATIONS` Newton steps with ``M + h diag(dT/dv)`` (``dT/dv`` is
+   diagonal, one joint's friction depends on its own velocity; its negative Stribeck part is
+   left explicit so the matrix stays positive definite).  ``z`` then advances exactly with
+   that ``v`` held.
+2. **rigid body, RK4** (:func:`plant_rk4`): classical RK4 on ``(q, qd)`` under the held input
+   torque and the held friction torque ``T(v)``.
+
+Why: holding the bristle damping ``sigma1 dz/dt`` at the start-of-step velocity is explicit
+Euler on the pre-sliding mode ``M v' = -sigma1 v - sigma0 z``, stable only for
+``h < 2 lambda_min(M) / sigma1`` (18 us for the roll joint without armature, 3.7 ms for the
+paper's wrist).  Beyond it light joints oscillated and drifted while the run said ok (issue 9,
+A2).  The implicit friction is L-stable in that mode at any ``h``, and reduces to the old
+split for ``h sigma1 << lambda_min(M)``.  What remains explicit is the smooth rigid body and
+the Stribeck slope; :func:`max_step` states the step up to which the result is accurate.
 """
 
 from __future__ import annotations
@@ -20,84 +33,146 @@ import numpy as np
 
 from ._jit import kernel
 from .arm import dynamics as dyn
-from .friction import bristle_torque, lugre_step, stribeck
+from .friction import lugre_held, stribeck
+
+#: Newton steps of the implicit friction solve (the first is the linearly implicit Euler
+#: step from ``qd0``); fixed, so a step costs the same every time and the reference can follow
+NEWTON_ITERATIONS = 3
 
 
 class PlantWork(NamedTuple):
     """Scratch of one plant step (allocated once per run)."""
 
     arm: dyn.ArmWork
-    buf: np.ndarray    # (10, n) bristle update, RK4 stages and temporaries
+    buf: np.ndarray    # (15, n) friction solves, RK4 stages, the new state
+    mat: np.ndarray    # (3, n, n) M(q0), M(q0) + h diag(dT/dv) and its Cholesky factor
+
+
+# rows of PlantWork.buf, named once
+(_ZNEW, _TF, _AFREE, _V, _DTDV, _RES, _KV, _SQ, _SV, _QS, _VS, _TMP, _QN, _VN, _TP) = range(15)
 
 
 def make_plant_work(n: int) -> PlantWork:
-    return PlantWork(dyn.make_work(n), np.zeros((10, n)))
+    return PlantWork(dyn.make_work(n), np.zeros((15, n)), np.zeros((3, n, n)))
+
+
+def max_step(arm, friction) -> float:
+    """The largest plant step [s] at which the plant stays accurate, from the model.
+
+    The implicit friction keeps every step stable; what bounds accuracy is the slowest
+    pre-sliding mode, the bristle relaxation ``sigma1 / sigma0`` (16 ms with Table 2), which a
+    step must resolve: ``h <= sigma1 / (4 sigma0)`` on every joint with friction.  See
+    docs/paper-notes.md §3.4 for the measurements behind the factor.
+    """
+    on = np.asarray(friction.enabled) != 0
+    if not np.any(on):
+        return float("inf")
+    return float(np.min(np.asarray(friction.sigma1)[on] / (4.0 * np.asarray(friction.sigma0)[on])))
 
 
 @kernel(inline="always", refcount=False)
-def _accel(arm, work, q, qd, tau, tb, fric, qdd, tmp):
-    """qdd for applied torque tau, held bristle torque tb and viscous friction at qd."""
+def _chol_subst(L, b, x):
+    """Solve ``L L^T x = b`` with a Cholesky factor ``L`` (lower triangle used)."""
+    n = b.shape[0]
+    for i in range(n):
+        s = b[i]
+        for k in range(i):
+            s -= L[i, k] * x[k]
+        x[i] = s / L[i, i]
+    for i in range(n - 1, -1, -1):
+        s = x[i]
+        for k in range(i + 1, n):
+            s -= L[k, i] * x[k]
+        x[i] = s / L[i, i]
+
+
+@kernel(inline="always", refcount=False)
+def _accel(arm, work, q, qd, tau, tf, qdd, tmp):
+    """qdd for applied torque tau and held friction torque tf."""
     n = q.shape[0]
     for i in range(n):
-        tmp[i] = tau[i] - tb[i] - fric.sigma2[i] * fric.enabled[i] * qd[i]
+        tmp[i] = tau[i] - tf[i]
     return dyn.forward_dynamics(arm, work, q, qd, tmp, qdd)
 
 
 @kernel(refcount=False)
-def plant_friction(fric, pw, qd, z, dt, tf_out):
-    """First half of a plant step: the exact bristle update with ``qd`` held.
+def _friction_newton(fric, pw, z, dt, base, force):
+    """Newton on ``M0 (v - base) + h (T(v) - force) = 0`` from the ``v`` in ``pw``, in place.
 
-    Stores ``z_new`` and the held bristle torque in ``pw``; ``tf_out`` receives the friction
-    torque acting over the coming step at its start, ``sigma0 z_mean + sigma1 dz_mean +
-    sigma2 qd`` [N m].
+    ``T(v)`` is the held friction of :func:`fitsmc.friction.lugre_held` (diagonal in ``v``),
+    the Jacobian ``M0 + h diag(max(dT/dv, 0))``.  Returns 0, or 1 if it is not positive definite.
     """
+    n = z.shape[0]
     b = pw.buf
-    lugre_step(fric, qd, z, dt, b[0], b[1], b[2])
-    bristle_torque(fric, b[1], b[2], b[3])
-    for i in range(qd.shape[0]):
-        tf_out[i] = b[3, i] + fric.sigma2[i] * fric.enabled[i] * qd[i]
+    M = pw.mat[0]
+    A = pw.mat[1]
+    LA = pw.mat[2]
+    v = b[_V]
+    for it in range(NEWTON_ITERATIONS):
+        for i in range(n):
+            zn, t_i, d_i = lugre_held(fric, i, v[i], z[i], dt)
+            b[_TF, i] = t_i
+            b[_DTDV, i] = d_i if d_i > 0.0 else 0.0
+        for i in range(n):
+            s = dt * (b[_TF, i] - force[i])
+            for j in range(n):
+                s += M[i, j] * (v[j] - base[j])
+                A[i, j] = M[i, j]
+            A[i, i] += dt * b[_DTDV, i]
+            b[_TMP, i] = -s
+        if dyn.cholesky_solve(A, b[_TMP], LA, b[_RES]) != 0:
+            return 1
+        for i in range(n):
+            v[i] += b[_RES, i]
+    return 0
 
 
 @kernel(refcount=False)
-def plant_step(arm, fric, pw, q, qd, z, tau, dt, tf_out):
-    """Advance ``(q, qd, z)`` in place by one step ``dt`` under held torque ``tau``.
+def plant_solve(arm, fric, pw, q, qd, z, tau, dt, tf_out):
+    """Compute one plant step from ``(q, qd, z)`` into ``pw`` (module docstring); no state change.
 
-    ``tf_out`` receives the friction torque applied over the step (at its start) [N m].
-    Returns 0, or 1 if the mass matrix lost positive definiteness (non-finite state).
-
-    """
-    # 1. exact bristle update with qd held
-    plant_friction(fric, pw, qd, z, dt, tf_out)
-    return plant_rk4(arm, fric, pw, q, qd, z, tau, dt)
-
-
-@kernel(refcount=False)
-def plant_rk4(arm, fric, pw, q, qd, z, tau, dt):
-    """Second half of a plant step (after :func:`plant_friction`): RK4 on ``(q, qd)``, z <- z_new.
-
-    The four RK4 stages run in one loop so that the dynamics appear once in the compiled code
-    (an unrolled version with inlined dynamics took 78 s to compile against 6 s).
+    ``tf_out`` receives the friction torque held over the step [N m]; :func:`plant_commit`
+    then writes the new state.  Returns 0, or 1 if a mass matrix is not positive definite.
     """
     n = q.shape[0]
     b = pw.buf
     w = pw.arm
-    z_new = b[0]
-    tb = b[3]
-    kv = b[4]          # stage acceleration
-    sq = b[5]          # running sum of position slopes
-    sv = b[6]          # running sum of velocity slopes
-    qs = b[7]
-    vs = b[8]
-    tmp = b[9]
-    # 2. classical RK4 on (q, qd): stage weights 1, 2, 2, 1; stage offsets 0, h/2, h/2, h
+    M0 = pw.mat[0]
+    # M(q0) (kept), w.L = its Cholesky factor, w.h = tau - C qd0 - G, a_free = M^-1 w.h
+    if dyn.forward_dynamics(arm, w, q, qd, tau, b[_AFREE]) != 0:
+        return 1
     for i in range(n):
+        b[_V, i] = qd[i]
+        for j in range(n):
+            M0[i, j] = w.M[i, j]
+    # 1. predictor: backward Euler with the rigid-body force frozen at the start of the step
+    if _friction_newton(fric, pw, z, dt, qd, w.h) != 0:
+        return 1
+    for i in range(n):
+        zn, t_i, d_i = lugre_held(fric, i, b[_V, i], z[i], dt)
+        b[_TP, i] = t_i
+    tf = b[_TP]
+    # 2. RK4 on (q, qd) under tau and the predicted friction; stage 1 reuses M(q0)'s factor
+    kv = b[_KV]        # stage acceleration
+    sq = b[_SQ]        # running sum of position slopes
+    sv = b[_SV]        # running sum of velocity slopes
+    qs = b[_QS]
+    vs = b[_VS]
+    tmp = b[_TMP]
+    _chol_subst(w.L, tf, kv)
+    for i in range(n):
+        kv[i] = b[_AFREE, i] - kv[i]
         qs[i] = q[i]
         vs[i] = qd[i]
         sq[i] = 0.0
         sv[i] = 0.0
+    # classical RK4: stage weights 1, 2, 2, 1; stage offsets 0, h/2, h/2, h; the stages run in
+    # one loop so that the dynamics appear once in the compiled code (unrolled and inlined
+    # took 78 s to compile against 6 s)
     st = 0
     for stage in range(4):
-        st += _accel(arm, w, qs, vs, tau, tb, fric, kv, tmp)
+        if stage > 0:
+            st += _accel(arm, w, qs, vs, tau, tf, kv, tmp)
         wgt = 1.0 if (stage == 0 or stage == 3) else 2.0
         c = 0.5 * dt if stage < 2 else dt
         for i in range(n):
@@ -107,11 +182,48 @@ def plant_rk4(arm, fric, pw, q, qd, z, tau, dt):
             nq = q[i] + c * vs[i]
             vs[i] = qd[i] + c * kv[i]
             qs[i] = nq
+    if st != 0:
+        return 1
     for i in range(n):
-        q[i] += dt / 6.0 * sq[i]
-        qd[i] += dt / 6.0 * sv[i]
-        z[i] = z_new[i]
-    return 1 if st != 0 else 0
+        b[_QN, i] = q[i] + dt / 6.0 * sq[i]
+        b[_VN, i] = qd[i] + dt / 6.0 * sv[i]
+    # 3. corrector: the friction of the step implicit against the RK4 velocity, so that a stuck
+    # light joint absorbs the rigid-body forces that changed within the step (otherwise held)
+    if _friction_newton(fric, pw, z, dt, b[_VN], tf) != 0:
+        return 1
+    for i in range(n):
+        v = b[_V, i]
+        zn, t_i, d_i = lugre_held(fric, i, v, z[i], dt)
+        b[_ZNEW, i] = zn
+        b[_TF, i] = t_i
+        tf_out[i] = t_i
+        # position: the velocity change moves the step's mean velocity by half of it
+        b[_QN, i] += 0.5 * dt * (v - b[_VN, i])
+        b[_VN, i] = v
+    return 0
+
+
+@kernel(refcount=False)
+def plant_commit(pw, q, qd, z):
+    """Second half of a plant step: ``(q, qd, z) <-`` the state :func:`plant_solve` computed."""
+    b = pw.buf
+    for i in range(q.shape[0]):
+        q[i] = b[_QN, i]
+        qd[i] = b[_VN, i]
+        z[i] = b[_ZNEW, i]
+
+
+@kernel(refcount=False)
+def plant_step(arm, fric, pw, q, qd, z, tau, dt, tf_out):
+    """Advance ``(q, qd, z)`` in place by one step ``dt`` under held torque ``tau``.
+
+    ``tf_out`` receives the friction torque held over the step [N m].
+    Returns 0, or 1 if the mass matrix lost positive definiteness (non-finite state).
+    """
+    if plant_solve(arm, fric, pw, q, qd, z, tau, dt, tf_out) != 0:
+        return 1
+    plant_commit(pw, q, qd, z)
+    return 0
 
 
 @kernel(refcount=False)

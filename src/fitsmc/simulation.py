@@ -24,7 +24,7 @@ import numpy as np
 from . import __version__
 from ._jit import kernel
 from .blocks import N_TRUTH
-from .plant import make_plant_work, plant_friction, plant_rk4, plant_truth
+from .plant import make_plant_work, plant_commit, plant_solve, plant_truth
 
 DIVERGENCE_LIMIT = 1e10
 
@@ -134,13 +134,14 @@ def run_loop(arm, fric, pw, q, qd, z, blocks, bparams, bstates, bus, iconf, fcon
         for i in range(n):
             fb[i] = fb_new[i]
         for j in range(n_sub):
-            # bristle update first, so the friction over this step is known when logging
-            plant_friction(fric, pw, qd, z, dt, tf)
+            # solve the step first, so the friction over it is known when logging
+            sing = plant_solve(arm, fric, pw, q, qd, z, tau, dt, tf)
             if step % log_every == 0 and k_log < n_log_max:
                 # the state at the start of this plant step with the torques acting over it
                 _log_sample(k_log, t0 + step * dt, q, qd, z, bus, logs)
                 k_log += 1
-            sing = plant_rk4(arm, fric, pw, q, qd, z, tau, dt)
+            if sing == 0:
+                plant_commit(pw, q, qd, z)
             step += 1
             bad = _check_state(q, qd, z, limit)
             if bad >= 0 or sing != 0:
@@ -153,7 +154,7 @@ def run_loop(arm, fric, pw, q, qd, z, blocks, bparams, bstates, bus, iconf, fcon
     status[_ST_STEP] = step
     # final sample (state after the last step) when it falls on the log grid
     if code == 0 and iconf[4] != 0 and step % log_every == 0 and k_log < n_log_max:
-        plant_friction(fric, pw, qd, z, dt, tf)
+        plant_solve(arm, fric, pw, q, qd, z, tau, dt, tf)
         _log_sample(k_log, t0 + step * dt, q, qd, z, bus, logs)
         k_log += 1
     status[_ST_NLOG] = k_log

@@ -87,3 +87,47 @@ def step(v, z0, dt, sigma0, tau_c, tau_s, omega_s, k=1.0) -> tuple[float, float,
     z_mean = z0 + (zss - z0) * mean_gap(x)
     zdot_mean = (zss - z0) * om / dt
     return z_end, z_mean, zdot_mean
+
+
+def _mean_gap_slope(x: float) -> float:
+    """psi'(x) = (1 - exp(-x) - x exp(-x)) / x^2 = 1/2 - 2x/3! + 3x^2/4! - ... for x > 0."""
+    if x >= 1e-2:
+        return (one_minus_exp(x) - x * math.exp(-x)) / (x * x)
+    s = 0.0
+    fact = 2.0                       # (j + 1)!
+    for j in range(1, 26):
+        s += (-1.0) ** (j + 1) * j * x ** (j - 1) / fact
+        fact *= j + 2
+    return s
+
+
+def held(v, z0, dt, sigma0, sigma1, sigma2, tau_c, tau_s, omega_s, k=1.0) -> tuple[float, float, float]:
+    """Over dt with v held: (z(dt), mean torque T = sigma0 mean z + sigma1 mean dz/dt + sigma2 v,
+    dT/dv with z0 fixed), differentiated in the ``z_ss`` form of :func:`step`.
+
+    With u = z_ss - z0, x = a dt, E = 1 - exp(-x), psi = 1 - E/x::
+
+        T     = sigma0 (z0 + u psi) + sigma1 u E / dt + sigma2 v
+        dT/dv = z_ss' (sigma0 psi + sigma1 E/dt) + u x' (sigma0 psi' + sigma1 exp(-x)/dt) + sigma2
+
+    z_ss' = g_|v| / sigma0 and x' = dt sign(v) sigma0 (g - |v| g_|v|) / g^2, where g_|v| is the
+    derivative of the Stribeck curve in |v|.  At v = 0 (a = 0): z moves as z0 + v t and
+    dT/dv = sigma0 dt / 2 + sigma1 + sigma2.
+    """
+    z_end, z_mean, zdot_mean = step(v, z0, dt, sigma0, tau_c, tau_s, omega_s, k)
+    t = sigma0 * z_mean + sigma1 * zdot_mean + sigma2 * v
+    gv = g(v, tau_c, tau_s, omega_s, k)
+    a = sigma0 * abs(v) / gv
+    if a == 0.0:
+        return z_end, t, sigma0 * dt / 2.0 + sigma1 + sigma2
+    xs = abs(v / omega_s)
+    g_abs = -(tau_s - tau_c) * k * xs ** (k - 1.0) * math.exp(-(xs ** k)) / omega_s
+    zss = float(np.sign(v)) * gv / sigma0
+    u = zss - z0
+    x = a * dt
+    E = one_minus_exp(x)
+    psi = mean_gap(x)
+    dx = dt * float(np.sign(v)) * sigma0 * (gv - abs(v) * g_abs) / (gv * gv)
+    dt_dv = (g_abs / sigma0) * (sigma0 * psi + sigma1 * E / dt) \
+        + u * dx * (sigma0 * _mean_gap_slope(x) + sigma1 * math.exp(-x) / dt) + sigma2
+    return z_end, t, dt_dv

@@ -16,14 +16,14 @@ Timing, as documented in :mod:`fitsmc.simulation` and :mod:`fitsmc.plant`:
 * every ``n_sub`` plant steps (at ``t = step * dt``) the controller runs once on the true state
   (ideal encoder, true-state observer, no friction estimate) and its torque is held
   (zero-order hold) over the next ``n_sub`` steps;
-* one plant step: the bristle state is advanced exactly with the velocity held at its value at
-  the start of the step, the bristle torque ``sigma0 z_mean + sigma1 zdot_mean`` is held over
-  the step, and ``(q, qd)`` is advanced by classical RK4 with ``sigma2 qd`` evaluated at every
-  stage velocity;
+* one plant step: the end-of-step velocity v solves the backward-Euler equation
+  ``M (v - qd) = dt (tau - C qd - G - T(v))`` (Newton, ``NEWTON_ITERATIONS`` steps), where
+  ``T(v) = sigma0 z_mean + sigma1 zdot_mean + sigma2 v`` is the friction of the exact bristle
+  update with v held; ``T(v)`` is held over the step, z takes that update's end value, and
+  ``(q, qd)`` is advanced by classical RK4;
 * a sample is logged before every plant step whose index is a multiple of ``log_every``: the
   state at the start of the step, the torque held over it, the outputs of the last control
-  update and the friction torque held over the coming plant step (bristle part from the exact
-  update with qd held, plus sigma2 qd at the step's start); a final sample after the last step
+  update and the friction torque held over the coming plant step; a final sample after the last step
   is logged, with the friction a further step would see, when the step count is a multiple of
   ``log_every``.
 
@@ -42,42 +42,56 @@ try:
 except ImportError:  # imported as a top-level module with tests/reference on sys.path
     import lugre_ref
 
+from fitsmc.plant import NEWTON_ITERATIONS   # a number; the reference uses no plant kernel
+
 __all__ = ["reference_closed_loop"]
 
 
 def _lugre_params(friction, i):
-    return dict(sigma0=float(friction.sigma0[i]), tau_c=float(friction.tau_coulomb[i]),
+    return dict(sigma0=float(friction.sigma0[i]), sigma1=float(friction.sigma1[i]),
+                sigma2=float(friction.sigma2[i]), tau_c=float(friction.tau_coulomb[i]),
                 tau_s=float(friction.tau_static[i]), omega_s=float(friction.omega_stribeck[i]),
                 k=float(friction.exponent[i]))
 
 
-def _bristle(friction, qd, z, dt):
-    """Exact bristle step with qd held: (z_new, held bristle torque)."""
-    n = len(qd)
-    z_new = z.copy()
-    tb = np.zeros(n)
+def _held(friction, v, z, dt):
+    """Per joint with v held over dt: z at the end, mean friction torque, its slope in v."""
+    n = len(v)
+    z_new, t, d = z.copy(), np.zeros(n), np.zeros(n)
     for i in range(n):
-        if not friction.enabled[i]:
-            continue
-        z_end, z_mean, zdot_mean = lugre_ref.step(qd[i], z[i], dt, **_lugre_params(friction, i))
-        z_new[i] = z_end
-        tb[i] = friction.sigma0[i] * z_mean + friction.sigma1[i] * zdot_mean
-    return z_new, tb
+        if friction.enabled[i]:
+            z_new[i], t[i], d[i] = lugre_ref.held(v[i], z[i], dt, **_lugre_params(friction, i))
+    return z_new, t, d
 
 
-def _held_friction(friction, qd, z, dt):
-    """Friction torque held over a step that starts at (qd, z)."""
-    _, tb = _bristle(friction, qd, z, dt)
-    return tb + np.asarray(friction.sigma2) * np.asarray(friction.enabled) * qd
+def _friction_solve(arm, friction, q, qd, z, tau, dt):
+    """Implicit friction of one step: (z_new, friction torque held over the step).
+
+    Newton on M (v - qd) = dt (tau - C qd - G - T(v)) with M + dt diag(max(dT/dv, 0)),
+    NEWTON_ITERATIONS steps from v = qd; then z advances exactly with the solved v held.
+    """
+    M = arm.mass_matrix(q)
+    rhs = tau - arm.inverse_dynamics(q, qd, np.zeros(len(q)))
+    v = qd.copy()
+    for _ in range(NEWTON_ITERATIONS):
+        _, t, d = _held(friction, v, z, dt)
+        res = M @ (v - qd) + dt * (t - rhs)
+        v = v - np.linalg.solve(M + dt * np.diag(np.maximum(d, 0.0)), res)
+    z_new, t, _ = _held(friction, v, z, dt)
+    return z_new, t
+
+
+def _held_friction(arm, friction, q, qd, z, tau, dt):
+    """Friction torque held over a step that starts at (q, qd, z) under tau."""
+    return _friction_solve(arm, friction, q, qd, z, tau, dt)[1]
 
 
 def _plant_step(arm, friction, q, qd, z, tau, dt):
     """One plant step of length dt under the held torque tau; returns (q, qd, z, friction)."""
-    z_new, tb = _bristle(friction, qd, z, dt)
-    visc = np.asarray(friction.sigma2) * np.asarray(friction.enabled)
+    z_new, tf = _friction_solve(arm, friction, q, qd, z, tau, dt)
 
     def accel(qs, vs):
-        return arm.forward_dynamics(qs, vs, tau - tb - visc * vs)
+        return arm.forward_dynamics(qs, vs, tau - tf)
 
     k1q, k1v = qd, accel(q, qd)
     k2q = qd + 0.5 * dt * k1v
@@ -88,7 +102,7 @@ def _plant_step(arm, friction, q, qd, z, tau, dt):
     k4v = accel(q + dt * k3q, k4q)
     q_new = q + dt / 6.0 * (k1q + 2.0 * k2q + 2.0 * k3q + k4q)
     qd_new = qd + dt / 6.0 * (k1v + 2.0 * k2v + 2.0 * k3v + k4v)
-    return q_new, qd_new, z_new, tb + visc * qd
+    return q_new, qd_new, z_new, tf
 
 
 def reference_closed_loop(arm, friction, q_final, omega, zeta, t_final, dt, n_sub, *,
@@ -154,11 +168,11 @@ def reference_closed_loop(arm, friction, q_final, omega, zeta, t_final, dt, n_su
             e = q_meas - q_d
             a = 0.0 - kd * (qd_hat - 0.0) - kp * e
             tau = arm.inverse_dynamics(q_meas, qd_hat, a) + 0.0
-        tf = _held_friction(friction, qd, z, dt)
+        tf = _held_friction(arm, friction, q, qd, z, tau, dt)
         if step % log_every == 0:
             sample(step)
         q, qd, z, _ = _plant_step(arm, friction, q, qd, z, tau, dt)
     if n_steps % log_every == 0:
-        tf = _held_friction(friction, qd, z, dt)
+        tf = _held_friction(arm, friction, q, qd, z, tau, dt)
         sample(n_steps)
     return {k: np.array(v) for k, v in log.items()}
