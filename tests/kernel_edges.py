@@ -239,7 +239,7 @@ def _plant(arm, fric, q, qd, z, tau, dt):
 
 
 @case("plant.plant_truth", "plant.plant_solve", "plant.plant_commit", "plant.plant_step", "plant._accel",
-      "plant._friction_newton", "plant._chol_subst", "friction.lugre_held", "friction._phi12_d")
+      "plant._friction_eval", "plant._residual", "plant._factor_solve", "plant._chol_subst", "friction.lugre_held", "friction._phi12_d")
 def plant_edges():
     arm = arm4()
     fric = LuGre(4, exponent=[1.0, 2.0, 1.5, 1.0], enabled=[True, True, True, False])

@@ -274,14 +274,18 @@ def _phi12_d(x):
 
     phi1' = (e^-x - phi1) / x and phi2' = (phi1 - 2 phi2) / x; below 1e-2 their Taylor series
     (the closed forms cancel there): phi1' = -1/2 + x/3 - x^2/8 + x^3/30 - x^4/144 + ...,
-    phi2' = -1/6 + x/12 - x^2/40 + x^3/180 - x^4/1008 + ...
+    phi2' = -1/6 + x/12 - x^2/40 + x^3/180 - x^4/1008 + ...  One transcendental call at most.
     """
-    phi1, phi2 = _phi12(x)
     if x < 1e-2:
+        phi1 = 1.0 - x * (1.0 / 2 - x * (1.0 / 6 - x * (1.0 / 24 - x * (1.0 / 120 - x / 720.0))))
+        phi2 = 0.5 - x * (1.0 / 6 - x * (1.0 / 24 - x * (1.0 / 120 - x * (1.0 / 720 - x / 5040.0))))
         d1 = -0.5 + x * (1.0 / 3 - x * (1.0 / 8 - x * (1.0 / 30 - x * (1.0 / 144 - x / 840.0))))
         d2 = -1.0 / 6 + x * (1.0 / 12 - x * (1.0 / 40 - x * (1.0 / 180 - x * (1.0 / 1008 - x / 6720.0))))
     else:
-        d1 = (np.exp(-x) - phi1) / x
+        em = -np.expm1(-x)          # 1 - e^-x
+        phi1 = em / x
+        phi2 = (x - em) / (x * x)
+        d1 = (1.0 - em - phi1) / x
         d2 = (phi1 - 2.0 * phi2) / x
     return phi1, phi2, d1, d2
 
@@ -291,36 +295,47 @@ def lugre_held(m, i, v, z0, dt):
     """Joint ``i`` over a step ``dt`` with ``v`` held: ``(z_new, T_held, dT_held/dv)``.
 
     ``T_held = sigma0 z_mean + sigma1 zdot_mean + sigma2 v`` [N m] is the mean of Eq. 8 over the
-    exact bristle update of :func:`lugre_step` (same arithmetic, so equal results), and
-    ``dT_held/dv`` [N m s/rad] its derivative in ``v`` with ``z0`` fixed, for the implicit plant
-    step (:mod:`fitsmc.plant`).  With ``r = v - a z0``, ``a = sigma0 |v| / g(v)``, ``x = a dt``::
+    exact bristle update of :func:`lugre_step` (same formulas), and ``dT_held/dv`` [N m s/rad]
+    its derivative in ``v`` with ``z0`` fixed, for the implicit plant step
+    (:mod:`fitsmc.plant`).  With ``r = v - a z0``, ``a = sigma0 |v| / g(v)``, ``x = a dt``::
 
         T_held = sigma0 z0 + r S(x) + sigma2 v,     S = sigma0 dt phi2(x) + sigma1 phi1(x)
         dT/dv  = (1 - a' z0) S + r dt a' S'(x) + sigma2
         a'     = sigma0 sign(v) (1/g + (tau_s - tau_c) k |v/omega_s|^k e^{-|v/omega_s|^k} / g^2)
 
     At ``v = 0`` the kink of ``|v|`` is resolved with sign(0) = 0: ``dT/dv = sigma0 dt/2 +
-    sigma1 + sigma2``, the pre-sliding (stick) stiffness-damping of the step.
+    sigma1 + sigma2``, the pre-sliding (stick) stiffness and damping of the step.
     """
     if m.enabled[i] == 0.0:
         return z0, 0.0, 0.0
     s0 = m.sigma0[i]
     s1 = m.sigma1[i]
-    g = stribeck(m, i, v)
     av = abs(v)
+    # Eq. 9 with its exponential kept for a' (stribeck() computes the same g)
+    xs = av / m.omega_stribeck[i]
+    k = m.exponent[i]
+    if k == 1.0:
+        xk = xs
+    elif k == 2.0:
+        xk = xs * xs
+    else:
+        xk = xs ** k
+    e = np.exp(-xk)
+    dg = m.tau_static[i] - m.tau_coulomb[i]
+    g = m.tau_coulomb[i] + dg * e
     a = s0 * av / g
-    phi1, phi2, d1, d2 = _phi12_d(a * dt)
+    x = a * dt
+    phi1, phi2, d1, d2 = _phi12_d(x)
     r = v - a * z0
-    S = s0 * dt * phi2 + s1 * phi1
     z_new = z0 + r * dt * phi1
     t_held = s0 * (z0 + r * dt * phi2) + s1 * (r * phi1) + m.sigma2[i] * v
     if v == 0.0:
         da = 0.0
     else:
-        xk = (av / m.omega_stribeck[i]) ** m.exponent[i]
-        da = s0 * (1.0 / g + (m.tau_static[i] - m.tau_coulomb[i]) * m.exponent[i] * xk * np.exp(-xk) / (g * g))
+        da = s0 * (1.0 / g + dg * k * xk * e / (g * g))
         if v < 0.0:
             da = -da
+    S = s0 * dt * phi2 + s1 * phi1
     dtdv = (1.0 - da * z0) * S + r * dt * da * (s0 * dt * d2 + s1 * d1) + m.sigma2[i]
     return z_new, t_held, dtdv
 

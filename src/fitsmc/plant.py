@@ -35,9 +35,12 @@ from ._jit import kernel
 from .arm import dynamics as dyn
 from .friction import lugre_held, stribeck
 
-#: Newton steps of the implicit friction solve (the first is the linearly implicit Euler
-#: step from ``qd0``); fixed, so a step costs the same every time and the reference can follow
-NEWTON_ITERATIONS = 3
+#: Newton steps of the corrector at most, after its first quasi-Newton step (which converges
+#: alone in smooth sliding and steady stick), and its stopping rule on the next step's size:
+#: ``|dv| <= NEWTON_RTOL |v| + NEWTON_ATOL`` [rad/s] on every joint
+NEWTON_ITERATIONS = 6
+NEWTON_RTOL = 1e-8
+NEWTON_ATOL = 1e-9
 
 
 class PlantWork(NamedTuple):
@@ -95,36 +98,41 @@ def _accel(arm, work, q, qd, tau, tf, qdd, tmp):
     return dyn.forward_dynamics(arm, work, q, qd, tmp, qdd)
 
 
-@kernel(refcount=False)
-def _friction_newton(fric, pw, z, dt, base, force):
-    """Newton on ``M0 (v - base) + h (T(v) - force) = 0`` from the ``v`` in ``pw``, in place.
-
-    ``T(v)`` is the held friction of :func:`fitsmc.friction.lugre_held` (diagonal in ``v``),
-    the Jacobian ``M0 + h diag(max(dT/dv, 0))``.  Returns 0, or 1 if it is not positive definite.
-    """
-    n = z.shape[0]
+@kernel(inline="always", refcount=False)
+def _residual(pw, base, force, dt, out):
+    """``out = -(M0 (v - base) + h (T - force))`` with v, T from ``pw``."""
     b = pw.buf
     M = pw.mat[0]
+    n = out.shape[0]
+    for i in range(n):
+        s = dt * (b[_TF, i] - force[i])
+        for j in range(n):
+            s += M[i, j] * (b[_V, j] - base[j])
+        out[i] = -s
+
+
+@kernel(inline="always", refcount=False)
+def _factor_solve(pw, dt, rhs, x):
+    """Factor ``M0 + h diag(dT/dv)`` (dT/dv from ``pw``, already >= 0) and solve it for ``x``."""
+    M = pw.mat[0]
     A = pw.mat[1]
-    LA = pw.mat[2]
-    v = b[_V]
-    for it in range(NEWTON_ITERATIONS):
-        for i in range(n):
-            zn, t_i, d_i = lugre_held(fric, i, v[i], z[i], dt)
-            b[_TF, i] = t_i
-            b[_DTDV, i] = d_i if d_i > 0.0 else 0.0
-        for i in range(n):
-            s = dt * (b[_TF, i] - force[i])
-            for j in range(n):
-                s += M[i, j] * (v[j] - base[j])
-                A[i, j] = M[i, j]
-            A[i, i] += dt * b[_DTDV, i]
-            b[_TMP, i] = -s
-        if dyn.cholesky_solve(A, b[_TMP], LA, b[_RES]) != 0:
-            return 1
-        for i in range(n):
-            v[i] += b[_RES, i]
-    return 0
+    n = x.shape[0]
+    for i in range(n):
+        for j in range(n):
+            A[i, j] = M[i, j]
+        A[i, i] += dt * pw.buf[_DTDV, i]
+    return dyn.cholesky_solve(A, rhs, pw.mat[2], x)
+
+
+@kernel(refcount=False)
+def _friction_eval(fric, pw, z, dt):
+    """Held friction ``T``, clamped slope ``max(dT/dv, 0)`` and ``z_new`` at the ``v`` in ``pw``."""
+    b = pw.buf
+    for i in range(z.shape[0]):
+        zn, t_i, d_i = lugre_held(fric, i, b[_V, i], z[i], dt)
+        b[_ZNEW, i] = zn
+        b[_TF, i] = t_i
+        b[_DTDV, i] = d_i if d_i > 0.0 else 0.0
 
 
 @kernel(refcount=False)
@@ -138,20 +146,28 @@ def plant_solve(arm, fric, pw, q, qd, z, tau, dt, tf_out):
     b = pw.buf
     w = pw.arm
     M0 = pw.mat[0]
+    LA = pw.mat[2]
+    v = b[_V]
+    res = b[_RES]
+    rhs = b[_SQ]
     # M(q0) (kept), w.L = its Cholesky factor, w.h = tau - C qd0 - G, a_free = M^-1 w.h
     if dyn.forward_dynamics(arm, w, q, qd, tau, b[_AFREE]) != 0:
         return 1
     for i in range(n):
-        b[_V, i] = qd[i]
+        v[i] = qd[i]
         for j in range(n):
             M0[i, j] = w.M[i, j]
-    # 1. predictor: backward Euler with the rigid-body force frozen at the start of the step
-    if _friction_newton(fric, pw, z, dt, qd, w.h) != 0:
-        return 1
+    # 1. predictor: one linearly implicit Euler step, (M0 + h T') dv = h (tau - C qd - G - T(qd0));
+    # the friction over the RK4 stages is its linear model T(qd0) + T' dv
+    _friction_eval(fric, pw, z, dt)
     for i in range(n):
-        zn, t_i, d_i = lugre_held(fric, i, b[_V, i], z[i], dt)
-        b[_TP, i] = t_i
-    tf = b[_TP]
+        rhs[i] = dt * (w.h[i] - b[_TF, i])
+    if _factor_solve(pw, dt, rhs, res) != 0:
+        return 1
+    tp = b[_TP]
+    for i in range(n):
+        v[i] += res[i]
+        tp[i] = b[_TF, i] + b[_DTDV, i] * res[i]
     # 2. RK4 on (q, qd) under tau and the predicted friction; stage 1 reuses M(q0)'s factor
     kv = b[_KV]        # stage acceleration
     sq = b[_SQ]        # running sum of position slopes
@@ -159,7 +175,7 @@ def plant_solve(arm, fric, pw, q, qd, z, tau, dt, tf_out):
     qs = b[_QS]
     vs = b[_VS]
     tmp = b[_TMP]
-    _chol_subst(w.L, tf, kv)
+    _chol_subst(w.L, tp, kv)
     for i in range(n):
         kv[i] = b[_AFREE, i] - kv[i]
         qs[i] = q[i]
@@ -172,7 +188,7 @@ def plant_solve(arm, fric, pw, q, qd, z, tau, dt, tf_out):
     st = 0
     for stage in range(4):
         if stage > 0:
-            st += _accel(arm, w, qs, vs, tau, tf, kv, tmp)
+            st += _accel(arm, w, qs, vs, tau, tp, kv, tmp)
         wgt = 1.0 if (stage == 0 or stage == 3) else 2.0
         c = 0.5 * dt if stage < 2 else dt
         for i in range(n):
@@ -184,22 +200,41 @@ def plant_solve(arm, fric, pw, q, qd, z, tau, dt, tf_out):
             qs[i] = nq
     if st != 0:
         return 1
+    vn = b[_VN]
     for i in range(n):
         b[_QN, i] = q[i] + dt / 6.0 * sq[i]
-        b[_VN, i] = qd[i] + dt / 6.0 * sv[i]
-    # 3. corrector: the friction of the step implicit against the RK4 velocity, so that a stuck
-    # light joint absorbs the rigid-body forces that changed within the step (otherwise held)
-    if _friction_newton(fric, pw, z, dt, b[_VN], tf) != 0:
-        return 1
+        vn[i] = qd[i] + dt / 6.0 * sv[i]
+    # 3. corrector: M0 (v - v_rk4) + h (T(v) - T_pred) = 0, the step's friction implicit against
+    # the RK4 velocity, so that a stuck light joint absorbs the rigid-body forces that changed
+    # within the step.  First a step with the predictor's factor, taking T(v) = T_pred at v
     for i in range(n):
-        v = b[_V, i]
-        zn, t_i, d_i = lugre_held(fric, i, v, z[i], dt)
-        b[_ZNEW, i] = zn
-        b[_TF, i] = t_i
-        tf_out[i] = t_i
+        s = 0.0
+        for j in range(n):
+            s += M0[i, j] * (v[j] - vn[j])
+        tmp[i] = -s
+    _chol_subst(LA, tmp, res)
+    for i in range(n):
+        v[i] += res[i]
+    for it in range(NEWTON_ITERATIONS + 1):
+        _friction_eval(fric, pw, z, dt)
+        _residual(pw, vn, tp, dt, tmp)
+        _chol_subst(LA, tmp, res)
+        done = True
+        for i in range(n):
+            if not (abs(res[i]) <= NEWTON_RTOL * abs(v[i]) + NEWTON_ATOL):
+                done = False
+        if done or it == NEWTON_ITERATIONS:
+            break
+        # Newton with the slope at this v
+        if _factor_solve(pw, dt, tmp, res) != 0:
+            return 1
+        for i in range(n):
+            v[i] += res[i]
+    for i in range(n):
         # position: the velocity change moves the step's mean velocity by half of it
-        b[_QN, i] += 0.5 * dt * (v - b[_VN, i])
-        b[_VN, i] = v
+        b[_QN, i] += 0.5 * dt * (v[i] - vn[i])
+        vn[i] = v[i]
+        tf_out[i] = b[_TF, i]
     return 0
 
 

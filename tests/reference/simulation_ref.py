@@ -16,11 +16,10 @@ Timing, as documented in :mod:`fitsmc.simulation` and :mod:`fitsmc.plant`:
 * every ``n_sub`` plant steps (at ``t = step * dt``) the controller runs once on the true state
   (ideal encoder, true-state observer, no friction estimate) and its torque is held
   (zero-order hold) over the next ``n_sub`` steps;
-* one plant step: the end-of-step velocity v solves the backward-Euler equation
-  ``M (v - qd) = dt (tau - C qd - G - T(v))`` (Newton, ``NEWTON_ITERATIONS`` steps), where
-  ``T(v) = sigma0 z_mean + sigma1 zdot_mean + sigma2 v`` is the friction of the exact bristle
-  update with v held; ``T(v)`` is held over the step, z takes that update's end value, and
-  ``(q, qd)`` is advanced by classical RK4;
+* one plant step (:func:`_friction_solve`): the friction ``T(v) = sigma0 z_mean + sigma1
+  zdot_mean + sigma2 v`` of the exact bristle update with the velocity v held, taken at the
+  end-of-step velocity of a backward-Euler predictor, RK4 on ``(q, qd)`` under it, and a
+  corrector that makes the friction implicit against the RK4 velocity;
 * a sample is logged before every plant step whose index is a multiple of ``log_every``: the
   state at the start of the step, the torque held over it, the outputs of the last control
   update and the friction torque held over the coming plant step; a final sample after the last step
@@ -42,7 +41,8 @@ try:
 except ImportError:  # imported as a top-level module with tests/reference on sys.path
     import lugre_ref
 
-from fitsmc.plant import NEWTON_ITERATIONS   # a number; the reference uses no plant kernel
+# numbers only; the reference uses no plant kernel
+from fitsmc.plant import NEWTON_ATOL, NEWTON_ITERATIONS, NEWTON_RTOL
 
 __all__ = ["reference_closed_loop"]
 
@@ -65,33 +65,27 @@ def _held(friction, v, z, dt):
 
 
 def _friction_solve(arm, friction, q, qd, z, tau, dt):
-    """Implicit friction of one step: (z_new, friction torque held over the step).
+    """One plant step: (q_new, qd_new, z_new, friction torque held over the step).
 
-    Newton on M (v - qd) = dt (tau - C qd - G - T(v)) with M + dt diag(max(dT/dv, 0)),
-    NEWTON_ITERATIONS steps from v = qd; then z advances exactly with the solved v held.
+    1. predictor: one linearly implicit Euler step (M + dt T'(qd)) dv = dt (tau - C qd - G - T(qd)),
+       T' clamped at 0; the friction over the RK4 stages is the linear model T(qd) + T' dv;
+    2. RK4 on (q, qd) under tau and that friction;
+    3. corrector: M (v - v_rk4) + dt (T(v) - T_pred) = 0, first one step with the predictor's
+       matrix taking T = T_pred at the predicted v, then Newton (matrix M + dt max(T'(v), 0))
+       until the next step is below NEWTON_RTOL |v| + NEWTON_ATOL or NEWTON_ITERATIONS steps;
+       z takes the exact update at the final v, and q moves by dt/2 times the velocity change.
     """
     M = arm.mass_matrix(q)
     rhs = tau - arm.inverse_dynamics(q, qd, np.zeros(len(q)))
-    v = qd.copy()
-    for _ in range(NEWTON_ITERATIONS):
-        _, t, d = _held(friction, v, z, dt)
-        res = M @ (v - qd) + dt * (t - rhs)
-        v = v - np.linalg.solve(M + dt * np.diag(np.maximum(d, 0.0)), res)
-    z_new, t, _ = _held(friction, v, z, dt)
-    return z_new, t
-
-
-def _held_friction(arm, friction, q, qd, z, tau, dt):
-    """Friction torque held over a step that starts at (q, qd, z) under tau."""
-    return _friction_solve(arm, friction, q, qd, z, tau, dt)[1]
-
-
-def _plant_step(arm, friction, q, qd, z, tau, dt):
-    """One plant step of length dt under the held torque tau; returns (q, qd, z, friction)."""
-    z_new, tf = _friction_solve(arm, friction, q, qd, z, tau, dt)
+    _, t0, d0 = _held(friction, qd, z, dt)
+    d0 = np.maximum(d0, 0.0)
+    A = M + dt * np.diag(d0)
+    dv = np.linalg.solve(A, dt * (rhs - t0))
+    v = qd + dv
+    tp = t0 + d0 * dv
 
     def accel(qs, vs):
-        return arm.forward_dynamics(qs, vs, tau - tf)
+        return arm.forward_dynamics(qs, vs, tau - tp)
 
     k1q, k1v = qd, accel(q, qd)
     k2q = qd + 0.5 * dt * k1v
@@ -100,9 +94,27 @@ def _plant_step(arm, friction, q, qd, z, tau, dt):
     k3v = accel(q + 0.5 * dt * k2q, k3q)
     k4q = qd + dt * k3v
     k4v = accel(q + dt * k3q, k4q)
-    q_new = q + dt / 6.0 * (k1q + 2.0 * k2q + 2.0 * k3q + k4q)
-    qd_new = qd + dt / 6.0 * (k1v + 2.0 * k2v + 2.0 * k3v + k4v)
-    return q_new, qd_new, z_new, tf
+    q_rk = q + dt / 6.0 * (k1q + 2.0 * k2q + 2.0 * k3q + k4q)
+    v_rk = qd + dt / 6.0 * (k1v + 2.0 * k2v + 2.0 * k3v + k4v)
+    v = v - np.linalg.solve(A, M @ (v - v_rk))
+    for it in range(NEWTON_ITERATIONS + 1):
+        z_new, t, d = _held(friction, v, z, dt)
+        res = M @ (v - v_rk) + dt * (t - tp)
+        if np.all(np.abs(np.linalg.solve(A, res)) <= NEWTON_RTOL * np.abs(v) + NEWTON_ATOL) or it == NEWTON_ITERATIONS:
+            break
+        A = M + dt * np.diag(np.maximum(d, 0.0))
+        v = v - np.linalg.solve(A, res)
+    return q_rk + 0.5 * dt * (v - v_rk), v, z_new, t
+
+
+def _held_friction(arm, friction, q, qd, z, tau, dt):
+    """Friction torque held over a step that starts at (q, qd, z) under tau."""
+    return _friction_solve(arm, friction, q, qd, z, tau, dt)[3]
+
+
+def _plant_step(arm, friction, q, qd, z, tau, dt):
+    """One plant step of length dt under the held torque tau; returns (q, qd, z, friction)."""
+    return _friction_solve(arm, friction, q, qd, z, tau, dt)
 
 
 def reference_closed_loop(arm, friction, q_final, omega, zeta, t_final, dt, n_sub, *,
