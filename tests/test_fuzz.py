@@ -172,6 +172,10 @@ def _run_accepted(cfg, net: str, stats: Counter) -> str | None:
             try:
                 res = run.simulate(throw=False, t_final=period, log_period=None, control_period=period)
             except ValueError as exc:
+                if "is beyond the largest accurate plant step" in str(exc):
+                    # the bound needs the built arm's mass matrix (fitsmc.plant.max_step)
+                    stats["accepted: dt_plant refused at build time (plant accuracy bound)"] += 1
+                    return None
                 return f"simulate raised ValueError for an accepted config: {exc}"
             if res.status not in ("ok", "diverged", "block error", "singular mass matrix"):
                 return f"unknown status {res.status!r}"

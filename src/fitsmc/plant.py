@@ -22,7 +22,8 @@ Euler on the pre-sliding mode ``M v' = -sigma1 v - sigma0 z``, stable only for
 paper's wrist).  Beyond it light joints oscillated and drifted while the run said ok (issue 9,
 A2).  The implicit friction is L-stable in that mode at any ``h``, and reduces to the old
 split for ``h sigma1 << lambda_min(M)``.  What remains explicit is the smooth rigid body and
-the Stribeck slope; :func:`max_step` states the step up to which the result is accurate.
+the Stribeck slope; :func:`max_step` gives the step up to which the result is accurate,
+and :func:`fitsmc.simulation.simulate` refuses a longer one.
 """
 
 from __future__ import annotations
@@ -59,18 +60,44 @@ def make_plant_work(n: int) -> PlantWork:
     return PlantWork(dyn.make_work(n), np.zeros((15, n)), np.zeros((3, n, n)))
 
 
-def max_step(arm, friction) -> float:
-    """The largest plant step [s] at which the plant stays accurate, from the model.
+#: steps per time constant of the slowest pre-sliding mode that :func:`max_step` requires
+STEPS_PER_PRESLIDING_TIME = 4.0
 
-    The implicit friction keeps every step stable; what bounds accuracy is the slowest
-    pre-sliding mode, the bristle relaxation ``sigma1 / sigma0`` (16 ms with Table 2), which a
-    step must resolve: ``h <= sigma1 / (4 sigma0)`` on every joint with friction.  See
-    docs/paper-notes.md §3.4 for the measurements behind the factor.
+
+def max_step(arm, friction, q=None) -> float:
+    """The largest plant step [s] at which the plant stays accurate, computed from the model.
+
+    The implicit friction keeps every step stable; what bounds accuracy is the slow mode of
+    pre-sliding, ``m x'' + (sigma1 + sigma2) x' + sigma0 x = 0`` per joint with ``m`` the
+    smallest eigenvalue of ``M(q)`` (default q = 0; ``simulate`` passes q0): ``|lambda| = (c - sqrt(c^2 - 4 sigma0 m))
+    / (2 m)`` when overdamped (about ``sigma0 / (sigma1 + sigma2)`` = 58 1/s with Table 2), else
+    ``sqrt(sigma0 / m)``.  A step must resolve it: ``h <= 1 / (4 |lambda|)`` (4.3 ms for a
+    light joint with Table 2).  Measured against LSODA (tests/test_plant.py, docs/paper-notes.md
+    §3.4): a stuck joint within 2e-4 rad and a sliding one within 1.5 % of its travel there.
     """
     on = np.asarray(friction.enabled) != 0
     if not np.any(on):
         return float("inf")
-    return float(np.min(np.asarray(friction.sigma1)[on] / (4.0 * np.asarray(friction.sigma0)[on])))
+    q = np.zeros(arm.n) if q is None else np.asarray(q, dtype=np.float64)
+    m = float(np.linalg.eigvalsh(arm.mass_matrix(q))[0])
+    s0 = np.asarray(friction.sigma0)[on]
+    c = (np.asarray(friction.sigma1) + np.asarray(friction.sigma2))[on]
+    disc = c * c - 4.0 * s0 * m
+    over = disc >= 0
+    with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
+        # overdamped: (c - sqrt(disc)) / 2m written without the cancellation
+        lam = np.where(over, 2.0 * s0 / (c + np.sqrt(np.where(over, disc, 0.0))), np.sqrt(s0 / m))
+    return float(1.0 / (STEPS_PER_PRESLIDING_TIME * np.max(lam)))
+
+
+def check_step(arm, friction, dt: float, q=None) -> None:
+    """Refuse a plant step beyond :func:`max_step` with a one-line ValueError that quotes the bound."""
+    h = max_step(arm, friction, q)
+    if dt > h * (1.0 + 1e-12):
+        raise ValueError(
+            f"sim.dt_plant = {dt:g} s is beyond the largest accurate plant step {h:.3g} s for this arm and "
+            f"friction (a quarter of the slowest pre-sliding time constant, about (sigma1 + sigma2) / sigma0; "
+            f"see fitsmc.plant.max_step); choose sim.dt_plant <= {h:.3g} s")
 
 
 @kernel(inline="always", refcount=False)

@@ -24,7 +24,7 @@ import numpy as np
 from . import __version__
 from ._jit import kernel
 from .blocks import N_TRUTH
-from .plant import make_plant_work, plant_commit, plant_solve, plant_truth
+from .plant import check_step, make_plant_work, plant_commit, plant_solve, plant_truth
 
 DIVERGENCE_LIMIT = 1e10
 
@@ -450,6 +450,7 @@ def simulate(arm, friction, *, reference, controller, observer=None, estimator=N
 
     q = vec("q0", q0)
     qd = vec("qd0", qd0)
+    check_step(arm, friction, dt_plant, q)     # the plant's accuracy bound, from the model
     z = vec("z0", z0)
     zb = friction.z_bound()
     if np.any(np.abs(z) > zb * (1 + 1e-12)):

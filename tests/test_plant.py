@@ -1,0 +1,260 @@
+"""Tests of fitsmc.plant: the implicit friction step against a stiff reference solver, the
+step bound, the issue-9 examples, and the paper's Table 3 pinned as a regression.
+
+Independent checks: scipy's LSODA at rtol 1e-10 on the full, smooth LuGre ODE (Eqs. 1, 6-10),
+the z_ss-form derivative of ``tests/reference/lugre_ref.py`` and central differences.
+(Radau's finite-difference Jacobian overflows on this ODE: a perturbed bristle state makes
+``|v| z`` blow up in one column, so LSODA is the stiff reference.)
+"""
+
+from __future__ import annotations
+
+import json
+import sys
+import tomllib
+from pathlib import Path
+
+import numpy as np
+import pytest
+from scipy.integrate import solve_ivp
+
+import fitsmc
+import fitsmc.plant as pl
+from fitsmc.build import build
+from fitsmc.config import parse_config
+from fitsmc.friction import LuGre, lugre_held
+from fitsmc.paper import METRICS, joint_metrics, paper_config_path, paper_values
+
+try:
+    from reference import lugre_ref
+except ImportError:  # tests/ importable as a package
+    from tests.reference import lugre_ref
+
+GOLDEN_TABLE3 = Path(__file__).parent / "golden" / "table3.json"
+LOAD_SIGNS = np.array([1.0, -1.0, 1.0, -1.0, 1.0])
+
+
+# ============================================================================ helpers
+def light_arm():
+    """The 5-joint preset without rotor inertia: the roll joint has M55 ~ 8e-4 kg m^2."""
+    return fitsmc.ed7220c(joints=5).replace(armature=np.zeros(5))
+
+
+def lsoda(arm, fric, q0, tau, t_final):
+    """The full LuGre ODE (q, qd, z), Eqs. 1 and 6-10, by LSODA at tight tolerances."""
+    n = arm.n
+
+    def f(t, x):
+        q, v, z = x[:n], x[n:2 * n], x[2 * n:]
+        zd = fric.zdot(v, z)
+        tf = (fric.sigma0 * z + fric.sigma1 * zd + fric.sigma2 * v) * fric.enabled
+        return np.concatenate([v, arm.forward_dynamics(q, v, tau - tf), zd])
+
+    x0 = np.concatenate([q0, np.zeros(2 * n)])
+    sol = solve_ivp(f, (0.0, t_final), x0, method="LSODA", rtol=1e-10, atol=1e-12, dense_output=True)
+    assert sol.success, sol.message
+    return sol
+
+
+def plant_run(arm, fric, q0, tau, t_final, h):
+    """The plant kernel stepped at h under a constant torque; returns (t, q, qd)."""
+    n = arm.n
+    pw = pl.make_plant_work(n)
+    q, qd, z, tf = q0.copy(), np.zeros(n), np.zeros(n), np.zeros(n)
+    ts, qs, vs = [0.0], [q.copy()], [qd.copy()]
+    for k in range(int(round(t_final / h))):
+        assert pl.plant_step(arm.model, fric.model, pw, q, qd, z, tau, h, tf) == 0
+        ts.append((k + 1) * h)
+        qs.append(q.copy())
+        vs.append(qd.copy())
+    return np.array(ts), np.array(qs), np.array(vs)
+
+
+def loaded_case(load):
+    """Light arm at q0 under gravity compensation plus ``load * tau_s`` on every joint."""
+    arm, fric = light_arm(), LuGre(5)
+    q0 = np.array([0.0, -0.5, 0.8, 0.2, 0.0])
+    tau = arm.inverse_dynamics(q0, np.zeros(5), np.zeros(5)) + load * fric.tau_static * LOAD_SIGNS
+    return arm, fric, q0, tau
+
+
+@pytest.fixture(scope="module")
+def stuck_reference():
+    arm, fric, q0, tau = loaded_case(0.5)
+    return arm, fric, q0, tau, lsoda(arm, fric, q0, tau, 0.5)
+
+
+@pytest.fixture(scope="module")
+def sliding_reference():
+    arm, fric, q0, tau = loaded_case(1.3)
+    return arm, fric, q0, tau, lsoda(arm, fric, q0, tau, 0.5)
+
+
+def paper_dict():
+    return tomllib.loads(paper_config_path().read_text())
+
+
+def paper_small_steps(dt, t_final=2.0):
+    """The paper arm and controller with 2 mrad steps (all joints below stiction) at dt."""
+    d = paper_dict()
+    d["reference"]["final"] = [0.002, -0.002, 0.002, 0.002]
+    d["sim"].update(dt_plant=dt, control_period=dt, log_period=dt, t_final=t_final)
+    return d
+
+
+# ============================================================================ held friction
+@pytest.mark.parametrize("exponent", [1.0, 2.0, 1.5])
+def test_held_friction_and_slope_match_reference(exponent):
+    """lugre_held: value equal to the exact update, slope equal to the z_ss-form derivative and
+    to central differences (away from the kink at v = 0)."""
+    fric = LuGre(1, exponent=exponent)
+    p = dict(sigma0=2750.0, sigma1=45.2, sigma2=1.819, tau_c=6.975275, tau_s=8.875, omega_s=6.109e-2, k=exponent)
+    zb = float(fric.z_bound()[0])
+    for dt in (1e-5, 1e-4, 4e-3):
+        for z0 in (0.0, 0.7 * zb, -zb):
+            for v in (0.0, 1e-9, -3e-4, 0.02, -0.2, 1.5, -12.0):
+                zn, t, d = lugre_held(fric.model, 0, v, z0, dt)
+                zr, tr, dr = lugre_ref.held(v, z0, dt, **p)
+                assert zn == pytest.approx(zr, rel=1e-12, abs=1e-15)
+                assert t == pytest.approx(tr, rel=1e-10, abs=1e-10)
+                assert d == pytest.approx(dr, rel=1e-7, abs=1e-9), (v, z0, dt)
+                if abs(v) > 1e-6:
+                    e = 1e-6 * max(abs(v), 1e-3)
+                    fd = (lugre_held(fric.model, 0, v + e, z0, dt)[1] - lugre_held(fric.model, 0, v - e, z0, dt)[1]) / (2 * e)
+                    assert d == pytest.approx(fd, rel=1e-5, abs=1e-5 * (1 + abs(d)))
+
+
+def test_stick_slope_at_rest():
+    """At v = 0 the slope is the step's pre-sliding stiffness-damping sigma0 h/2 + sigma1 + sigma2."""
+    fric = LuGre(1)
+    _, _, d = lugre_held(fric.model, 0, 0.0, 0.3 * fric.z_bound()[0], 1e-3)
+    assert d == pytest.approx(2750.0 * 1e-3 / 2 + 45.2 + 1.819, rel=1e-14)
+
+
+# ============================================================================ against LSODA
+def test_max_step_from_the_model():
+    arm = light_arm()
+    h = pl.max_step(arm, LuGre(5))
+    # overdamped pre-sliding: 1/(4 |lambda|) with |lambda| just above sigma0 / (sigma1 + sigma2)
+    assert 0.9 * (45.2 + 1.819) / (4 * 2750) < h < (45.2 + 1.819) / (4 * 2750)
+    assert pl.max_step(arm, LuGre(5, enabled=False)) == float("inf")
+    # undamped bristles: the spring-mass period of the lightest joint bounds the step
+    m = np.linalg.eigvalsh(arm.mass_matrix(np.zeros(5)))[0]
+    assert pl.max_step(arm, LuGre(5, sigma1=0.0, sigma2=0.0)) == pytest.approx(np.sqrt(m / 2750.0) / 4, rel=1e-12)
+
+
+@pytest.mark.parametrize("h", ["largest accepted", 1e-4])
+def test_stuck_light_joints_match_stiff_reference(stuck_reference, h):
+    """Torque 0.5 tau_s on every joint of the light arm: each joint sticks after a pre-sliding
+    deflection of ~2.4 mrad.  The old explicit split made the roll joint run away at 1e-4."""
+    arm, fric, q0, tau, sol = stuck_reference
+    h = pl.max_step(arm, fric, q0) if h == "largest accepted" else h
+    t, q, qd = plant_run(arm, fric, q0, tau, 0.5, h)
+    q_ref = sol.sol(t)[:5].T
+    err = np.abs(q - q_ref)
+    # measured: 1.9e-4 rad at 4.3 ms, 5.6e-6 rad at 0.1 ms (first order in h)
+    tol = 5e-4 if h > 1e-3 else 1.5e-5
+    assert np.max(err) <= tol, np.max(err, axis=0)
+    assert np.max(np.abs(q[-1] - q_ref[-1])) <= tol / 2
+    # stuck: no drift, no oscillation over the last 0.2 s
+    late = t >= 0.3
+    assert np.max(np.abs(qd[late])) <= 2e-3
+    assert np.max(np.ptp(q[late], axis=0)) <= 2e-4
+    assert np.max(np.abs(q[-1] - q0)) <= 4e-3
+
+
+def test_sliding_joints_match_stiff_reference_to_first_order(sliding_reference):
+    """Torque 1.3 tau_s: every joint slides (0.8-1.5 rad in 0.5 s).  Error within 2.5 % of the
+    travel at the largest accepted step and falling linearly with h."""
+    arm, fric, q0, tau, sol = sliding_reference
+    h = pl.max_step(arm, fric, q0)
+    errs = []
+    for hh in (h, h / 4):
+        t, q, _ = plant_run(arm, fric, q0, tau, 0.5, hh)
+        errs.append(np.max(np.abs(q - sol.sol(t)[:5].T), axis=0))
+    travel = np.abs(sol.y[:5, -1] - q0)
+    assert np.all(travel > 0.5)
+    assert np.all(errs[0] <= 0.025 * travel), errs[0] / travel
+    ratio = errs[0] / errs[1]
+    assert np.all((ratio > 3.0) & (ratio < 5.0)), ratio
+
+
+# ============================================================================ issue-9 examples
+def test_roll_joint_without_armature_sticks_at_dt_1e4():
+    """Issue 9 A2: the 5-joint paper run without armature at dt 1e-4.  The roll joint (step 0,
+    coupling torques below stiction) reached 0.32 rad at 143 rad/s; physically it sticks."""
+    d = paper_dict()
+    d["arm"]["joints"] = 5
+    d["reference"]["final"] = [1.0, -1.0, 1.0, 1.0, 0.0]
+    d["sim"]["t_final"] = 1.0
+    run = build(parse_config(d))
+    run.arm = run.arm.replace(armature=np.zeros(5))
+    res = run.simulate()
+    assert res.success, res.message
+    assert np.max(np.abs(res.q[:, 4])) <= 3e-4        # measured 6.8e-5 rad
+    assert np.max(np.abs(res.qd[:, 4])) <= 0.05       # measured 6.1e-3 rad/s (was 143)
+
+
+@pytest.mark.parametrize("dt", [4e-3, 6e-3])
+def test_paper_arm_small_steps_refused_beyond_the_bound(dt):
+    """2 mrad steps at dt_plant 4e-3 / 6e-3: beyond the plant's accurate step for this arm
+    (3.9 ms), so refused with the bound in a one-line message (they oscillated at 2.4 rad/s)."""
+    run = build(parse_config(paper_small_steps(dt)))
+    with pytest.raises(ValueError) as ei:
+        run.simulate()
+    msg = str(ei.value)
+    h = pl.max_step(run.arm, run.friction)
+    assert "\n" not in msg and f"sim.dt_plant = {dt:g} s" in msg and f"{h:.3g} s" in msg, msg
+
+
+@pytest.mark.parametrize("dt", ["largest accepted", 6e-3])
+def test_paper_arm_small_steps_do_not_oscillate(dt, monkeypatch):
+    """The same 2 mrad steps at the largest accepted step, and (guard lifted) at 6e-3: the joints
+    stay stuck near 0 as at dt = 1e-4, without the old oscillation and drift of up to 130 mrad."""
+    if dt != "largest accepted":
+        monkeypatch.setattr(fitsmc.simulation, "check_step", lambda *a, **k: None)
+    h0 = pl.max_step(fitsmc.ed7220c(joints=4), LuGre(4)) if dt == "largest accepted" else dt
+    run = build(parse_config(paper_small_steps(1e-4)))
+    h = pl.max_step(run.arm, run.friction) if dt == "largest accepted" else dt
+    assert h == pytest.approx(h0, rel=0.2)
+    fine = run.simulate()
+    res = build(parse_config(paper_small_steps(h))).simulate()
+    assert res.success, res.message
+    e = np.abs(res.q - res.q_ref)
+    assert np.max(e) <= 2.0e-3 * (1 + 1e-6)         # never beyond the initial 2 mrad error
+    late = res.time >= 1.0
+    assert np.max(np.abs(res.qd[late])) <= 1e-3
+    assert np.max(np.abs(res.q[-1] - fine.q[-1])) <= 1e-4
+
+
+# ============================================================================ Table 3 pinned
+def paper_table3() -> dict:
+    res = build(parse_config(paper_dict())).simulate()
+    assert res.success, res.message
+    return {j: {k: row[k] for k in METRICS} for j, row in joint_metrics(res).items()}
+
+
+def test_table3_pinned():
+    """The paper run's Table 3 against tests/golden/table3.json (tolerances in the file), and
+    still better than the paper's on every joint: settling below the paper's, overshoot <= 1 %."""
+    golden = json.loads(GOLDEN_TABLE3.read_text())
+    ours = paper_table3()
+    assert ours.keys() == golden["table3"].keys()
+    bad = []
+    for j, row in golden["table3"].items():
+        for k, want in row.items():
+            tol = golden["tolerance"][k]["abs"]
+            if not abs(ours[j][k] - want) <= tol:
+                bad.append(f"{j}.{k}: {ours[j][k]:.7g} vs pinned {want:.7g} (tolerance {tol:g})")
+    assert not bad, "Table 3 changed; explain it in the commit and update the golden file:\n" + "\n".join(bad)
+    paper = paper_values()["table3"]
+    for j, row in ours.items():
+        assert row["settling_time_s"] < paper[j]["settling_time_s"], j
+        assert row["overshoot_pct"] <= 1.0, j
+
+
+if __name__ == "__main__" and "--update-table3" in sys.argv:
+    data = json.loads(GOLDEN_TABLE3.read_text())
+    data["table3"] = {j: {k: round(v, 6) for k, v in row.items()} for j, row in paper_table3().items()}
+    GOLDEN_TABLE3.write_text(json.dumps(data, indent=2) + "\n")
+    print(f"wrote {GOLDEN_TABLE3}; add a 'history' line saying why it changed")
