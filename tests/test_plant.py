@@ -10,6 +10,7 @@ the z_ss-form derivative of ``tests/reference/lugre_ref.py`` and central differe
 from __future__ import annotations
 
 import json
+import re
 import sys
 import tomllib
 from pathlib import Path
@@ -180,19 +181,38 @@ def test_sliding_joints_match_stiff_reference_to_first_order(sliding_reference):
 
 
 # ============================================================================ issue-9 examples
-def test_roll_joint_without_armature_sticks_at_dt_1e4():
-    """Issue 9 A2: the 5-joint paper run without armature at dt 1e-4.  The roll joint (step 0,
-    coupling torques below stiction) reached 0.32 rad at 143 rad/s; physically it sticks."""
+def arm_file_without_armature(tmp_path) -> str:
+    """The ED-7220C preset with armature = 0 on every joint (plant and nominal model)."""
+    src = Path(fitsmc.arm.__file__).parent / "presets" / "ed7220c.toml"
+    text, k = re.subn(r"^armature = 0\.05$", "armature = 0.0", src.read_text(), flags=re.M)
+    assert k == 5
+    path = tmp_path / "ed7220c_no_armature.toml"
+    path.write_text(text)
+    return str(path)
+
+
+@pytest.mark.parametrize("roll_step", [0.0, 1.0])
+def test_roll_joint_without_armature(tmp_path, roll_step):
+    """Issue 9 A2: the 5-joint paper run without armature at dt 1e-4.  With the roll joint held
+    at 0 (coupling torques below stiction) it reached 0.32 rad at 143 rad/s; physically it
+    sticks within ~2.8e-4 rad.  With a 1 rad step it now settles (measured 13.5 % overshoot,
+    t_s 0.14 s: poor on a joint of 8e-4 kg m^2, but no stick-slip and no divergence)."""
     d = paper_dict()
-    d["arm"]["joints"] = 5
-    d["reference"]["final"] = [1.0, -1.0, 1.0, 1.0, 0.0]
-    d["sim"]["t_final"] = 1.0
+    d["arm"] = {"joints": 5, "file": arm_file_without_armature(tmp_path), "payload": 1.0}
+    d["reference"]["final"] = [1.0, -1.0, 1.0, 1.0, roll_step]
     run = build(parse_config(d))
-    run.arm = run.arm.replace(armature=np.zeros(5))
+    assert np.all(run.arm.armature == 0) and np.all(run.nominal_arm.armature == 0)
     res = run.simulate()
     assert res.success, res.message
-    assert np.max(np.abs(res.q[:, 4])) <= 3e-4        # measured 6.8e-5 rad
-    assert np.max(np.abs(res.qd[:, 4])) <= 0.05       # measured 6.1e-3 rad/s (was 143)
+    late = res.time >= 1.0
+    if roll_step == 0.0:
+        assert np.max(np.abs(res.q[:, 4])) <= 5e-4       # measured 2.4e-4 rad
+        assert np.max(np.abs(res.qd[:, 4])) <= 0.05      # was 143 rad/s
+    else:
+        assert abs(res.q[-1, 4] - 1.0) <= 1e-5           # measured 7.7e-8 rad
+        assert np.max(np.abs(res.q[:, 4] - 1.0)) <= 1.0 + 1e-9
+        assert np.max(res.q[:, 4]) <= 1.2                # measured 13.5 % overshoot
+    assert np.max(np.abs(res.qd[late])) <= 0.01
 
 
 @pytest.mark.parametrize("dt", [4e-3, 6e-3])

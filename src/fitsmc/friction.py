@@ -18,8 +18,9 @@ With ``v`` held over a step ``h`` (as MuJoCo does for its LuGre actuator), Eq. 6
 and the mean of ``z`` over the step is ``z0 + (v - a z0) h phi2(a h)`` with
 ``phi2(x) = (x - 1 + e^-x) / x^2``, ``phi2(0) = 1/2``.  Both are evaluated with ``expm1`` and a
 series near 0, so ``v = 0`` divides by nothing and the stiff bristle (a up to ~4e3 1/s at
-10 rad/s with Table 2) never limits the step.  The plant holds the bristle torque
-``sigma0 z_mean + sigma1 dz_mean`` over the step and adds ``sigma2 v`` at every RK4 stage.
+10 rad/s with Table 2) never limits the step.  The plant (:mod:`fitsmc.plant`) holds
+``sigma0 z_mean + sigma1 dz_mean + sigma2 v`` over the step, with ``v`` the end-of-step velocity
+of an implicit solve that uses the slope of this torque in ``v`` (:func:`lugre_held`).
 """
 
 from __future__ import annotations
