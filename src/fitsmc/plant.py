@@ -167,7 +167,8 @@ def plant_solve(arm, fric, pw, q, qd, z, tau, dt, tf_out):
     """Compute one plant step from ``(q, qd, z)`` into ``pw`` (module docstring); no state change.
 
     ``tf_out`` receives the friction torque held over the step [N m]; :func:`plant_commit`
-    then writes the new state.  Returns 0, or 1 if a mass matrix is not positive definite.
+    then writes the new state.  Returns 0, or 1 if a mass matrix is not positive definite (the
+    state written is then what was computed up to that point, possibly non-finite).
     """
     n = q.shape[0]
     b = pw.buf
@@ -177,6 +178,11 @@ def plant_solve(arm, fric, pw, q, qd, z, tau, dt, tf_out):
     v = b[_V]
     res = b[_RES]
     rhs = b[_SQ]
+    # a failed step commits what it computed, so a non-finite state shows as divergence
+    for i in range(n):
+        b[_QN, i] = q[i]
+        b[_VN, i] = qd[i]
+        b[_ZNEW, i] = z[i]
     # M(q0) (kept), w.L = its Cholesky factor, w.h = tau - C qd0 - G, a_free = M^-1 w.h
     if dyn.forward_dynamics(arm, w, q, qd, tau, b[_AFREE]) != 0:
         return 1
@@ -225,12 +231,12 @@ def plant_solve(arm, fric, pw, q, qd, z, tau, dt, tf_out):
             nq = q[i] + c * vs[i]
             vs[i] = qd[i] + c * kv[i]
             qs[i] = nq
-    if st != 0:
-        return 1
     vn = b[_VN]
     for i in range(n):
         b[_QN, i] = q[i] + dt / 6.0 * sq[i]
         vn[i] = qd[i] + dt / 6.0 * sv[i]
+    if st != 0:
+        return 1
     # 3. corrector: M0 (v - v_rk4) + h (T(v) - T_pred) = 0, the step's friction implicit against
     # the RK4 velocity, so that a stuck light joint absorbs the rigid-body forces that changed
     # within the step.  First a step with the predictor's factor, taking T(v) = T_pred at v
@@ -282,10 +288,9 @@ def plant_step(arm, fric, pw, q, qd, z, tau, dt, tf_out):
     ``tf_out`` receives the friction torque held over the step [N m].
     Returns 0, or 1 if the mass matrix lost positive definiteness (non-finite state).
     """
-    if plant_solve(arm, fric, pw, q, qd, z, tau, dt, tf_out) != 0:
-        return 1
+    st = plant_solve(arm, fric, pw, q, qd, z, tau, dt, tf_out)
     plant_commit(pw, q, qd, z)
-    return 0
+    return st
 
 
 @kernel(refcount=False)

@@ -140,8 +140,7 @@ def run_loop(arm, fric, pw, q, qd, z, blocks, bparams, bstates, bus, iconf, fcon
                 # the state at the start of this plant step with the torques acting over it
                 _log_sample(k_log, t0 + step * dt, q, qd, z, bus, logs)
                 k_log += 1
-            if sing == 0:
-                plant_commit(pw, q, qd, z)
+            plant_commit(pw, q, qd, z)
             step += 1
             bad = _check_state(q, qd, z, limit)
             if bad >= 0 or sing != 0:
