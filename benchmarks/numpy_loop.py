@@ -2,8 +2,9 @@
 
 Scenario (``fitsmc bench``, "kernel" and "reference"): an n-joint arm with per-joint LuGre
 friction, FIT-SMC (computed torque + sliding mode, reaching terms inside M, sat switch) fed the
-true state, no friction compensation, step reference, RK4 plant at ``dt`` with the exact
-bristle update, one control update every ``n_sub`` plant steps.  Everything is NumPy on small
+true state, no friction compensation, step reference, the plant of :mod:`fitsmc.plant` at
+``dt`` (implicit friction with the exact bristle update around RK4), one control update every
+``n_sub`` plant steps.  Everything is NumPy on small
 arrays (the way a user would write it without a compiler); no fitsmc kernel is called, only the
 arm's and friction's parameter arrays are read.  ``tests/test_bench_reference.py`` checks the
 kernel against it to 1e-9 on a short horizon.
@@ -14,6 +15,9 @@ from __future__ import annotations
 import math
 
 import numpy as np
+
+# numbers only: the loop calls no fitsmc kernel
+from fitsmc.plant import NEWTON_ATOL, NEWTON_ITERATIONS, NEWTON_RTOL
 
 
 def _fk(dh, com, inertia, q):
@@ -77,17 +81,33 @@ def _g(f, v):
     return f["tau_coulomb"] + (f["tau_static"] - f["tau_coulomb"]) * np.exp(-x ** f["exponent"])
 
 
-def _bristle(f, v, z, dt):
-    """Exact bristle update with v held: z_new, mean z, mean dz/dt (NumPy, vectorised)."""
-    a = f["sigma0"] * np.abs(v) / _g(f, v)
+def _held(f, v, z, dt):
+    """Exact bristle update with v held: z_new, held torque T = sigma0 mean z + sigma1 mean dz/dt
+    + sigma2 v and its slope dT/dv with z fixed (NumPy, vectorised; fitsmc.friction.lugre_held)."""
+    s0, s1 = f["sigma0"], f["sigma1"]
+    av = np.abs(v)
+    xk = (av / f["omega_stribeck"]) ** f["exponent"]
+    e = np.exp(-xk)
+    dg = f["tau_static"] - f["tau_coulomb"]
+    g = f["tau_coulomb"] + dg * e
+    a = s0 * av / g
     x = a * dt
     small = x < 1e-2
     xs = np.where(small, 1.0, x)
     em = -np.expm1(-xs)
-    phi1 = np.where(small, 1 - x / 2 + x ** 2 / 6 - x ** 3 / 24 + x ** 4 / 120 - x ** 5 / 720, em / xs)
-    phi2 = np.where(small, 0.5 - x / 6 + x ** 2 / 24 - x ** 3 / 120 + x ** 4 / 720 - x ** 5 / 5040, (xs - em) / xs ** 2)
+    p1 = em / xs
+    p2 = (xs - em) / xs ** 2
+    phi1 = np.where(small, 1 - x / 2 + x ** 2 / 6 - x ** 3 / 24 + x ** 4 / 120 - x ** 5 / 720, p1)
+    phi2 = np.where(small, 0.5 - x / 6 + x ** 2 / 24 - x ** 3 / 120 + x ** 4 / 720 - x ** 5 / 5040, p2)
+    d1 = np.where(small, -0.5 + x / 3 - x ** 2 / 8 + x ** 3 / 30 - x ** 4 / 144 + x ** 5 / 840, (1 - em - p1) / xs)
+    d2 = np.where(small, -1 / 6 + x / 12 - x ** 2 / 40 + x ** 3 / 180 - x ** 4 / 1008 + x ** 5 / 6720, (p1 - 2 * p2) / xs)
     r = v - a * z
-    return z + r * dt * phi1, z + r * dt * phi2, r * phi1
+    da = np.sign(v) * s0 * (1.0 / g + dg * f["exponent"] * xk * e / g ** 2)
+    S = s0 * dt * phi2 + s1 * phi1
+    t = (s0 * (z + r * dt * phi2) + s1 * r * phi1 + f["sigma2"] * v) * f["enabled"]
+    d = ((1 - da * z) * S + r * dt * da * (s0 * dt * d2 + s1 * d1) + f["sigma2"]) * f["enabled"]
+    z_new = np.where(f["enabled"] != 0, z + r * dt * phi1, z)
+    return z_new, t, np.maximum(d, 0.0)
 
 
 def fitsmc_numpy_loop(arm, friction, q_final, *, alpha=25.0, beta=2.0, exponent=0.5, ups1=25.0, ups2=1.0,
@@ -132,18 +152,34 @@ def fitsmc_numpy_loop(arm, friction, q_final, *, alpha=25.0, beta=2.0, exponent=
         QD.append(qd.copy())
         Z.append(z.copy())
         TAU.append(tau.copy())
-        z_new, zm, zdm = _bristle(f, qd, z, dt)
-        tb = (f["sigma0"] * zm + f["sigma1"] * zdm) * f["enabled"]
-        s2 = f["sigma2"] * f["enabled"]
-        k1 = accel(q, qd, tau - tb - s2 * qd)
+        # implicit friction (fitsmc.plant): linearly implicit predictor, RK4, Newton corrector
+        fk = _fk(arm.dh, arm.com, arm.inertia, q)
+        M = _mass_matrix(model, fk)
+        rhs = tau - _rnea(model, fk, qd, np.zeros(n), 1.0)
+        _, t0, d0 = _held(f, qd, z, dt)
+        A = M + dt * np.diag(d0)
+        dv = np.linalg.solve(A, dt * (rhs - t0))
+        v = qd + dv
+        tp = t0 + d0 * dv
+        k1 = np.linalg.solve(M, rhs - tp)
         q2, v2 = q + 0.5 * dt * qd, qd + 0.5 * dt * k1
-        k2 = accel(q2, v2, tau - tb - s2 * v2)
+        k2 = accel(q2, v2, tau - tp)
         q3, v3 = q + 0.5 * dt * v2, qd + 0.5 * dt * k2
-        k3 = accel(q3, v3, tau - tb - s2 * v3)
+        k3 = accel(q3, v3, tau - tp)
         q4, v4 = q + dt * v3, qd + dt * k3
-        k4 = accel(q4, v4, tau - tb - s2 * v4)
-        q = q + dt / 6.0 * (qd + 2 * v2 + 2 * v3 + v4)
-        qd = qd + dt / 6.0 * (k1 + 2 * k2 + 2 * k3 + k4)
+        k4 = accel(q4, v4, tau - tp)
+        q_rk = q + dt / 6.0 * (qd + 2 * v2 + 2 * v3 + v4)
+        v_rk = qd + dt / 6.0 * (k1 + 2 * k2 + 2 * k3 + k4)
+        v = v - np.linalg.solve(A, M @ (v - v_rk))
+        for it in range(NEWTON_ITERATIONS + 1):
+            z_new, t, d = _held(f, v, z, dt)
+            res = M @ (v - v_rk) + dt * (t - tp)
+            if np.all(np.abs(np.linalg.solve(A, res)) <= NEWTON_RTOL * np.abs(v) + NEWTON_ATOL) or it == NEWTON_ITERATIONS:
+                break
+            A = M + dt * np.diag(d)
+            v = v - np.linalg.solve(A, res)
+        q = q_rk + 0.5 * dt * (v - v_rk)
+        qd = v
         z = z_new
     T.append(n_steps * dt)
     Q.append(q.copy())
