@@ -205,15 +205,19 @@ def test_negative_adapt_rate_is_rejected_and_inert(arm):
 # ============================================================================ LuGre observer
 def test_lugre_observer_with_exact_model_tracks_true_friction(arm):
     """Nominal friction = plant friction, true velocity, control period = plant step: the copy's
-    bristle state follows the plant's exactly (same exact update with the same held velocity),
-    so T_F_hat equals the instantaneous LuGre torque at every sample; against the torque the
-    plant holds over the following step the difference is the within-step bristle transient."""
+    bristle state follows the plant's to first order in the step (the copy holds the velocity at
+    the start of each step, the implicit plant the velocity at its end, fitsmc.plant), so T_F_hat
+    stays within 0.2 % (RMS) of the instantaneous LuGre torque; against the torque the plant
+    holds over the following step the difference is the within-step bristle transient."""
     fr = LuGre(N)
     r = simulate(arm, fr, reference=REF, controller=controller(arm), observer=TrueState(N),
                  estimator=LuGreObserver(fr), t_final=1.0, dt_plant=1e-4)
     K = len(r.time) - 1
     inst = fr.torque(r.qd[:K], r.z[:K])
-    np.testing.assert_allclose(r.friction_hat[:K], inst, rtol=0, atol=1e-8)
+    diff = np.abs(r.friction_hat[:K] - inst)
+    # measured: RMS 0.19 % of the torque; after the first 50 ms at most 0.027 N m of ~10 N m
+    assert np.sqrt(np.mean(diff ** 2)) <= 0.005 * np.sqrt(np.mean(inst ** 2))
+    assert np.max(diff[r.time[:K] > 0.05]) <= 0.05
     moving = np.abs(r.qd[:K]) > 0.1
     assert moving.mean() > 0.8
     err = np.abs(r.friction_hat[:K] - r.friction[:K])[moving]
