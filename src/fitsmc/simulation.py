@@ -1,7 +1,7 @@
 """The hall of Fig. 2: the sampled-data closed loop as one numba kernel, and its Python front.
 
-Timing (a Simulink fixed-step model with a discrete controller): the plant is integrated by
-RK4 at ``dt_plant``; every ``control_period = n_sub * dt_plant`` the blocks run once, in the order
+Timing (a Simulink fixed-step model with a discrete controller): the plant is integrated at
+``dt_plant`` (implicit friction around RK4, :mod:`fitsmc.plant`, up to its accurate step); every ``control_period = n_sub * dt_plant`` the blocks run once, in the order
 reference -> sensor -> observer -> estimator -> controller -> actuator, and the actuator torque
 is held (zero-order hold) until the next update.  Samples are logged every ``log_every`` plant
 steps.  A state that turns NaN/inf or exceeds ``1e10`` stops the run; the result keeps the prefix
