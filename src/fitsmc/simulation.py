@@ -1,7 +1,7 @@
 """The hall of Fig. 2: the sampled-data closed loop as one numba kernel, and its Python front.
 
-Timing (a Simulink fixed-step model with a discrete controller): the plant is integrated by
-RK4 at ``dt_plant``; every ``control_period = n_sub * dt_plant`` the blocks run once, in the order
+Timing (a Simulink fixed-step model with a discrete controller): the plant is integrated at
+``dt_plant`` (implicit friction around RK4, :mod:`fitsmc.plant`, up to its accurate step); every ``control_period = n_sub * dt_plant`` the blocks run once, in the order
 reference -> sensor -> observer -> estimator -> controller -> actuator, and the actuator torque
 is held (zero-order hold) until the next update.  Samples are logged every ``log_every`` plant
 steps.  A state that turns NaN/inf or exceeds ``1e10`` stops the run; the result keeps the prefix
@@ -25,7 +25,7 @@ import numpy as np
 from . import __version__
 from ._jit import kernel
 from .blocks import N_TRUTH
-from .plant import make_plant_work, plant_friction, plant_rk4, plant_truth
+from .plant import check_step, make_plant_work, plant_commit, plant_solve, plant_truth
 
 DIVERGENCE_LIMIT = 1e10
 
@@ -256,13 +256,13 @@ def run_loop(arm, fric, pw, q, qd, z, blocks, bparams, bstates, bus, iconf, fcon
         for i in range(n):
             fb[i] = fb_new[i]
         for j in range(n_sub):
-            # bristle update first, so the friction over this step is known when logging
-            plant_friction(fric, pw, qd, z, dt, tf)
+            # solve the step first, so the friction over it is known when logging
+            sing = plant_solve(arm, fric, pw, q, qd, z, tau, dt, tf)
             if step % log_every == 0 and k_log < n_log_max:
                 # the state at the start of this plant step with the torques acting over it
                 _log_sample(k_log, t0 + step * dt, q, qd, z, bus, logs)
                 k_log += 1
-            sing = plant_rk4(arm, fric, pw, q, qd, z, tau, dt)
+            plant_commit(pw, q, qd, z)
             step += 1
             bad = _check_state(q, qd, z, limit)
             if bad >= 0 or sing != 0:
@@ -275,7 +275,7 @@ def run_loop(arm, fric, pw, q, qd, z, blocks, bparams, bstates, bus, iconf, fcon
     status[_ST_STEP] = step
     # final sample (state after the last step) when it falls on the log grid
     if code == 0 and iconf[4] != 0 and step % log_every == 0 and k_log < n_log_max:
-        plant_friction(fric, pw, qd, z, dt, tf)
+        plant_solve(arm, fric, pw, q, qd, z, tau, dt, tf)
         _log_sample(k_log, t0 + step * dt, q, qd, z, bus, logs)
         k_log += 1
     status[_ST_NLOG] = k_log
@@ -600,6 +600,7 @@ def simulate(arm, friction, *, reference, controller, observer=None, estimator=N
 
     q = vec("q0", q0)
     qd = vec("qd0", qd0)
+    check_step(arm, friction, dt_plant, q)     # the plant's accuracy bound, from the model
     z = vec("z0", z0)
     zb = friction.z_bound()
     if np.any(np.abs(z) > zb * (1 + 1e-12)):
