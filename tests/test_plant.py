@@ -99,7 +99,8 @@ def paper_small_steps(dt, t_final=2.0):
     """The paper arm and controller with 2 mrad steps (all joints below stiction) at dt."""
     d = paper_dict()
     d["reference"]["final"] = [0.002, -0.002, 0.002, 0.002]
-    d["sim"].update(dt_plant=dt, control_period=dt, log_period=dt, t_final=t_final)
+    # a whole number of control periods (the horizon rule of simulate), the nearest to t_final
+    d["sim"].update(dt_plant=dt, control_period=dt, log_period=dt, t_final=max(1, round(t_final / dt)) * dt)
     return d
 
 
