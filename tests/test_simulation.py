@@ -8,6 +8,7 @@ processes, chunked vs one call) and parity with ``NUMBA_DISABLE_JIT=1``.
 from __future__ import annotations
 
 import json
+import math
 import os
 import pickle
 import re
@@ -231,12 +232,17 @@ def test_same_config_is_bitwise_identical_in_process():
     assert a.meta["config_hash"] == b.meta["config_hash"]
 
 
-def test_chunked_progress_run_is_bitwise_identical_to_one_call():
+def test_chunked_run_is_bitwise_identical_to_one_call():
     run = build(parse_config(DET_CONFIG))
-    one = run.simulate(progress=False)
-    chunked = run.simulate(progress=True)          # 100 kernel calls
+    one = run.simulate(chunk_wall_time=math.inf)
+    # a tiny wall-time target makes every control update its own kernel call
+    chunked = run.simulate(chunk_wall_time=1e-12)
+    shown = run.simulate(progress=True)
+    assert one.meta["kernel_calls"] == 1
+    assert chunked.meta["kernel_calls"] == 126    # control updates: ceil(251 steps / 2)
     assert len(one.time) == 252 // 3 + 1
     assert_bitwise_equal(one, chunked)
+    assert_bitwise_equal(one, shown)
 
 
 def test_same_config_is_bitwise_identical_in_another_process(tmp_path):

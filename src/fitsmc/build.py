@@ -26,7 +26,7 @@ from .friction import LuGre
 from .observer import RED, BackwardDifference, Levant, TrueState
 from .reference import Quintic, Sine, Step
 from .sensors import Encoder, IdealActuator, IdealEncoder, LimitedActuator
-from .simulation import SimResult, simulate
+from .simulation import SimResult, check_memory, estimate_memory, simulate
 
 
 @dataclass
@@ -46,6 +46,7 @@ class Run:
             t_final=s.t_final, dt_plant=s.dt_plant, control_period=s.control_period,
             log_period=s.log_period, q0=_vec(s.q0, self.arm.n), qd0=_vec(s.qd0, self.arm.n),
             throw=throw, config=C.config_to_dict(self.config), seed=s.seed,
+            memory_budget_mb=s.memory_budget_mb,
         )
         kw.update(self.blocks)
         kw.update(overrides)
@@ -255,10 +256,37 @@ def build_actuator(cfg, n: int):
     return IdealActuator(n)
 
 
+_CONTROLLER_CLASSES = {"ctc": ComputedTorque, "fitsmc": FITSMC, "pid": PID, "smc": SMC}
+#: the NN estimator's offline training record is sampled at this step (fitsmc.estimator.nn.train_default)
+_TRAIN_DT = 1e-4
+
+
+def estimate_config_memory(cfg: C.Config, n: int | None = None) -> dict:
+    """:func:`fitsmc.simulation.estimate_memory` of a config's run (logs, encoder noise table,
+    NN training records), computed before anything is built."""
+    n = cfg.arm.joints if n is None else n
+    s = cfg.sim
+    noise_joints = 0
+    if cfg.sensor.kind == "encoder" and np.any(_vec(cfg.sensor.noise_std, n) > 0):
+        noise_joints = n
+    train = 0
+    if cfg.estimator.kind == "nn" and cfg.estimator.file is None:
+        # one record at a time (joints with the same friction share one fit)
+        train = int(round(cfg.estimator.train_duration / _TRAIN_DT))
+    return estimate_memory(n, t_final=s.t_final, dt_plant=s.dt_plant, control_period=s.control_period,
+                           log_period=s.log_period,
+                           n_signals=len(_CONTROLLER_CLASSES[cfg.controller.kind].signal_names),
+                           noise_joints=noise_joints, training_samples=train)
+
+
 def build(cfg: C.Config) -> Run:
-    """Build the plant and every block of a validated config."""
+    """Build the plant and every block of a validated config.
+
+    A run whose memory estimate (:func:`estimate_config_memory`) exceeds the budget is refused
+    here, before an NN estimator is trained or anything is allocated."""
     arm = build_arm(cfg.arm)
     n = arm.n
+    check_memory(estimate_config_memory(cfg, n), cfg.sim.memory_budget_mb)
     friction = build_friction(cfg.friction, n)
     # the paper's controller knows the plant exactly; [nominal] makes it differ
     nominal_arm, nominal_friction = build_nominal(cfg, arm, friction)

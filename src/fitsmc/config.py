@@ -94,6 +94,9 @@ class SimConfig(_Table):
     q0: RealJ = 0.0
     qd0: RealJ = 0.0
     seed: Annotated[int, Field(ge=0, le=2**63 - 1, strict=True)] = 0
+    #: refuse a run whose memory estimate exceeds this [MiB]; default FITSMC_MEMORY_BUDGET_MB or
+    #: min(4096 MiB, 50 % of the available memory) (fitsmc.simulation.memory_budget_mb)
+    memory_budget_mb: Annotated[float, Field(gt=0, le=1 << 30, allow_inf_nan=False)] | None = None
 
     @model_validator(mode="after")
     def _multiples(self):

@@ -225,6 +225,11 @@ class Encoder(Block):
         else:
             self._noise = None
 
+    def memory_bytes(self, n_updates: int) -> int:
+        """Bytes :meth:`prepare` allocates for ``n_updates`` (the draw and its scaled copy in the
+        parameters), read by :func:`fitsmc.simulation.simulate` before it calls :meth:`prepare`."""
+        return 2 * 8 * int(n_updates) * self.n if self.noisy else 0
+
     def noise_table(self) -> np.ndarray | None:
         """The noise added at each update (rows) and joint [rad], or None without noise."""
         return None if self._noise is None else self._noise.copy()

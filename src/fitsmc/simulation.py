@@ -354,11 +354,164 @@ def _positive(name, value):
     return float(value)
 
 
+# ============================================================================ memory
+#: default memory budget: min(this, MEMORY_FRACTION x MemAvailable)
+MEMORY_BUDGET_CAP_MB = 4096.0
+MEMORY_FRACTION = 0.5
+MEMORY_BUDGET_ENV = "FITSMC_MEMORY_BUDGET_MB"
+#: float64 (samples, joints) series the loop logs besides time and the controller signals: q, qd,
+#: z, tau, friction, q_ref/qd_ref/qdd_ref (3), q_meas, q_hat/qd_hat (2), friction_hat
+_LOG_SERIES = 12
+#: peak bytes per sample of the NN training record (fitsmc.estimator.nn.lugre_training_data:
+#: excitation, bristle integration and X, y), measured with tracemalloc: 177 B -> 24 float64
+_TRAIN_BYTES_PER_SAMPLE = 24 * 8
+
+
+class MemoryBudgetError(ValueError):
+    """A run whose estimated memory exceeds the budget (raised before anything is allocated)."""
+
+
+def _mem_available_mb() -> float | None:
+    try:
+        with open("/proc/meminfo", encoding="ascii") as fh:
+            for line in fh:
+                if line.startswith("MemAvailable:"):
+                    return int(line.split()[1]) / 1024.0
+    except (OSError, ValueError, IndexError):
+        pass
+    try:
+        import os
+
+        return os.sysconf("SC_AVPHYS_PAGES") * os.sysconf("SC_PAGE_SIZE") / 2**20
+    except (AttributeError, ValueError, OSError):
+        return None
+
+
+def memory_budget_mb(budget: float | None = None) -> tuple[float, str]:
+    """The memory budget [MiB] and where it came from.
+
+    Order: the explicit ``budget`` (``[sim] memory_budget_mb``), then the environment variable
+    ``FITSMC_MEMORY_BUDGET_MB``, then ``min(4096 MiB, 50 % of MemAvailable)``.
+    """
+    import os
+
+    if budget is not None:
+        return float(budget), "sim.memory_budget_mb"
+    env = os.environ.get(MEMORY_BUDGET_ENV)
+    if env is not None and env.strip():
+        try:
+            val = float(env)
+        except ValueError:
+            val = float("nan")
+        if not (math.isfinite(val) and val > 0):
+            raise ValueError(f"{MEMORY_BUDGET_ENV} = {env[:40]!r} must be a number of MiB > 0")
+        return val, MEMORY_BUDGET_ENV
+    avail = _mem_available_mb()
+    if avail is None:
+        return MEMORY_BUDGET_CAP_MB, f"default {MEMORY_BUDGET_CAP_MB:g} MiB"
+    return min(MEMORY_BUDGET_CAP_MB, MEMORY_FRACTION * avail), (
+        f"default min({MEMORY_BUDGET_CAP_MB:g} MiB, {MEMORY_FRACTION:.0%} of {avail:.0f} MiB available)")
+
+
+def _timing(t_final, dt_plant, control_period, log_period):
+    """(n_sub, n_control_updates, log_every, n_plant_steps, n_log_samples) of a run; checks
+    that the periods are whole multiples of ``dt_plant``."""
+    t_final = _positive("sim.t_final", t_final)
+    dt_plant = _positive("sim.dt_plant", dt_plant)
+    control_period = dt_plant if control_period is None else _positive("sim.control_period", control_period)
+    log_period = control_period if log_period is None else _positive("sim.log_period", log_period)
+    for name, val in (("sim.t_final", t_final), ("sim.control_period", control_period), ("sim.log_period", log_period)):
+        # also catches an inf ratio (subnormal dt_plant), which round() below cannot take
+        if not val / dt_plant <= 2e9:
+            raise ValueError(f"{name} / sim.dt_plant = {val / dt_plant:.3g} steps is beyond the 2e9 limit")
+    n_sub = round(control_period / dt_plant)
+    if n_sub < 1 or abs(n_sub * dt_plant - control_period) > 1e-9 * control_period:
+        raise ValueError(
+            f"sim.control_period must be a positive integer multiple of sim.dt_plant = {dt_plant:g} s, got {control_period:g} s")
+    log_every = round(log_period / dt_plant)
+    if log_every < 1 or abs(log_every * dt_plant - log_period) > 1e-9 * log_period:
+        raise ValueError(f"sim.log_period must be a positive integer multiple of sim.dt_plant = {dt_plant:g} s, got {log_period:g} s")
+    n_steps_total = round(t_final / dt_plant)
+    if n_steps_total < 1:
+        raise ValueError(f"sim.t_final must be at least sim.dt_plant = {dt_plant:g} s, got {t_final:g} s")
+    n_ctl = int(math.ceil(n_steps_total / n_sub))
+    n_steps_total = n_ctl * n_sub
+    if n_steps_total > 2_000_000_000:
+        raise ValueError(f"sim.t_final / sim.dt_plant = {n_steps_total} steps is beyond the 2e9 limit")
+    return n_sub, n_ctl, log_every, n_steps_total, n_steps_total // log_every + 1
+
+
+def estimate_memory(n: int, *, t_final: float, dt_plant: float, control_period: float | None = None,
+                    log_period: float | None = None, n_signals: int = 1, noise_joints: int = 0,
+                    training_samples: int = 0) -> dict:
+    """Bytes a run preallocates, by item, before it is allocated.
+
+    Parameters
+    ----------
+    n : int
+        Joints.  ``t_final``, ``dt_plant``, ``control_period``, ``log_period`` as for
+        :func:`simulate`.
+    n_signals : int
+        Controller signals logged per joint (``len(controller.signal_names)``).
+    noise_joints : int
+        Joints of a noisy encoder: its seeded (updates, joints) noise table is drawn before the
+        run (counted twice: the draw and its scaled copy in the block's parameters).
+    training_samples : int
+        Samples of the NN estimator's offline training records (``train_duration / 1e-4`` per
+        distinct joint friction), at the measured peak of the record's working arrays.
+
+    Returns
+    -------
+    dict
+        ``logs``, ``noise``, ``training`` and ``total`` [bytes] (the :class:`SimResult` arrays
+        are views of the logs), plus ``samples`` (log samples) and ``updates`` (control updates).
+    """
+    _, n_ctl, _, _, n_log = _timing(t_final, dt_plant, control_period, log_period)
+    per_sample = 8 * (1 + n * (_LOG_SERIES + max(int(n_signals), 1)))
+    out = {
+        "samples": n_log, "updates": n_ctl,
+        "logs": n_log * per_sample,
+        "noise": 2 * 8 * n_ctl * int(noise_joints),
+        "training": _TRAIN_BYTES_PER_SAMPLE * int(training_samples),
+    }
+    out["total"] = out["logs"] + out["noise"] + out["training"]
+    return out
+
+
+def check_memory(estimate: dict, budget: float | None = None) -> None:
+    """Raise :class:`MemoryBudgetError` when ``estimate["total"]`` exceeds the budget
+    (:func:`memory_budget_mb`); the message gives the estimate, its parts and the knobs."""
+    limit, source = memory_budget_mb(budget)
+    total = estimate["total"] / 2**20
+    if total <= limit:
+        return
+    parts = ", ".join(f"{k} {estimate[k] / 2**20:.4g} MiB" for k in ("logs", "noise", "training") if estimate[k])
+    raise MemoryBudgetError(
+        f"the run needs about {total:.4g} MiB ({parts}; {estimate['samples']} log samples) but the memory budget "
+        f"is {limit:.4g} MiB ({source}); raise sim.log_period or lower sim.t_final (or raise the budget: "
+        f"sim.memory_budget_mb or {MEMORY_BUDGET_ENV})")
+
+
+#: wall time one kernel call aims at, so that Ctrl-C is honoured between calls
+CHUNK_WALL_TIME = 0.2
+
+
+def _next_chunk(prev_k: int, prev_wall: float, target: float, remaining: int) -> int:
+    """Control updates in the next kernel call: ``target`` seconds at the last call's rate,
+    at most 8x the last call (a first call that compiled, or a fast transient, must not make
+    the next one huge), at least 1."""
+    if not math.isfinite(target):
+        return remaining
+    k = 8 * prev_k if prev_wall <= 0 else int(prev_k * target / prev_wall)
+    return max(1, min(k, 8 * prev_k, remaining))
+
+
 def simulate(arm, friction, *, reference, controller, observer=None, estimator=None, sensor=None,
              actuator=None, t_final: float, dt_plant: float, control_period: float | None = None,
              log_period: float | None = None, q0=None, qd0=None, z0=None, t0: float = 0.0,
              throw: bool = True, config: dict | None = None, seed: int | None = None,
-             progress: bool = False) -> SimResult:
+             progress: bool = False, memory_budget_mb: float | None = None,
+             chunk_wall_time: float = CHUNK_WALL_TIME) -> SimResult:
     """Simulate the sampled-data closed loop of Fig. 2.
 
     Parameters
@@ -381,8 +534,15 @@ def simulate(arm, friction, *, reference, controller, observer=None, estimator=N
         Raise :class:`SimulationError` (with ``.result``) when the run fails; ``False`` returns
         the result with ``success == False``.
     progress : bool
-        Show a progress bar with an ETA (the run is then executed in up to 100 chunks,
-        bitwise identical to one call).
+        Show a progress bar with an ETA.
+    memory_budget_mb : float, optional
+        Refuse (:class:`MemoryBudgetError`, before allocating) a run whose
+        :func:`estimate_memory` exceeds this many MiB; default :func:`memory_budget_mb`
+        (``FITSMC_MEMORY_BUDGET_MB`` or min(4096 MiB, 50 % of the available memory)).
+    chunk_wall_time : float
+        Wall time [s] each kernel call aims at (sized from the measured rate), so that Ctrl-C
+        is honoured between calls; ``math.inf`` runs the loop in one call.  Chunked and single
+        calls give bitwise identical results.
 
     Notes
     -----
@@ -409,28 +569,15 @@ def simulate(arm, friction, *, reference, controller, observer=None, estimator=N
     n = arm.n
     if friction.n != n:
         raise ValueError(f"friction has {friction.n} joints but the arm has {n}")
-    t_final = _positive("sim.t_final", t_final)
-    dt_plant = _positive("sim.dt_plant", dt_plant)
-    control_period = dt_plant if control_period is None else _positive("sim.control_period", control_period)
-    log_period = control_period if log_period is None else _positive("sim.log_period", log_period)
-    for name, val in (("sim.t_final", t_final), ("sim.control_period", control_period), ("sim.log_period", log_period)):
-        # also catches an inf ratio (subnormal dt_plant), which round() below cannot take
-        if not val / dt_plant <= 2e9:
-            raise ValueError(f"{name} / sim.dt_plant = {val / dt_plant:.3g} steps is beyond the 2e9 limit")
-    n_sub = round(control_period / dt_plant)
-    if n_sub < 1 or abs(n_sub * dt_plant - control_period) > 1e-9 * control_period:
-        raise ValueError(
-            f"sim.control_period must be a positive integer multiple of sim.dt_plant = {dt_plant:g} s, got {control_period:g} s")
-    log_every = round(log_period / dt_plant)
-    if log_every < 1 or abs(log_every * dt_plant - log_period) > 1e-9 * log_period:
-        raise ValueError(f"sim.log_period must be a positive integer multiple of sim.dt_plant = {dt_plant:g} s, got {log_period:g} s")
-    n_steps_total = round(t_final / dt_plant)
-    if n_steps_total < 1:
-        raise ValueError(f"sim.t_final must be at least sim.dt_plant = {dt_plant:g} s, got {t_final:g} s")
-    n_ctl = int(math.ceil(n_steps_total / n_sub))
-    n_steps_total = n_ctl * n_sub
-    if n_steps_total > 2_000_000_000:
-        raise ValueError(f"sim.t_final / sim.dt_plant = {n_steps_total} steps is beyond the 2e9 limit")
+    n_sub, n_ctl, log_every, n_steps_total, n_log = _timing(t_final, dt_plant, control_period, log_period)
+    t_final = float(t_final)
+    dt_plant = float(dt_plant)
+    control_period = dt_plant * n_sub if control_period is None else float(control_period)
+    log_period = control_period if log_period is None else float(log_period)
+    if memory_budget_mb is not None:
+        memory_budget_mb = _positive("sim.memory_budget_mb", memory_budget_mb)
+    if isinstance(chunk_wall_time, bool) or not isinstance(chunk_wall_time, (int, float)) or not chunk_wall_time > 0:
+        raise ValueError(f"chunk_wall_time must be > 0 s (math.inf: one kernel call), got {chunk_wall_time!r}")
 
     def vec(name, v):
         if v is None:
@@ -466,6 +613,17 @@ def simulate(arm, friction, *, reference, controller, observer=None, estimator=N
     # under NUMBA_DISABLE_JIT a block's step is a plain function, which binds to the instance
     # when read through it; pass the function itself, as the cfunc would be
     funcs = tuple(b.step.__func__ if isinstance(b.step, types.MethodType) else b.step for b in blocks)
+    # estimate what this run preallocates before any of it is allocated (a block such as the
+    # encoder reports its run-length data through an optional memory_bytes(n_updates) hook)
+    sig_names = tuple(controller.signal_names)
+    est_mem = estimate_memory(n, t_final=t_final, dt_plant=dt_plant, control_period=control_period,
+                              log_period=log_period, n_signals=len(sig_names))
+    for b in blocks:
+        hook = getattr(b, "memory_bytes", None)
+        if hook is not None:
+            est_mem["noise"] += int(hook(n_ctl))
+    est_mem["total"] = est_mem["logs"] + est_mem["noise"] + est_mem["training"]
+    check_memory(est_mem, memory_budget_mb)
     # hook: blocks that need the run length (a sensor's pre-drawn, seeded noise table) build it
     # in Python before their parameters are read; Block.prepare is a no-op by default
     for b in blocks:
@@ -474,8 +632,6 @@ def simulate(arm, friction, *, reference, controller, observer=None, estimator=N
             prepare(n_ctl, control_period)
     params = tuple(np.ascontiguousarray(b.params(), dtype=np.float64) for b in blocks)
     states = tuple(np.ascontiguousarray(b.initial_state(q.copy(), t0), dtype=np.float64) for b in blocks)
-    sig_names = tuple(controller.signal_names)
-    n_log = n_steps_total // log_every + 1
     logs = (
         np.zeros(n_log), np.zeros((n_log, n)), np.zeros((n_log, n)), np.zeros((n_log, n)),
         np.zeros((n_log, n)), np.zeros((n_log, n)), np.zeros((n_log, 3, n)), np.zeros((n_log, n)),
@@ -487,29 +643,35 @@ def simulate(arm, friction, *, reference, controller, observer=None, estimator=N
     fconf = np.array([dt_plant, float(t0), DIVERGENCE_LIMIT])
     status = np.zeros(6, dtype=np.int64)
     pw = make_plant_work(n)
-    # chunks only to report progress; chunked and single calls are bitwise identical
-    n_chunks = max(1, min(100, n_ctl)) if progress else 1
-    bounds = np.linspace(0, n_ctl, n_chunks + 1).round().astype(np.int64)
     bar = None
     if progress:
         from tqdm.auto import tqdm
 
         bar = tqdm(total=n_steps_total, unit="step", unit_scale=True, desc="simulate", leave=False,
                    disable=None, dynamic_ncols=True)
+    # the loop runs in chunks of about chunk_wall_time seconds, sized from the measured rate, so
+    # that Python sees a KeyboardInterrupt between two kernel calls (numba code cannot be
+    # interrupted); chunked and single calls are bitwise identical
     wall0 = _time.perf_counter()
     step0 = 0
-    for c in range(n_chunks):
-        k = int(bounds[c + 1] - bounds[c])
-        if k == 0:
-            continue
-        iconf = np.array([n_sub, k, log_every, step0, 1 if c == n_chunks - 1 else 0], dtype=np.int64)
+    done = 0
+    # the first call is one update (it may include loading the compiled kernel); later calls grow
+    k = 1 if math.isfinite(chunk_wall_time) else n_ctl
+    n_calls = 0
+    while done < n_ctl:
+        last = done + k >= n_ctl
+        iconf = np.array([n_sub, k, log_every, step0, 1 if last else 0], dtype=np.int64)
+        c0 = _time.perf_counter()
         code = run_loop(arm.model, friction.model, pw, q, qd, z, funcs, params, states, bus, iconf,
                         fconf, logs, status)
+        n_calls += 1
+        done += k
         if bar is not None:
             bar.update(int(status[_ST_STEP]) - step0)
         step0 = int(status[_ST_STEP])
         if code != 0:
             break
+        k = _next_chunk(k, _time.perf_counter() - c0, chunk_wall_time, n_ctl - done)
     if bar is not None:
         bar.close()
     wall = _time.perf_counter() - wall0
@@ -535,7 +697,8 @@ def simulate(arm, friction, *, reference, controller, observer=None, estimator=N
     meta = environment_meta()
     meta.update({
         "config_hash": config_hash(cfg), "seed": seed, "wall_time_s": wall,
-        "plant_steps": int(status[_ST_STEP]) if code else n_steps_total,
+        "plant_steps": int(status[_ST_STEP]) if code else n_steps_total, "kernel_calls": n_calls,
+        "memory_estimate_bytes": int(est_mem["total"]),
         "dt_plant": dt_plant, "control_period": control_period, "log_period": log_period,
         "blocks": {nm: b.describe() for nm, b in zip(names, blocks)},
         "reads_truth": [nm for nm, b in zip(names, blocks) if b.reads_truth],
