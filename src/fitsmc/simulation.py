@@ -363,8 +363,8 @@ MEMORY_BUDGET_ENV = "FITSMC_MEMORY_BUDGET_MB"
 #: z, tau, friction, q_ref/qd_ref/qdd_ref (3), q_meas, q_hat/qd_hat (2), friction_hat
 _LOG_SERIES = 12
 #: peak bytes per sample of the NN training record (fitsmc.estimator.nn.lugre_training_data:
-#: excitation, bristle integration and X, y), measured with tracemalloc: 177 B -> 24 float64
-_TRAIN_BYTES_PER_SAMPLE = 24 * 8
+#: excitation, bristle integration and X, y), measured with tracemalloc: 57-68 B -> 9 float64
+_TRAIN_BYTES_PER_SAMPLE = 9 * 8
 
 
 class MemoryBudgetError(ValueError):
