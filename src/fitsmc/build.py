@@ -69,19 +69,34 @@ def _vec(v, n):
 
 
 def _existing_file(key: str, path: str) -> str:
-    # a missing file is an input error naming its key (FileNotFoundError is no ValueError)
-    if not Path(path).is_file():
-        raise ValueError(f"{key} = {path!r}: no such file")
-    return path
+    # a missing file is an input error naming its key and the path it resolved to
+    # (FileNotFoundError is no ValueError); load_config has made relative paths absolute
+    # against the config's folder, a config built from a dict resolves against the cwd
+    resolved = Path(path).absolute()
+    if not resolved.is_file():
+        how = "" if Path(path).is_absolute() else " (relative to the working directory)"
+        raise ValueError(f"{key} = {path!r}: no such file {resolved}{how}")
+    return str(resolved)
 
 
 def build_arm(cfg: C.ArmConfig, *, payload: float | None = None) -> Arm:
-    """The arm of ``[arm]`` (``payload`` overrides ``arm.payload``)."""
+    """The arm of ``[arm]`` (``payload`` overrides ``arm.payload``).
+
+    An arm file must have at least ``arm.joints`` joints (fewer are locked, never added) and at
+    most :data:`fitsmc.arm.model.MAX_JOINTS`; both are refused with the counts, never cut."""
     p = cfg.payload if payload is None else payload
-    if cfg.file is not None:
-        _existing_file("arm.file", cfg.file)
-        return Arm.from_file(cfg.file, joints=cfg.joints, payload=p)
-    return load_preset(cfg.preset, joints=cfg.joints, payload=p)
+    if cfg.file is None:
+        return load_preset(cfg.preset, joints=cfg.joints, payload=p)
+    path = _existing_file("arm.file", cfg.file)
+    try:
+        return Arm.from_file(path, joints=cfg.joints, payload=p)
+    except ValueError as exc:
+        if str(exc).startswith("joints must be"):
+            n_file = str(exc).split("[1, ", 1)[1].split("]", 1)[0]
+            default = "" if "joints" in cfg.model_fields_set else " (the default)"
+            raise ValueError(f"arm.joints = {cfg.joints}{default} is more than the {n_file} joints of arm.file "
+                             f"{path}; set arm.joints to at most {n_file}") from None
+        raise
 
 
 def _scale(v, n):

@@ -19,6 +19,16 @@ from typing import Annotated, Literal, Union, get_args, get_origin
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
 
 MAX_CONFIG_BYTES = 1 << 20
+#: joints of the largest arm (= fitsmc.arm.model.MAX_JOINTS; a test checks they agree): per-joint
+#: lists longer than this are refused before their items are validated
+MAX_JOINTS = 5
+#: the longest list or table a config may hold anywhere (montecarlo choice values); larger ones
+#: are refused before validation, so that reporting a bad value takes bounded time
+MAX_ITEMS = 1000
+#: characters of a value echoed in an error message
+ECHO_CHARS = 80
+#: problems listed in one error message
+MAX_ERRORS_SHOWN = 8
 
 
 class ConfigError(ValueError):
@@ -30,18 +40,19 @@ def _f(**kw):
 
 
 def _J(t):
-    """A scalar of type ``t`` or a per-joint list of them."""
-    return Union[t, list[t]]
+    """A scalar of type ``t`` or a per-joint list of them (at most :data:`MAX_JOINTS`, checked
+    before the items, so a huge bad list costs one error, not one per item)."""
+    return Union[t, Annotated[list[t], Field(max_length=MAX_JOINTS)]]
 
 
 Pos = _f(gt=0)
 NonNeg = _f(ge=0)
 Real = _f()
 Exponent01 = _f(gt=0, lt=1)
-PosJ = Union[Pos, list[Pos]]
-NonNegJ = Union[NonNeg, list[NonNeg]]
-RealJ = Union[Real, list[Real]]
-Exp01J = Union[Exponent01, list[Exponent01]]
+PosJ = _J(Pos)
+NonNegJ = _J(NonNeg)
+RealJ = _J(Real)
+Exp01J = _J(Exponent01)
 
 
 class _Table(BaseModel):
@@ -53,7 +64,7 @@ class ArmConfig(_Table):
 
     preset: Literal["ed7220c"] = "ed7220c"
     file: str | None = None
-    joints: Annotated[int, Field(ge=1, le=5, strict=True)] = 5
+    joints: Annotated[int, Field(ge=1, le=MAX_JOINTS, strict=True)] = 5
     payload: Annotated[float, Field(ge=0, le=100, allow_inf_nan=False)] = 1.0
 
 
@@ -161,10 +172,8 @@ class EncoderConfig(_Table):
     """
 
     kind: Literal["encoder"]
-    counts_per_rev: Union[Annotated[float, Field(ge=0, le=1e9, allow_inf_nan=False)],
-                          list[Annotated[float, Field(ge=0, le=1e9, allow_inf_nan=False)]]] = 0.0
-    noise_std: Union[Annotated[float, Field(ge=0, le=1.0, allow_inf_nan=False)],
-                     list[Annotated[float, Field(ge=0, le=1.0, allow_inf_nan=False)]]] = 0.0
+    counts_per_rev: _J(_f(ge=0, le=1e9)) = 0.0
+    noise_std: _J(_f(ge=0, le=1.0)) = 0.0
     delay: Annotated[int, Field(ge=0, le=10_000, strict=True)] = 0
     seed: Annotated[int, Field(ge=0, le=2**63 - 1, strict=True)] | None = None
 
@@ -223,7 +232,7 @@ class LimitedActuatorConfig(_Table):
 
 # ============================================================================ nominal model
 Scale = Annotated[float, Field(ge=1e-3, le=100, allow_inf_nan=False)]
-ScaleJ = Union[Scale, list[Scale]]
+ScaleJ = _J(Scale)
 
 
 class NominalConfig(_Table):
@@ -252,7 +261,7 @@ class NominalConfig(_Table):
 #: closed-loop bandwidths [rad/s]: gains are omega^2 and omega^3 times inertias, so the range
 #: keeps them finite and non-zero (omega = 5e-324 squared underflows to a zero gain)
 Omega = _f(ge=1e-3, le=1e5)
-OmegaJ = Union[Omega, list[Omega]]
+OmegaJ = _J(Omega)
 
 
 class CTCConfig(_Table):
@@ -408,7 +417,7 @@ class CompareConfig(_Table):
     be left out).  A variant without a table uses ``[controller]`` when it is of that kind,
     else the defaults (documented in fitsmc.compare)."""
 
-    controllers: list[Literal[COMPARE_CONTROLLERS]] = list(COMPARE_CONTROLLERS)
+    controllers: Annotated[list[Literal[COMPARE_CONTROLLERS]], Field(max_length=len(COMPARE_CONTROLLERS))] = list(COMPARE_CONTROLLERS)
     pid: PIDConfig | None = None
     ctc: CTCConfig | None = None
     smc: SMCConfig | None = None
@@ -499,7 +508,7 @@ class MonteCarloConfig(_Table):
     (metric of :data:`TARGET_METRICS` -> upper bound)."""
 
     seed: Annotated[int, Field(ge=0, le=2**63 - 1, strict=True)] = 0
-    controllers: list[Literal[COMPARE_CONTROLLERS]] = ["fitsmc"]
+    controllers: Annotated[list[Literal[COMPARE_CONTROLLERS]], Field(max_length=len(COMPARE_CONTROLLERS))] = ["fitsmc"]
     sample: dict[str, Distribution] = {}
     targets: dict[str, Annotated[float, Field(allow_inf_nan=False)]] = {"final_tool_error_mm": 0.5}
 
@@ -683,9 +692,45 @@ _BOUNDS = {"greater_than": ("greater than", "gt"), "greater_than_equal": ("great
            "less_than": ("less than", "lt"), "less_than_equal": ("less than or equal to", "le")}
 
 
+def _shown(val, limit: int = ECHO_CHARS) -> str:
+    """``repr(val)`` cut to ``limit`` characters with "..."; long lists and tables are summarised
+    from their first items, so the cost does not grow with the value's size."""
+    if isinstance(val, (list, tuple)) and len(val) > 8:
+        text = "[" + ", ".join(_shown(v, 20) for v in val[:4]) + f", ... ({len(val)} items)]"
+    elif isinstance(val, dict) and len(val) > 8:
+        text = "{" + ", ".join(f"{_shown(k, 20)}: {_shown(v, 20)}" for k, v in list(val.items())[:4]) + f", ... ({len(val)} keys)}}"
+    elif isinstance(val, str) and len(val) > limit:
+        text = repr(val[:limit])
+    else:
+        text = repr(val)
+    return text if len(text) <= limit else text[:limit - 3] + "..."
+
+
+def _check_sizes(data: dict, source: str) -> None:
+    """Refuse a list or table longer than :data:`MAX_ITEMS` anywhere in ``data`` before
+    validation (one pass, no recursion), so a huge bad value is reported in bounded time."""
+    stack = [((), data)]
+    while stack:
+        path, obj = stack.pop()
+        if isinstance(obj, dict):
+            items = obj.items()
+        elif isinstance(obj, list):
+            items = enumerate(obj)
+        else:
+            continue
+        if len(obj) > MAX_ITEMS:
+            key = ".".join(_shown(str(p), 40).strip("'") for p in path) or "(root)"
+            what = "list" if isinstance(obj, list) else "table"
+            raise ConfigError(f"{source}: {key}: a {what} of {len(obj)} items; a config holds at most {MAX_ITEMS} "
+                              f"(per-joint lists at most {MAX_JOINTS}) (got {_shown(obj)})")
+        for k, v in items:
+            if isinstance(v, (dict, list)):
+                stack.append((path + (k,), v))
+
+
 def _format_errors(err: ValidationError, source: str) -> str:
     entries = []
-    for e in err.errors():
+    for e in err.errors(include_url=False):
         loc, members, disc = _walk(list(e["loc"]))
         key = ".".join('""' if x == "" else x for x in loc) or "(root)"
         msg = e["msg"]
@@ -704,9 +749,14 @@ def _format_errors(err: ValidationError, source: str) -> str:
             key += f".{disc}"
             allowed = ", ".join(repr(k) for k in (_tags(members, disc) if members else []))
             tag = (e.get("ctx") or {}).get("tag")
-            msg = (f"must be one of {allowed}" + (f" (got {tag!r})" if tag is not None else " (missing)"))
+            msg = (f"must be one of {allowed}" + (f" (got {_shown(tag)})" if tag is not None else " (missing)"))
+        if e["type"] == "too_long" and "ctx" in e:
+            mx = e["ctx"].get("max_length")
+            msg = (f"must have at most {mx} items" + (" (one per joint)" if mx == MAX_JOINTS else "")
+                   + f", got {e['ctx'].get('actual_length')}")
         val = e.get("input")
-        shown = "" if e["type"] in ("missing",) or isinstance(val, dict) else f" (got {val!r})"
+        shown = "" if e["type"] in ("missing", "too_long") or isinstance(val, dict) else f" (got {_shown(val)})"
+        key = key if len(key) <= 2 * ECHO_CHARS else key[:2 * ECHO_CHARS - 3] + "..."
         if e["type"] == "value_error" and (msg.startswith(key + ".") or (key == "(root)" and "." in msg.split(" ", 1)[0])):
             # validators of a table name the dotted keys themselves
             entries.append((key, e["type"], val, f"{source}: {msg}"))
@@ -721,34 +771,82 @@ def _format_errors(err: ValidationError, source: str) -> str:
         parent = key.rsplit(".", 1)[0] if "." in key and key.rsplit(".", 1)[1].isdigit() else None
         if parent is not None:
             keys_with_more[parent] = keys_with_more.get(parent, 0) + 1
-    lines = []
+    lines, seen = [], set()
     for key, typ, val, line in entries:
         if keys_with_more.get(key, 0) > 1:
             if typ == "list_type" and not isinstance(val, list):
                 continue
             if typ in ("float_type", "int_type", "bool_type") and isinstance(val, list):
                 continue
-        if line not in lines:
+        if len(line) > 4 * ECHO_CHARS:
+            # a validator's message that quotes a long user key or value
+            line = line[:4 * ECHO_CHARS - 3] + "..."
+        if line not in seen:
+            seen.add(line)
             lines.append(line)
-    return "\n".join(lines[:8]) + (f"\n... and {len(lines) - 8} more" if len(lines) > 8 else "")
+    k = MAX_ERRORS_SHOWN
+    return "\n".join(lines[:k]) + (f"\n... and {len(lines) - k} more" if len(lines) > k else "")
 
 
 def parse_config(data: dict, source: str = "config") -> Config:
     """Validate an already-parsed TOML mapping."""
     if not isinstance(data, dict):
         raise ConfigError(f"{source}: top level must be a table, got {type(data).__name__}")
+    _check_sizes(data, source)
     try:
         return Config.model_validate(data)
     except ValidationError as err:
         raise ConfigError(_format_errors(err, source)) from None
 
 
+#: config keys that name files; relative paths resolve against the folder of the config file
+FILE_KEYS = (("arm", "file"), ("estimator", "file"))
+
+
+def resolve_files(cfg: Config, folder: Path | None, source: str = "config") -> Config:
+    """``cfg`` with every file key (:data:`FILE_KEYS`) made absolute and checked to exist.
+
+    A relative path resolves against ``folder`` (the folder of the config file that names it);
+    ``folder=None`` (a bundled config, or one built from a dict) resolves against the working
+    directory.  A missing file is a :class:`ConfigError` naming the key, the value written and
+    the resolved path."""
+    for table, key in FILE_KEYS:
+        sub = getattr(cfg, table)
+        val = getattr(sub, key, None)
+        if val is None:
+            continue
+        p = Path(val)
+        where = ""
+        if not p.is_absolute():
+            if folder is None:
+                where = " (relative to the working directory: the config has no folder)"
+                p = Path.cwd() / p
+            else:
+                where = f" (relative to the config's folder {folder})"
+                p = folder / p
+        if not p.is_file():
+            raise ConfigError(f"{source}: {table}.{key} = {_shown(val)}: no such file {p}{where}")
+        cfg = cfg.model_copy(update={table: sub.model_copy(update={key: str(p)})})
+    return cfg
+
+
 def load_config(path) -> Config:
-    """Read, size-check (<= 1 MiB), parse and validate a TOML config file."""
+    """Read, size-check (<= 1 MiB), parse and validate a TOML config file.
+
+    Relative ``arm.file`` and ``estimator.file`` resolve against the config file's folder
+    (absolute paths are kept; a bundled config that is not a file on disk has no folder: the
+    working directory is used and an error says so); the returned config holds absolute paths."""
     from .io import read_toml
 
     data = read_toml(path, kind="config", limit=MAX_CONFIG_BYTES, error=ConfigError)
-    return parse_config(data, source=str(Path(path)))
+    if isinstance(path, (str, bytes)) or hasattr(path, "__fspath__"):
+        import os
+
+        p = Path(os.fsdecode(path))
+        source, folder = str(p), p.absolute().parent
+    else:
+        source, folder = str(path), None
+    return resolve_files(parse_config(data, source=source), folder, source)
 
 
 def config_to_dict(cfg: Config) -> dict:

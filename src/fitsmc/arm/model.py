@@ -80,6 +80,9 @@ def _check_file_links(source: str, names, mass, inertia, armature) -> None:
 
 
 MAX_ARM_FILE_BYTES = 1 << 20
+#: joints of the largest chain fitsmc supports (the 5-DoF ED-7220C; ``arm.joints`` has the same
+#: bound).  A file with more joints is refused rather than cut: a general chain is future work.
+MAX_JOINTS = 5
 
 # arm data file schema: key -> (shape or kind, unit); shapes are nested lists of finite numbers
 _ARM_KEYS = {"name": ("string", ""), "description": ("string", ""), "gravity": ((3,), "m/s^2"),
@@ -264,8 +267,9 @@ class Arm:
         Parameters
         ----------
         joints : int, optional
-            Number of joints to keep; fewer than in the file locks the trailing joints at
-            q = 0 and merges their links into the last kept link.
+            Number of joints to keep (default: all of the file's); fewer than in the file locks
+            the trailing joints at q = 0 and merges their links into the last kept link.  More
+            than the file has, or a file with more than :data:`MAX_JOINTS` joints, is refused.
         payload : float, optional
             Point mass at the tool point [kg]; default from the file (``payload_default``).
         """
@@ -277,10 +281,13 @@ class Arm:
         meta = data.get("arm", {})
         rows = data.get("joint", [])
         n_all = len(rows)
+        if n_all > MAX_JOINTS:
+            raise ValueError(f"{source}: the arm file has {n_all} joints; fitsmc supports at most {MAX_JOINTS} "
+                             "(a file is never cut to fewer joints silently)")
         if joints is None:
             joints = n_all
         if isinstance(joints, bool) or not isinstance(joints, (int, np.integer)) or not (1 <= joints <= n_all):
-            raise ValueError(f"joints must be an integer in [1, {n_all}], got {joints!r}")
+            raise ValueError(f"joints must be an integer in [1, {n_all}] (the joints of {source}), got {joints!r}")
         if payload is None:
             payload = float(meta.get("payload_default", 0.0))
         if isinstance(payload, bool) or not isinstance(payload, (int, float, np.floating)) or not math.isfinite(payload) or payload < 0:
