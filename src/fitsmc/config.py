@@ -22,6 +22,11 @@ MAX_CONFIG_BYTES = 1 << 20
 #: joints of the largest arm (= fitsmc.arm.model.MAX_JOINTS; a test checks they agree): per-joint
 #: lists longer than this are refused before their items are validated
 MAX_JOINTS = 5
+#: the coarsest encoder accepted: a count of 2 pi / 64 = 0.098 rad (coarser resolves no servo task)
+MIN_COUNTS_PER_REV = 64
+#: the largest RED gain (Eqs. 17-18) accepted: gamma_2 h^2 at h = 1e-4 s is still 1e4, far past
+#: any sampled differentiator's stability; larger gains only overflow
+MAX_RED_GAIN = 1e12
 #: the longest list or table a config may hold anywhere (montecarlo choice values); larger ones
 #: are refused before validation, so that reporting a bad value takes bounded time
 MAX_ITEMS = 1000
@@ -53,6 +58,43 @@ PosJ = _J(Pos)
 NonNegJ = _J(NonNeg)
 RealJ = _J(Real)
 Exp01J = _J(Exponent01)
+
+# ---------------------------------------------------------------------------- physical ranges
+# Every number a block reads has a range that keeps its output meaningful and its arithmetic
+# finite (issue 9, A4).  The reasons, in SI units; docs/reliability.md lists them too.
+#: joint angles a reference or an initial state may name [rad]: 16 turns; the ED-7220C's widest
+#: joint spans 5.8 rad, and q^2-sized products must stay far from overflow
+Angle = _f(ge=-100.0, le=100.0)
+AngleJ = _J(Angle)
+#: joint rates [rad/s]: 1000 rad/s is 10x any servo joint's top speed
+Rate = _f(ge=-1e3, le=1e3)
+RateJ = _J(Rate)
+#: times inside a run [s]: the longest accepted run (sim.t_final <= 3600)
+Time = _f(ge=0.0, le=3600.0)
+#: periodic signals [Hz]: at most 1 MHz; the sampling rate bounds it further (a Config check)
+Freq = _f(ge=0.0, le=1e6)
+FreqJ = _J(Freq)
+#: phases [rad]: any phase is equivalent to one in (-2 pi, 2 pi]; a bound keeps sin() exact
+PhaseJ = _J(_f(ge=-100.0, le=100.0))
+#: torques [N m]: 1e6 N m is 1000x the largest industrial-arm joint torque
+TorqueJ = _J(_f(ge=-1e6, le=1e6))
+PosTorqueJ = _J(_f(gt=0, le=1e6))
+#: surface slopes and linear reaching rates [1/s]: the bandwidth range of Omega below
+Slope = _f(ge=1e-3, le=1e5)
+SlopeJ = _J(Slope)
+#: accelerations and switching gains [rad/s^2] (SMC K, FIT-SMC beta and Upsilon_2, RED V):
+#: 1e8 rad/s^2 is omega^2 at the top bandwidth 1e4 rad/s; beyond it M K overflows nothing but
+#: the control is a pure chatter whose amplitude no actuator can deliver
+AccelJ = _J(_f(ge=0.0, le=1e8))
+PosAccelJ = _J(_f(gt=0, le=1e8))
+#: boundary layers [rad/s or sliding-variable units]: below 1e-9 sat() is sign() at 64-bit
+#: precision, above 1e6 the switching term never acts
+LayerJ = _J(_f(ge=1e-9, le=1e6))
+#: a joint's gain of a PID [N m/rad, N m/(rad s), N m s/rad]: 1e7 N m/rad times a 1 rad error
+#: is still a finite torque, larger gains only multiply quantisation noise
+PGainJ = _J(_f(gt=0, le=1e7))
+IGainJ = _J(_f(ge=0, le=1e9))
+DGainJ = _J(_f(ge=0, le=1e5))
 
 
 class _Table(BaseModel):
@@ -102,8 +144,8 @@ class SimConfig(_Table):
     dt_plant: Annotated[float, Field(gt=0, le=0.1, allow_inf_nan=False)] = 1e-4
     control_period: Annotated[float, Field(gt=0, le=1.0, allow_inf_nan=False)] | None = None
     log_period: Annotated[float, Field(gt=0, le=10.0, allow_inf_nan=False)] | None = None
-    q0: RealJ = 0.0
-    qd0: RealJ = 0.0
+    q0: AngleJ = 0.0
+    qd0: RateJ = 0.0
     seed: Annotated[int, Field(ge=0, le=2**63 - 1, strict=True)] = 0
     #: refuse a run whose memory estimate exceeds this [MiB]; default FITSMC_MEMORY_BUDGET_MB or
     #: min(4096 MiB, 50 % of the available memory) (fitsmc.simulation.memory_budget_mb)
@@ -129,9 +171,9 @@ class StepReferenceConfig(_Table):
     """``[reference] kind = "step"`` (the default kind): q_d jumps from ``initial`` to ``final`` at ``t_step``."""
 
     kind: Literal["step"] = "step"
-    initial: RealJ = 0.0
-    final: RealJ = 1.0
-    t_step: NonNeg = 0.0
+    initial: AngleJ = 0.0
+    final: AngleJ = 1.0
+    t_step: Time = 0.0
 
 
 class QuinticReferenceConfig(_Table):
@@ -139,9 +181,9 @@ class QuinticReferenceConfig(_Table):
     starting at ``t_start`` [s] and lasting ``duration`` [s] (zero velocity and acceleration at both ends)."""
 
     kind: Literal["quintic"]
-    initial: RealJ = 0.0
-    final: RealJ = 1.0
-    t_start: NonNeg = 0.0
+    initial: AngleJ = 0.0
+    final: AngleJ = 1.0
+    t_start: Time = 0.0
     duration: Annotated[float, Field(gt=0, le=3600, allow_inf_nan=False)] = 1.0
 
 
@@ -150,10 +192,10 @@ class SineReferenceConfig(_Table):
     [rad, rad, Hz, rad]."""
 
     kind: Literal["sine"]
-    offset: RealJ = 0.0
-    amplitude: RealJ = 0.1
-    frequency: NonNegJ = 0.5
-    phase: RealJ = 0.0
+    offset: AngleJ = 0.0
+    amplitude: AngleJ = 0.1
+    frequency: FreqJ = 0.5
+    phase: PhaseJ = 0.0
 
 
 # ============================================================================ sensor / actuator
@@ -169,11 +211,17 @@ class EncoderConfig(_Table):
     ``counts_per_rev`` counts per joint revolution (0 = not quantised), ``noise_std`` [rad]
     (Gaussian, drawn from ``np.random.default_rng(seed)``; ``seed`` defaults to ``sim.seed``),
     ``delay`` in control samples.
+
+    Ranges: ``counts_per_rev`` 0 or >= 64 (a count of at most 0.1 rad: coarser cannot resolve a
+    servo task; the reference's move must also span a count, a Config check) up to 1e9 (a count
+    of 6e-9 rad, beyond any encoder); ``noise_std`` <= 0.1 rad (5.7 deg: a larger noise hides
+    any commanded motion; a Config check also compares it with the move); ``delay`` shorter
+    than the run.
     """
 
     kind: Literal["encoder"]
     counts_per_rev: _J(_f(ge=0, le=1e9)) = 0.0
-    noise_std: _J(_f(ge=0, le=1.0)) = 0.0
+    noise_std: _J(_f(ge=0, le=0.1)) = 0.0
     delay: Annotated[int, Field(ge=0, le=10_000, strict=True)] = 0
     seed: Annotated[int, Field(ge=0, le=2**63 - 1, strict=True)] | None = None
 
@@ -194,15 +242,15 @@ class ConstantDisturbanceConfig(_Table):
     """``[actuator.disturbance] kind = "constant"``: d = amplitude [N m] at all times."""
 
     kind: Literal["constant"]
-    amplitude: RealJ = 0.0
+    amplitude: TorqueJ = 0.0
 
 
 class StepDisturbanceConfig(_Table):
     """``[actuator.disturbance] kind = "step"``: d = amplitude [N m] from ``t_start`` [s] on."""
 
     kind: Literal["step"]
-    amplitude: RealJ = 0.0
-    t_start: NonNeg = 0.0
+    amplitude: TorqueJ = 0.0
+    t_start: Time = 0.0
 
 
 class SineDisturbanceConfig(_Table):
@@ -210,10 +258,10 @@ class SineDisturbanceConfig(_Table):
     from ``t_start`` on [N m, Hz, rad, s]."""
 
     kind: Literal["sine"]
-    amplitude: RealJ = 0.0
-    frequency: NonNegJ = 1.0
-    phase: RealJ = 0.0
-    t_start: NonNeg = 0.0
+    amplitude: TorqueJ = 0.0
+    frequency: FreqJ = 1.0
+    phase: PhaseJ = 0.0
+    t_start: Time = 0.0
 
 
 Disturbance = Annotated[Union[NoDisturbanceConfig, ConstantDisturbanceConfig, StepDisturbanceConfig,
@@ -225,8 +273,9 @@ class LimitedActuatorConfig(_Table):
     ``rate_limit`` [N m/s] (omitted = no limit), plus ``[actuator.disturbance]``."""
 
     kind: Literal["limited"]
-    torque_limit: PosJ | None = None
-    rate_limit: PosJ | None = None
+    torque_limit: PosTorqueJ | None = None
+    #: [N m/s]: 1e9 N m/s reaches the largest torque in 1 ms
+    rate_limit: _J(_f(gt=0, le=1e9)) | None = None
     disturbance: Disturbance = NoDisturbanceConfig(kind="none")
 
 
@@ -269,20 +318,22 @@ class CTCConfig(_Table):
 
     kind: Literal["ctc"]
     omega: OmegaJ = 20.0
-    zeta: PosJ = 1.0
+    #: damping ratio: 1e-3 (nearly undamped) to 100 (100x overdamped; kd = 2 zeta omega stays finite)
+    zeta: _J(_f(ge=1e-3, le=100.0)) = 1.0
 
 
 class FITSMCConfig(_Table):
     """``[controller] kind = "fitsmc"``: the paper's FIT-SMC (Eqs. 27-38 corrected)."""
 
     kind: Literal["fitsmc"]
-    alpha: PosJ = 25.0
-    beta: PosJ = 2.0
-    exponent: Exp01J = 0.5
-    reaching_linear: PosJ = 25.0
-    reaching_switch: NonNegJ = 1.0
+    alpha: SlopeJ = 25.0
+    beta: PosAccelJ = 2.0
+    #: gamma: |e|^gamma sign(e) with gamma < 1e-3 is a sign function, > 0.999 a linear term
+    exponent: _J(_f(ge=1e-3, le=0.999)) = 0.5
+    reaching_linear: SlopeJ = 25.0
+    reaching_switch: AccelJ = 1.0
     switch: Literal["sat", "tanh", "sign"] = "sat"
-    boundary_layer: PosJ = 0.05
+    boundary_layer: LayerJ = 0.05
     reaching_inside_mass: bool = True
     feedback: Literal["minv_s", "s", "none"] = "minv_s"
 
@@ -297,10 +348,10 @@ class PIDConfig(_Table):
 
     kind: Literal["pid"]
     omega: OmegaJ = 15.0
-    kp: PosJ | None = None
-    ki: NonNegJ | None = None
-    kd: NonNegJ | None = None
-    integral_limit: PosJ = 15.0
+    kp: PGainJ | None = None
+    ki: IGainJ | None = None
+    kd: DGainJ | None = None
+    integral_limit: PosTorqueJ = 15.0
 
     @model_validator(mode="after")
     def _all_or_none(self):
@@ -323,9 +374,9 @@ class SMCConfig(_Table):
     """
 
     kind: Literal["smc"]
-    alpha: PosJ = 30.0
-    switch_gain: NonNegJ = 150.0
-    boundary_layer: PosJ = 0.5
+    alpha: SlopeJ = 30.0
+    switch_gain: AccelJ = 150.0
+    boundary_layer: LayerJ = 0.5
     switch: Literal["sat", "tanh", "sign"] = "sat"
 
 
@@ -336,15 +387,21 @@ class TrueStateConfig(_Table):
 
 
 class REDConfig(_Table):
-    """``[observer] kind = "red"``: variable-gain RED (Eqs. 15-18)."""
+    """``[observer] kind = "red"``: variable-gain RED (Eqs. 15-18).
+
+    Ranges keep the Eq. 17-18 gains finite and meaningful: ``offset`` chi in [1e-6, 1e6],
+    ``eps`` in [1e-3, 1e3] (gamma_1 grows as eps^3 / beta and gamma_2 as eps gamma_1), ``beta``
+    in [1e-3, 1e9] (gamma_1 grows as 1 / beta), ``accel_bound`` V <= 1e8 rad/s^2 and
+    ``accel_bound_velocity`` <= 1e4 1/s; a Config check also bounds the gains themselves
+    (gamma_1, gamma_2 <= 1e12, computed from these values)."""
 
     kind: Literal["red"]
     method: Literal["implicit", "euler"] = "implicit"
-    offset: PosJ = 1.0
-    eps: PosJ = 10.0
-    beta: PosJ = 1000.0
-    accel_bound: NonNegJ = 100.0
-    accel_bound_velocity: NonNegJ = 0.0
+    offset: _J(_f(ge=1e-6, le=1e6)) = 1.0
+    eps: _J(_f(ge=1e-3, le=1e3)) = 10.0
+    beta: _J(_f(ge=1e-3, le=1e9)) = 1000.0
+    accel_bound: AccelJ = 100.0
+    accel_bound_velocity: _J(_f(ge=0, le=1e4)) = 0.0
 
 
 class LevantConfig(_Table):
@@ -352,14 +409,16 @@ class LevantConfig(_Table):
 
     kind: Literal["levant"]
     method: Literal["implicit", "euler"] = "implicit"
-    lipschitz: PosJ = 500.0
+    #: L [rad/s^2]: the acceleration bound, as RED's accel_bound
+    lipschitz: PosAccelJ = 500.0
 
 
 class BackwardDifferenceConfig(_Table):
     """``[observer] kind = "backward_difference"``: differenced encoder position."""
 
     kind: Literal["backward_difference"]
-    filter_time_constant: NonNeg = 0.0
+    #: [s]: a filter slower than 10 s passes no motion of a servo task
+    filter_time_constant: _f(ge=0, le=10.0) = 0.0
 
 
 class NoEstimatorConfig(_Table):
@@ -383,8 +442,10 @@ class NNEstimatorConfig(_Table):
 
     kind: Literal["nn"]
     inputs: Literal["observer", "paper"] = "observer"
-    adapt_rate: NonNeg = 0.0
-    leakage: NonNeg = 0.0
+    #: zeta_1 (the paper: 1e-3) and the leakage [1/s per zeta]: up to 1e3, beyond which the
+    #: forward-Euler weight update (Eq. 56) at any control period is unstable for unit features
+    adapt_rate: _f(ge=0, le=1e3) = 0.0
+    leakage: _f(ge=0, le=1e3) = 0.0
     hidden_units: Annotated[int, Field(ge=1, le=200, strict=True)] = 10
     train_seed: Annotated[int, Field(ge=0, le=2**32 - 1, strict=True)] = 0
     train_duration: Annotated[float, Field(gt=0, le=600, allow_inf_nan=False)] = 20.0
@@ -570,18 +631,62 @@ class Config(_Table):
                 if isinstance(val, list) and len(val) != n:
                     raise ValueError(f"{table}.{key} must have length {n} (arm.joints), got {len(val)}")
         self._check_nominal_friction()
+        self._check_blocks()
         self._check_sample_keys()
         return self
 
+    def _check_blocks(self):
+        """Ranges that depend on more than one table (issue 9, A4): a sensor must resolve the
+        commanded motion, periodic signals must lie below the Nyquist rate that samples them,
+        a delay must be shorter than the run, and RED's Eq. 17-18 gains must be finite."""
+        n, sim, ref, sen = self.arm.joints, self.sim, self.reference, self.sensor
+        period = sim.control_period or sim.dt_plant
+        if ref.kind == "sine":
+            move = [2 * abs(a) for a in _vec(ref.amplitude, n)]
+            for j, f in enumerate(_vec(ref.frequency, n)):
+                if f >= 0.5 / period:
+                    raise ValueError(f"reference.frequency = {f:g} Hz on joint {j} must be below the controller's "
+                                     f"Nyquist rate 0.5 / control_period = {0.5 / period:g} Hz")
+        else:
+            move = [abs(b - a) for a, b in zip(_vec(ref.initial, n), _vec(ref.final, n))]
+        if sen.kind == "encoder":
+            for j, (cpr, sd) in enumerate(zip(_vec(sen.counts_per_rev, n), _vec(sen.noise_std, n))):
+                if 0 < cpr < MIN_COUNTS_PER_REV:
+                    raise ValueError(f"sensor.counts_per_rev = {cpr:g} on joint {j} must be 0 (not quantised) or >= "
+                                     f"{MIN_COUNTS_PER_REV} (a count of at most {2 * math.pi / MIN_COUNTS_PER_REV:.3g} rad)")
+                if cpr > 0 and move[j] > 0 and 2 * math.pi / cpr > move[j]:
+                    raise ValueError(f"sensor.counts_per_rev = {cpr:g} on joint {j}: one count ({2 * math.pi / cpr:.3g} rad) "
+                                     f"is larger than the reference's motion ({move[j]:.3g} rad); it must be >= "
+                                     f"{2 * math.pi / move[j]:.4g}")
+                if sd > 0 and move[j] > 0 and sd >= move[j]:
+                    raise ValueError(f"sensor.noise_std = {sd:g} rad on joint {j} must be smaller than the reference's "
+                                     f"motion ({move[j]:.3g} rad)")
+            if sen.delay > 0 and sen.delay * period >= sim.t_final:
+                raise ValueError(f"sensor.delay = {sen.delay} samples ({sen.delay * period:g} s) must be shorter than "
+                                 f"the run (sim.t_final = {sim.t_final:g} s)")
+        act = self.actuator
+        if act.kind == "limited" and act.disturbance.kind == "sine":
+            for j, f in enumerate(_vec(act.disturbance.frequency, n)):
+                if f >= 0.5 / sim.dt_plant:
+                    raise ValueError(f"actuator.disturbance.frequency = {f:g} Hz on joint {j} must be below the plant "
+                                     f"step's Nyquist rate 0.5 / sim.dt_plant = {0.5 / sim.dt_plant:g} Hz")
+        obs = self.observer
+        if obs.kind == "red":
+            # Eqs. 17-18 at V = accel_bound (fitsmc.observer.red_gains; the run raises V with |qd|)
+            for j, (chi, e, b, v) in enumerate(zip(_vec(obs.offset, n), _vec(obs.eps, n), _vec(obs.beta, n),
+                                                    _vec(obs.accel_bound, n))):
+                g1 = chi + (v * v / (2 * e) + 2 * e * (b + 4 * e * e) + 4 * e * v) / b
+                g2 = 2 * e * g1 + b + 4 * e * e
+                if not max(g1, g2) <= MAX_RED_GAIN:
+                    raise ValueError(f"observer: the Eq. 17-18 gains on joint {j} (gamma_1 = {g1:.3g}, gamma_2 = {g2:.3g}) "
+                                     f"exceed {MAX_RED_GAIN:g}; lower observer.eps or observer.accel_bound, or raise "
+                                     f"observer.beta (offset = {chi:g}, eps = {e:g}, beta = {b:g}, accel_bound = {v:g})")
+
     def _check_nominal_friction(self):
         n = self.arm.joints
-
-        def vec(v):
-            return v * n if isinstance(v, list) and len(v) == 1 else (v if isinstance(v, list) else [v] * n)
-
         f, m = self.friction, self.nominal
-        ts = [a * b for a, b in zip(vec(f.tau_static), vec(m.tau_static_scale))]
-        tc = [a * b for a, b in zip(vec(f.tau_coulomb), vec(m.tau_coulomb_scale))]
+        ts = [a * b for a, b in zip(_vec(f.tau_static, n), _vec(m.tau_static_scale, n))]
+        tc = [a * b for a, b in zip(_vec(f.tau_coulomb, n), _vec(m.tau_coulomb_scale, n))]
         for i, (a, b) in enumerate(zip(ts, tc)):
             if a < b:
                 raise ValueError(f"nominal.tau_static_scale: the nominal tau_static ({a:g} N m) must be >= the nominal "
@@ -603,6 +708,13 @@ class Config(_Table):
                 obj = getattr(obj, part)
             if isinstance(obj, BaseModel) or isinstance(obj, str) or isinstance(obj, bool):
                 raise ValueError(f"{where}: {key} is not a number (cannot be sampled)")
+
+
+def _vec(v, n: int) -> list:
+    """A scalar or per-joint config value as a list of ``n`` floats."""
+    if isinstance(v, list):
+        return [float(x) for x in (v * n if len(v) == 1 else v)]
+    return [float(v)] * n
 
 
 def _union_members(annotation) -> list:

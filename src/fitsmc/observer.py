@@ -47,6 +47,10 @@ from .blocks import OBSERVER_SIG, Block, per_joint
 METHODS = {"euler": 0, "implicit": 1}
 
 
+#: largest RED gain (Eqs. 17-18) accepted (= fitsmc.config.MAX_RED_GAIN)
+RED_GAIN_MAX = 1e12
+
+
 def red_gains(offset, eps, beta, accel_bound):
     """RED gains (gamma_1, gamma_2) of Eqs. 17-18.
 
@@ -263,11 +267,17 @@ class RED(Block):
     def __init__(self, n, offset=1.0, eps=10.0, beta=1000.0, accel_bound=100.0,
                  accel_bound_velocity=0.0, method="implicit"):
         self.n = _joint_count(n)
-        self.offset = _per_joint("observer.offset", offset, self.n, lo=0.0)
-        self.eps = _per_joint("observer.eps", eps, self.n, lo=0.0)
-        self.beta = _per_joint("observer.beta", beta, self.n, lo=0.0)
-        self.accel_bound = _per_joint("observer.accel_bound", accel_bound, self.n, lo=0.0, lo_open=False)
-        self.accel_bound_velocity = _per_joint("observer.accel_bound_velocity", accel_bound_velocity, self.n, lo=0.0, lo_open=False)
+        # ranges of fitsmc.config.REDConfig: they keep the Eq. 17-18 gains finite
+        self.offset = _per_joint("observer.offset", offset, self.n, lo=0.0, hi=1e6)
+        self.eps = _per_joint("observer.eps", eps, self.n, lo=0.0, hi=1e3)
+        self.beta = _per_joint("observer.beta", beta, self.n, lo=0.0, hi=1e9)
+        self.accel_bound = _per_joint("observer.accel_bound", accel_bound, self.n, lo=0.0, lo_open=False, hi=1e8)
+        self.accel_bound_velocity = _per_joint("observer.accel_bound_velocity", accel_bound_velocity, self.n, lo=0.0,
+                                               lo_open=False, hi=1e4)
+        g1, g2 = red_gains(self.offset, self.eps, self.beta, self.accel_bound)
+        if not np.all(np.maximum(g1, g2) <= RED_GAIN_MAX):
+            raise ValueError(f"observer: the Eq. 17-18 gains gamma_1 = {g1.tolist()}, gamma_2 = {g2.tolist()} exceed "
+                             f"{RED_GAIN_MAX:g}; lower observer.eps or observer.accel_bound, or raise observer.beta")
         self.method = method
         self._m = _method(method)
 
@@ -306,7 +316,7 @@ class Levant(Block):
 
     def __init__(self, n, lipschitz=500.0, method="implicit"):
         self.n = _joint_count(n)
-        self.lipschitz = _per_joint("observer.lipschitz", lipschitz, self.n, lo=0.0)
+        self.lipschitz = _per_joint("observer.lipschitz", lipschitz, self.n, lo=0.0, hi=1e8)
         self.method = method
         self._m = _method(method)
 
@@ -337,8 +347,9 @@ class BackwardDifference(Block):
     def __init__(self, n, filter_time_constant=0.0):
         self.n = _joint_count(n)
         tau = filter_time_constant
-        if isinstance(tau, bool) or not isinstance(tau, (int, float, np.integer, np.floating)) or not math.isfinite(tau) or tau < 0:
-            raise ValueError(f"observer.filter_time_constant must be a finite time >= 0 s, got {filter_time_constant!r}")
+        if isinstance(tau, bool) or not isinstance(tau, (int, float, np.integer, np.floating)) or not math.isfinite(tau) or not 0 <= tau <= 10.0:
+            # a filter slower than 10 s passes no motion of a servo task
+            raise ValueError(f"observer.filter_time_constant must be a finite time in [0, 10] s, got {filter_time_constant!r}")
         self.filter_time_constant = float(tau)
 
     def params(self):

@@ -205,6 +205,13 @@ class Encoder(Block):
         self.n = int(n)
         self.counts_per_rev = _per_joint("sensor.counts_per_rev", counts_per_rev, self.n, lo=0.0, lo_open=False, unit="counts/rev")
         self.noise_std = _per_joint("sensor.noise_std", noise_std, self.n, lo=0.0, lo_open=False, unit="rad")
+        # ranges of fitsmc.config.EncoderConfig: a count of at most 2 pi / 64 = 0.1 rad, and
+        # noise that cannot hide every motion of a servo task
+        cpr = self.counts_per_rev
+        if np.any((cpr > 0) & (cpr < 64)) or np.any(cpr > 1e9):
+            raise ValueError(f"sensor.counts_per_rev must be 0 (not quantised) or in [64, 1e9] counts/rev, got {cpr.tolist()}")
+        if np.any(self.noise_std > 0.1):
+            raise ValueError(f"sensor.noise_std must be <= 0.1 rad, got {self.noise_std.tolist()}")
         if isinstance(delay, bool) or not isinstance(delay, (int, np.integer)) or not 0 <= delay <= 10_000:
             raise ValueError(f"sensor.delay must be an integer number of samples in [0, 10000], got {delay!r}")
         if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:

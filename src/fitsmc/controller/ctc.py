@@ -59,8 +59,9 @@ class ComputedTorque(ModelBasedController):
 
     def __init__(self, nominal_arm, omega=20.0, zeta=1.0):
         super().__init__(nominal_arm)
-        self.omega = per_joint("controller.omega", omega, self.n, lo=0.0)
-        self.zeta = per_joint("controller.zeta", zeta, self.n, lo=0.0)
+        # ranges of fitsmc.config.CTCConfig (finite kp = omega^2, kd = 2 zeta omega)
+        self.omega = per_joint("controller.omega", omega, self.n, lo=0.0, hi=1e5)
+        self.zeta = per_joint("controller.zeta", zeta, self.n, lo=0.0, hi=100.0)
 
     def params(self):
         kp = self.omega ** 2

@@ -182,12 +182,13 @@ class FITSMC(ModelBasedController):
                  feedback="minv_s"):
         super().__init__(nominal_arm)
         n = self.n
-        self.alpha = per_joint("controller.alpha", alpha, n, lo=0.0)
-        self.beta = per_joint("controller.beta", beta, n, lo=0.0)
+        # ranges of fitsmc.config.FITSMCConfig: finite torques for any finite error
+        self.alpha = per_joint("controller.alpha", alpha, n, lo=0.0, hi=1e5)
+        self.beta = per_joint("controller.beta", beta, n, lo=0.0, hi=1e8)
         self.exponent = per_joint("controller.exponent", exponent, n, lo=0.0, hi=1.0, hi_open=True)
-        self.reaching_linear = per_joint("controller.reaching_linear", reaching_linear, n, lo=0.0)
-        self.reaching_switch = per_joint("controller.reaching_switch", reaching_switch, n, lo=0.0, lo_open=False)
-        self.boundary_layer = per_joint("controller.boundary_layer", boundary_layer, n, lo=0.0)
+        self.reaching_linear = per_joint("controller.reaching_linear", reaching_linear, n, lo=0.0, hi=1e5)
+        self.reaching_switch = per_joint("controller.reaching_switch", reaching_switch, n, lo=0.0, lo_open=False, hi=1e8)
+        self.boundary_layer = per_joint("controller.boundary_layer", boundary_layer, n, lo=0.0, hi=1e6)
         if not isinstance(switch, str) or switch not in SWITCHES:
             raise ValueError(f"controller.switch must be one of {sorted(SWITCHES)}, got {switch!r}")
         if not isinstance(feedback, str) or feedback not in FEEDBACK:

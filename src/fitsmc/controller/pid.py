@@ -105,15 +105,16 @@ class PID(ModelBasedController):
     def __init__(self, nominal_arm, kp, ki, kd, integral_limit=15.0):
         super().__init__(nominal_arm)
         n = self.n
-        self.kp = per_joint("controller.kp", kp, n, lo=0.0)
-        self.ki = per_joint("controller.ki", ki, n, lo=0.0, lo_open=False)
-        self.kd = per_joint("controller.kd", kd, n, lo=0.0, lo_open=False)
-        self.integral_limit = per_joint("controller.integral_limit", integral_limit, n, lo=0.0)
+        # ranges of fitsmc.config.PIDConfig
+        self.kp = per_joint("controller.kp", kp, n, lo=0.0, hi=1e7)
+        self.ki = per_joint("controller.ki", ki, n, lo=0.0, lo_open=False, hi=1e9)
+        self.kd = per_joint("controller.kd", kd, n, lo=0.0, lo_open=False, hi=1e5)
+        self.integral_limit = per_joint("controller.integral_limit", integral_limit, n, lo=0.0, hi=1e6)
 
     @staticmethod
     def bandwidth_gains(nominal_arm, q0, omega):
         """(kp, ki, kd) for a triple pole at ``-omega`` [rad/s] on each joint's M_hat_ii(q0)."""
-        omega = per_joint("controller.omega", omega, nominal_arm.n, lo=0.0)
+        omega = per_joint("controller.omega", omega, nominal_arm.n, lo=0.0, hi=1e5)
         m = np.diag(nominal_arm.mass_matrix(np.asarray(q0, dtype=float)))
         return 3.0 * m * omega ** 2, m * omega ** 3, 3.0 * m * omega
 

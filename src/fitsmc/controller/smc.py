@@ -95,9 +95,10 @@ class SMC(ModelBasedController):
     def __init__(self, nominal_arm, alpha=30.0, switch_gain=150.0, boundary_layer=0.5, switch="sat"):
         super().__init__(nominal_arm)
         n = self.n
-        self.alpha = per_joint("controller.alpha", alpha, n, lo=0.0)
-        self.switch_gain = per_joint("controller.switch_gain", switch_gain, n, lo=0.0, lo_open=False)
-        self.boundary_layer = per_joint("controller.boundary_layer", boundary_layer, n, lo=0.0)
+        # ranges of fitsmc.config.SMCConfig
+        self.alpha = per_joint("controller.alpha", alpha, n, lo=0.0, hi=1e5)
+        self.switch_gain = per_joint("controller.switch_gain", switch_gain, n, lo=0.0, lo_open=False, hi=1e8)
+        self.boundary_layer = per_joint("controller.boundary_layer", boundary_layer, n, lo=0.0, hi=1e6)
         if switch not in SWITCHES:
             raise ValueError(f"controller.switch must be one of {sorted(SWITCHES)}, got {switch!r}")
         self.switch = switch

@@ -281,8 +281,10 @@ class NNCompensation(Block):
         if not isinstance(inputs, str) or inputs not in MODES:
             raise ValueError(f"estimator.inputs must be one of {sorted(MODES)}, got {inputs!r}")
         for name, val in (("estimator.adapt_rate", adapt_rate), ("estimator.leakage", leakage)):
-            if isinstance(val, bool) or not (isinstance(val, (int, float, np.integer, np.floating)) and math.isfinite(val) and val >= 0):
-                raise ValueError(f"{name} must be a finite number >= 0, got {val!r}")
+            # range of fitsmc.config.NNEstimatorConfig: beyond 1e3 the forward-Euler update of
+            # Eq. 56 is unstable at any control period for unit-size features
+            if isinstance(val, bool) or not (isinstance(val, (int, float, np.integer, np.floating)) and math.isfinite(val) and 0 <= val <= 1e3):
+                raise ValueError(f"{name} must be a finite number in [0, 1000], got {val!r}")
         self.nets = nets
         self.packed = packed
         self.friction = nominal_friction
