@@ -328,8 +328,7 @@ class FITSMCConfig(_Table):
     kind: Literal["fitsmc"]
     alpha: SlopeJ = 25.0
     beta: PosAccelJ = 2.0
-    #: gamma: |e|^gamma sign(e) with gamma < 1e-3 is a sign function, > 0.999 a linear term
-    exponent: _J(_f(ge=1e-3, le=0.999)) = 0.5
+    exponent: Exp01J = 0.5
     reaching_linear: SlopeJ = 25.0
     reaching_switch: AccelJ = 1.0
     switch: Literal["sat", "tanh", "sign"] = "sat"
