@@ -52,6 +52,7 @@ from hypothesis import strategies as st
 from fitsmc import cli
 from fitsmc import config as C
 from fitsmc.build import build
+from fitsmc.simulation import MemoryBudgetError
 from fitsmc.config import ConfigError, config_to_dict, load_config, parse_config
 
 try:
@@ -158,6 +159,10 @@ def _run_accepted(cfg, net: str, stats: Counter) -> str | None:
             warnings.simplefilter("ignore")
             try:
                 run = build(cfg)
+            except MemoryBudgetError:
+                # a valid config whose run does not fit the memory budget is refused, not run
+                stats["accepted: refused by the memory budget"] += 1
+                return None
             except ValueError as exc:
                 files = [k for k in ("arm.file", "estimator.file") if k in str(exc)]
                 if files:

@@ -45,7 +45,7 @@ def _refused(data, *needles):
     ({"controller": {"kind": "fitsmc", "alpha": 1e300}}, ["controller.alpha", "less than or equal to 100000"]),
     ({"controller": {"kind": "fitsmc", "alpha": 2.89e13}}, ["controller.alpha"]),
     ({"controller": {"kind": "smc", "switch_gain": 1e300}}, ["controller.switch_gain", "1e+08"]),
-    ({"controller": {"kind": "pid", "kp": 1e300, "ki": 1.0, "kd": 1.0}}, ["controller.kp", "1e+07"]),
+    ({"controller": {"kind": "pid", "kp": 1e300, "ki": 1.0, "kd": 1.0}}, ["controller.kp", "1e+12"]),
     ({"controller": {"kind": "ctc", "zeta": 1e300}}, ["controller.zeta", "100"]),
     ({"observer": {"kind": "red", "eps": 1e6}}, ["observer.eps", "1000"]),
     ({"observer": {"kind": "red", "eps": 1000.0, "beta": 1e-3}},

@@ -124,8 +124,8 @@ def test_a_state_beyond_1e10_without_nan_is_divergence():
     assert np.all(np.abs(res.q) <= 1e10)
 
 
-@pytest.mark.parametrize("gains", [dict(reaching_linear=1e7), dict(alpha=1e6, reaching_linear=1e6), dict(beta=1e9)],
-                         ids=["reaching_linear=1e7", "alpha=1e6", "beta=1e9"])
+@pytest.mark.parametrize("gains", [dict(reaching_linear=1e5), dict(alpha=1e5, reaching_linear=1e5), dict(beta=1e8)],
+                         ids=["reaching_linear=1e5", "alpha=1e5", "beta=1e8"])
 def test_unstable_fitsmc_gains_stop_early_instead_of_running_the_horizon(arm4, gains):
     t0 = time.perf_counter()
     res = simulate(arm4, LuGre(4), reference=Step(4, 0.0, 0.5), controller=FITSMC(arm4, **gains),

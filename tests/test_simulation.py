@@ -312,9 +312,9 @@ def test_huge_initial_velocity_diverges_and_names_the_joint(arm4):
 
 
 def test_unstable_gains_stop_early_instead_of_running_the_horizon(arm4):
-    """omega = 1e6 at dt = 1 ms: the run stops at the first step, not after 100 s of NaNs."""
+    """omega = 1e5 (the largest accepted) at dt = 1 ms: the run stops at the first step, not after 100 s of NaNs."""
     t0 = time.perf_counter()
-    res = ctc_run(arm4, omega=1e6, t_final=100.0, dt_plant=1e-3, throw=False)
+    res = ctc_run(arm4, omega=1e5, t_final=100.0, dt_plant=1e-3, throw=False)
     assert time.perf_counter() - t0 < 5.0
     assert res.status == "diverged", res.message
     assert res.meta["plant_steps"] < 10 and len(res.time) >= 1

@@ -90,11 +90,12 @@ PosAccelJ = _J(_f(gt=0, le=1e8))
 #: boundary layers [rad/s or sliding-variable units]: below 1e-9 sat() is sign() at 64-bit
 #: precision, above 1e6 the switching term never acts
 LayerJ = _J(_f(ge=1e-9, le=1e6))
-#: a joint's gain of a PID [N m/rad, N m/(rad s), N m s/rad]: 1e7 N m/rad times a 1 rad error
-#: is still a finite torque, larger gains only multiply quantisation noise
-PGainJ = _J(_f(gt=0, le=1e7))
-IGainJ = _J(_f(ge=0, le=1e9))
-DGainJ = _J(_f(ge=0, le=1e5))
+#: a joint's PID gains [N m/rad, N m/(rad s), N m s/rad]: what the bandwidth range (omega <= 1e5
+#: rad/s, kp = 3 m omega^2, ki = m omega^3, kd = 3 m omega) gives on a 10 kg m^2 joint; beyond,
+#: ki times an integral at the divergence limit (1e10) leaves the float range
+PGainJ = _J(_f(gt=0, le=1e12))
+IGainJ = _J(_f(ge=0, le=1e17))
+DGainJ = _J(_f(ge=0, le=1e7))
 
 
 class _Table(BaseModel):
@@ -149,7 +150,7 @@ class SimConfig(_Table):
     seed: Annotated[int, Field(ge=0, le=2**63 - 1, strict=True)] = 0
     #: refuse a run whose memory estimate exceeds this [MiB]; default FITSMC_MEMORY_BUDGET_MB or
     #: min(4096 MiB, 50 % of the available memory) (fitsmc.simulation.memory_budget_mb)
-    memory_budget_mb: Annotated[float, Field(gt=0, le=1 << 30, allow_inf_nan=False)] | None = None
+    memory_budget_mb: Annotated[float, Field(ge=1, le=1 << 30, allow_inf_nan=False)] | None = None
 
     @model_validator(mode="after")
     def _multiples(self):

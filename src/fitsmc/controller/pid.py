@@ -106,9 +106,9 @@ class PID(ModelBasedController):
         super().__init__(nominal_arm)
         n = self.n
         # ranges of fitsmc.config.PIDConfig
-        self.kp = per_joint("controller.kp", kp, n, lo=0.0, hi=1e7)
-        self.ki = per_joint("controller.ki", ki, n, lo=0.0, lo_open=False, hi=1e9)
-        self.kd = per_joint("controller.kd", kd, n, lo=0.0, lo_open=False, hi=1e5)
+        self.kp = per_joint("controller.kp", kp, n, lo=0.0, hi=1e12)
+        self.ki = per_joint("controller.ki", ki, n, lo=0.0, lo_open=False, hi=1e17)
+        self.kd = per_joint("controller.kd", kd, n, lo=0.0, lo_open=False, hi=1e7)
         self.integral_limit = per_joint("controller.integral_limit", integral_limit, n, lo=0.0, hi=1e6)
 
     @staticmethod
