@@ -53,6 +53,8 @@ def _refused(data, *needles):
     ({"observer": {"kind": "levant", "lipschitz": 1e300}}, ["observer.lipschitz"]),
     ({"observer": {"kind": "backward_difference", "filter_time_constant": 1e300}}, ["observer.filter_time_constant"]),
     ({"estimator": {"kind": "nn", "adapt_rate": 1e300}}, ["estimator.adapt_rate"]),
+    ({"reference": {"kind": "quintic", "duration": 1e-300}},
+     ["reference.duration = 1e-300 s must be at least one control period (0.0001 s)"]),
     # signals that overflow or alias
     ({"reference": {"final": 1e300}}, ["reference.final", "less than or equal to 100"]),
     ({"sim": {"q0": 1e300}}, ["sim.q0"]),

@@ -649,6 +649,11 @@ class Config(_Table):
                                      f"Nyquist rate 0.5 / control_period = {0.5 / period:g} Hz")
         else:
             move = [abs(b - a) for a, b in zip(_vec(ref.initial, n), _vec(ref.final, n))]
+        if ref.kind == "quintic" and ref.duration < period:
+            # qdd_d peaks at 5.77 (final - initial) / duration^2: a move shorter than one
+            # control period is a step the controller never sees, with a huge feedforward
+            raise ValueError(f"reference.duration = {ref.duration:g} s must be at least one control period "
+                             f"({period:g} s); a shorter move is a step (reference.kind = \"step\")")
         if sen.kind == "encoder":
             for j, (cpr, sd) in enumerate(zip(_vec(sen.counts_per_rev, n), _vec(sen.noise_std, n))):
                 if 0 < cpr < MIN_COUNTS_PER_REV:
