@@ -273,11 +273,11 @@ def test_config_fuzz(tmp_path):
                f"tracebacks seen: {stats['tracebacks']}; accepted invalid: {stats['accepted invalid']}; "
                f"known (xfailed) bugs hit: {dict(known) or 0}")
     print("\n" + summary)
+    for f in failures[:20]:
+        print("FAILURE", f[0], repr(f[2])[:400])
     assert stats["configs tried"] >= 1000
     assert stats["rejected (ConfigError)"] >= 300 and stats["accepted"] >= 200, stats
     assert stats["tracebacks"] == 0 and stats["accepted invalid"] == 0, failures[:5]
-    for f in failures[:20]:
-        print("FAILURE", f[0], repr(f[2])[:400])
     assert not failures, failures[:5]
 
 
