@@ -301,7 +301,14 @@ def build(cfg: C.Config) -> Run:
     here, before an NN estimator is trained or anything is allocated."""
     arm = build_arm(cfg.arm)
     n = arm.n
-    check_memory(estimate_config_memory(cfg, n), cfg.sim.memory_budget_mb)
+    try:
+        estimate = estimate_config_memory(cfg, n)
+    except ValueError:
+        # a horizon the kernel front refuses (e.g. t_final < dt_plant) is reported by simulate(),
+        # which a caller may still call with valid overrides
+        estimate = None
+    if estimate is not None:
+        check_memory(estimate, cfg.sim.memory_budget_mb)
     friction = build_friction(cfg.friction, n)
     # the paper's controller knows the plant exactly; [nominal] makes it differ
     nominal_arm, nominal_friction = build_nominal(cfg, arm, friction)
