@@ -8,6 +8,7 @@ processes, chunked vs one call) and parity with ``NUMBA_DISABLE_JIT=1``.
 from __future__ import annotations
 
 import json
+import math
 import os
 import pickle
 import re
@@ -232,12 +233,17 @@ def test_same_config_is_bitwise_identical_in_process():
     assert a.meta["config_hash"] == b.meta["config_hash"]
 
 
-def test_chunked_progress_run_is_bitwise_identical_to_one_call():
+def test_chunked_run_is_bitwise_identical_to_one_call():
     run = build(parse_config(DET_CONFIG))
-    one = run.simulate(progress=False)
-    chunked = run.simulate(progress=True)          # 100 kernel calls
+    one = run.simulate(chunk_wall_time=math.inf)
+    # a tiny wall-time target makes every control update its own kernel call
+    chunked = run.simulate(chunk_wall_time=1e-12)
+    shown = run.simulate(progress=True)
+    assert one.meta["kernel_calls"] == 1
+    assert chunked.meta["kernel_calls"] == 126    # control updates: ceil(251 steps / 2)
     assert len(one.time) == 252 // 3 + 1
     assert_bitwise_equal(one, chunked)
+    assert_bitwise_equal(one, shown)
 
 
 def test_same_config_is_bitwise_identical_in_another_process(tmp_path):
@@ -307,9 +313,9 @@ def test_huge_initial_velocity_diverges_and_names_the_joint(arm4):
 
 
 def test_unstable_gains_stop_early_instead_of_running_the_horizon(arm4):
-    """omega = 1e6 at dt = 1 ms: the run stops at the first step, not after 100 s of NaNs."""
+    """omega = 1e5 (the largest accepted) at dt = 1 ms: the run stops at the first step, not after 100 s of NaNs."""
     t0 = time.perf_counter()
-    res = ctc_run(arm4, omega=1e6, t_final=100.0, dt_plant=1e-3, throw=False)
+    res = ctc_run(arm4, omega=1e5, t_final=100.0, dt_plant=1e-3, throw=False)
     assert time.perf_counter() - t0 < 5.0
     assert res.status == "diverged", res.message
     assert res.meta["plant_steps"] < 10 and len(res.time) >= 1

@@ -26,7 +26,7 @@ from .friction import LuGre
 from .observer import RED, BackwardDifference, Levant, TrueState
 from .reference import Quintic, Sine, Step
 from .sensors import Encoder, IdealActuator, IdealEncoder, LimitedActuator
-from .simulation import SimResult, simulate
+from .simulation import SimResult, check_memory, estimate_memory, simulate
 
 
 @dataclass
@@ -46,6 +46,7 @@ class Run:
             t_final=s.t_final, dt_plant=s.dt_plant, control_period=s.control_period,
             log_period=s.log_period, q0=_vec(s.q0, self.arm.n), qd0=_vec(s.qd0, self.arm.n),
             throw=throw, config=C.config_to_dict(self.config), seed=s.seed,
+            memory_budget_mb=s.memory_budget_mb,
         )
         kw.update(self.blocks)
         kw.update(overrides)
@@ -68,19 +69,34 @@ def _vec(v, n):
 
 
 def _existing_file(key: str, path: str) -> str:
-    # a missing file is an input error naming its key (FileNotFoundError is no ValueError)
-    if not Path(path).is_file():
-        raise ValueError(f"{key} = {path!r}: no such file")
-    return path
+    # a missing file is an input error naming its key and the path it resolved to
+    # (FileNotFoundError is no ValueError); load_config has made relative paths absolute
+    # against the config's folder, a config built from a dict resolves against the cwd
+    resolved = Path(path).absolute()
+    if not resolved.is_file():
+        how = "" if Path(path).is_absolute() else " (relative to the working directory)"
+        raise ValueError(f"{key} = {path!r}: no such file {resolved}{how}")
+    return str(resolved)
 
 
 def build_arm(cfg: C.ArmConfig, *, payload: float | None = None) -> Arm:
-    """The arm of ``[arm]`` (``payload`` overrides ``arm.payload``)."""
+    """The arm of ``[arm]`` (``payload`` overrides ``arm.payload``).
+
+    An arm file must have at least ``arm.joints`` joints (fewer are locked, never added) and at
+    most :data:`fitsmc.arm.model.MAX_JOINTS`; both are refused with the counts, never cut."""
     p = cfg.payload if payload is None else payload
-    if cfg.file is not None:
-        _existing_file("arm.file", cfg.file)
-        return Arm.from_file(cfg.file, joints=cfg.joints, payload=p)
-    return load_preset(cfg.preset, joints=cfg.joints, payload=p)
+    if cfg.file is None:
+        return load_preset(cfg.preset, joints=cfg.joints, payload=p)
+    path = _existing_file("arm.file", cfg.file)
+    try:
+        return Arm.from_file(path, joints=cfg.joints, payload=p)
+    except ValueError as exc:
+        if str(exc).startswith("joints must be"):
+            n_file = str(exc).split("[1, ", 1)[1].split("]", 1)[0]
+            default = "" if "joints" in cfg.model_fields_set else " (the default)"
+            raise ValueError(f"arm.joints = {cfg.joints}{default} is more than the {n_file} joints of arm.file "
+                             f"{path}; set arm.joints to at most {n_file}") from None
+        raise
 
 
 def _scale(v, n):
@@ -255,10 +271,44 @@ def build_actuator(cfg, n: int):
     return IdealActuator(n)
 
 
+_CONTROLLER_CLASSES = {"ctc": ComputedTorque, "fitsmc": FITSMC, "pid": PID, "smc": SMC}
+#: the NN estimator's offline training record is sampled at this step (fitsmc.estimator.nn.train_default)
+_TRAIN_DT = 1e-4
+
+
+def estimate_config_memory(cfg: C.Config, n: int | None = None) -> dict:
+    """:func:`fitsmc.simulation.estimate_memory` of a config's run (logs, encoder noise table,
+    NN training records), computed before anything is built."""
+    n = cfg.arm.joints if n is None else n
+    s = cfg.sim
+    noise_joints = 0
+    if cfg.sensor.kind == "encoder" and np.any(_vec(cfg.sensor.noise_std, n) > 0):
+        noise_joints = n
+    train = 0
+    if cfg.estimator.kind == "nn" and cfg.estimator.file is None:
+        # one record at a time (joints with the same friction share one fit)
+        train = int(round(cfg.estimator.train_duration / _TRAIN_DT))
+    return estimate_memory(n, t_final=s.t_final, dt_plant=s.dt_plant, control_period=s.control_period,
+                           log_period=s.log_period,
+                           n_signals=len(_CONTROLLER_CLASSES[cfg.controller.kind].signal_names),
+                           noise_joints=noise_joints, training_samples=train)
+
+
 def build(cfg: C.Config) -> Run:
-    """Build the plant and every block of a validated config."""
+    """Build the plant and every block of a validated config.
+
+    A run whose memory estimate (:func:`estimate_config_memory`) exceeds the budget is refused
+    here, before an NN estimator is trained or anything is allocated."""
     arm = build_arm(cfg.arm)
     n = arm.n
+    try:
+        estimate = estimate_config_memory(cfg, n)
+    except ValueError:
+        # a horizon the kernel front refuses (e.g. t_final < dt_plant) is reported by simulate(),
+        # which a caller may still call with valid overrides
+        estimate = None
+    if estimate is not None:
+        check_memory(estimate, cfg.sim.memory_budget_mb)
     friction = build_friction(cfg.friction, n)
     # the paper's controller knows the plant exactly; [nominal] makes it differ
     nominal_arm, nominal_friction = build_nominal(cfg, arm, friction)
