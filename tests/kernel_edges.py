@@ -495,8 +495,8 @@ def estimator_lugre_observer_edges():
     return out
 
 
-@case("compensation.nn_step", "compensation.nn_block_step", "compensation._advance_zhat", "nn.nn_forward_with_weights",
-      "nn.nn_hidden_packed")
+@case("compensation.nn_step", "compensation.nn_block_step", "compensation._advance_zhat", "forward.nn_forward_with_weights",
+      "forward.nn_hidden_packed")
 def estimator_nn_edges():
     # feedback w = 1e10 drives |Q| to ~1e10 per step: finite, or the 1e12 guard returns code 1
     f = LuGre(2)
@@ -508,7 +508,7 @@ def estimator_nn_edges():
     return out
 
 
-@case("nn.nn_hidden_packed", "nn.nn_forward_packed", "nn.nn_forward_with_weights")
+@case("forward.nn_hidden_packed", "forward.nn_forward_packed", "forward.nn_forward_with_weights")
 def nn_forward_edges():
     p = _nets(1)[0].pack()
     Q, c = nnm.packed_output_layer(p)
@@ -527,14 +527,14 @@ def nn_forward_edges():
     return out
 
 
-@case("nn.nn_forward_packed", nonfinite="NaN inputs propagate (the clamp keeps +-inf finite)")
+@case("forward.nn_forward_packed", nonfinite="NaN inputs propagate (the clamp keeps +-inf finite)")
 def nn_forward_nonfinite():
     p = _nets(1)[0].pack()
     P = np.zeros(10)
     return flat([nnm.nn_forward_packed(p, np.array([v, 0.0, v]), P) for v in V_NONFINITE])
 
 
-@case("nn._integrate_bristle")
+@case("training_data._integrate_bristle")
 def nn_integrate_bristle_edges():
     f = LuGre(2, exponent=[1.0, 2.0])
     v = np.array(V_EDGE)
