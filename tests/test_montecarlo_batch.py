@@ -126,8 +126,8 @@ def test_resume_refuses_other_versions_and_other_config_values(tmp_path, monkeyp
     d = mc_dict(t_final=0.05)
     out = tmp_path / "o"
     run_montecarlo(C.parse_config(d), 1, out, **_quiet())
-    real = MC._versions()
-    monkeypatch.setattr(MC, "_versions", lambda: {**real, "numba": "0.0.1"})
+    real = MC.experiment._versions()
+    monkeypatch.setattr(MC.experiment, "_versions", lambda: {**real, "numba": "0.0.1"})
     with pytest.raises(ValueError, match=r'versions\.numba: "' + real["numba"].replace(".", r"\.") + r'" -> "0\.0\.1"'):
         run_montecarlo(C.parse_config(d), 2, out, resume=True, **_quiet())
     monkeypatch.undo()
@@ -262,7 +262,7 @@ class _Server:
                                            (struct.pack("<QQQ", 16, 1, 2**60), "not a Dask handshake"),
                                            (struct.pack("<QQQ", 17, 1, 1) + b"\xff", "not a Dask handshake")])
 def test_scheduler_that_never_answers_or_answers_garbage_is_a_one_line_error(tmp_path, capsys, monkeypatch, reply, needle):
-    monkeypatch.setattr(MC, "CONNECT_TIMEOUT_S", 2.0)
+    monkeypatch.setattr(MC.execution, "CONNECT_TIMEOUT_S", 2.0)
     srv = _Server(reply)
     try:
         p = write_cfg(tmp_path, mc_dict(t_final=0.05))
