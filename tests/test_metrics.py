@@ -493,5 +493,9 @@ def test_chattering_index_square_wave():
 
 
 def test_module_doctests():
-    result = doctest.testmod(metrics, optionflags=doctest.NORMALIZE_WHITESPACE)
-    assert result.failed == 0 and result.attempted > 0
+    from fitsmc.metrics import run, step, tracking
+
+    for mod in (metrics, step, tracking, run):
+        result = doctest.testmod(mod, optionflags=doctest.NORMALIZE_WHITESPACE)
+        assert result.failed == 0, mod.__name__
+    assert doctest.testmod(step, optionflags=doctest.NORMALIZE_WHITESPACE).attempted > 0

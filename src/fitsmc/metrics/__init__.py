@@ -1,0 +1,54 @@
+r"""Step-response and tracking performance metrics.
+
+This module computes the per-joint performance figures reported in the
+paper's Table 3 (settling time, % overshoot, % undershoot, rise time, peak
+time) following the definitions of MATLAB's ``stepinfo`` for response
+*data* (``S = stepinfo(y, t, yfinal, yinit)``), plus a few tracking metrics
+(IAE, ITAE, RMS error, final error, peak torque, chattering index).
+
+All times are in seconds (SI); the functions never assume a uniform grid.
+
+One module per reason to change:
+
+=================  ===========================================================================
+:mod:`.step`       MATLAB ``stepinfo`` characteristics of a response (definitions in full there)
+:mod:`.tracking`   IAE, ITAE, RMS error, final error, peak, chattering index of sampled signals
+:mod:`.run`        :func:`evaluate_run`: which metric applies to which joint of a result, and why not
+=================  ===========================================================================
+
+Argument checks (shapes, finiteness, ranges) are in :mod:`fitsmc.checks`.
+
+Examples
+--------
+>>> import numpy as np
+>>> t = np.linspace(0.0, 10.0, 10001)
+>>> y = 1.0 - np.exp(-t)          # first-order lag, tau = 1 s
+>>> info = step_info(t, y, y_final=1.0)
+>>> round(info["rise_time"], 4)   # tau * ln 9
+2.1972
+>>> info["overshoot"]
+0.0
+"""
+
+from __future__ import annotations
+
+from .run import (AGGREGATE_METRICS, EFFORT_METRICS, ERROR_CONVENTION, JOINT_METRICS, STEP_METRICS,
+                  TRACKING_METRICS, evaluate_run, unavailable)
+from .step import STEP_INFO_KEYS, step_info
+from .tracking import chattering_index, final_error, iae, itae, peak_abs, rms_error
+
+__all__ = [
+    "STEP_INFO_KEYS",
+    "step_info",
+    "iae",
+    "itae",
+    "rms_error",
+    "final_error",
+    "peak_abs",
+    "chattering_index",
+    "ERROR_CONVENTION",
+    "JOINT_METRICS",
+    "AGGREGATE_METRICS",
+    "evaluate_run",
+    "unavailable",
+]

@@ -1,0 +1,224 @@
+"""The metrics of one simulation result (:func:`evaluate_run`), the one definition every command reports.
+
+:func:`evaluate_run` is the one definition that ``fitsmc simulate`` (``metrics.json``),
+``compare`` (``compare.json``), ``montecarlo`` (``runs.jsonl``) and ``reproduce`` (Table 3)
+report: the error is ``e = q - q_ref`` (:data:`ERROR_CONVENTION`) against the reference
+trajectory; step metrics (``step_info``) only on joints whose reference is a nonzero step; a
+metric that does not apply is ``None`` with a reason, never a number.  Names carry their units
+(``settling_time_s``, ``overshoot_pct``, ``itae_rad_s2``, ``rms_error_rad``, ...).
+
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from .. import checks
+from .step import step_info
+from .tracking import chattering_index, iae, itae, peak_abs, rms_error
+
+__all__ = ["ERROR_CONVENTION", "STEP_METRICS", "TRACKING_METRICS", "EFFORT_METRICS", "JOINT_METRICS",
+           "AGGREGATE_METRICS", "evaluate_run", "unavailable"]
+
+#: the sign convention of every error fitsmc reports
+ERROR_CONVENTION = "e = q - q_ref [rad]: positive when the joint is past (above) its reference"
+
+#: step metrics (MATLAB stepinfo) -> the :func:`step_info` key they come from
+_STEP_KEYS = {"rise_time_s": "rise_time", "settling_time_s": "settling_time", "overshoot_pct": "overshoot",
+              "undershoot_pct": "undershoot", "peak_time_s": "peak_time"}
+STEP_METRICS: tuple[str, ...] = tuple(_STEP_KEYS)
+TRACKING_METRICS: tuple[str, ...] = ("iae_rad_s", "itae_rad_s2", "rms_error_rad", "max_error_rad",
+                                     "final_error_rad")
+EFFORT_METRICS: tuple[str, ...] = ("peak_torque_Nm", "chattering_Nm_s", "peak_speed_rad_s")
+#: per-joint metrics of :func:`evaluate_run`, in a stable order
+JOINT_METRICS: tuple[str, ...] = STEP_METRICS + TRACKING_METRICS + EFFORT_METRICS
+#: aggregated metrics of :func:`evaluate_run` (also the metrics a Monte Carlo target may bound)
+AGGREGATE_METRICS: tuple[str, ...] = (
+    "settling_time_s", "overshoot_pct", "undershoot_pct", "rise_time_s", "iae_rad_s", "itae_rad_s2",
+    "rms_error_rad", "max_error_rad", "max_final_error_rad", "final_tool_error_mm", "peak_torque_Nm",
+    "chattering_Nm_s", "peak_speed_rad_s")
+
+_NAN_REASON = {
+    "rise_time_s": "the response never reached {hi:.0%} of the step within the window",
+    "settling_time_s": "not settled: the last sample is outside the {st:.0%} band around the final reference",
+    "overshoot_pct": "the step amplitude is too small to normalise by",
+    "undershoot_pct": "the step amplitude is too small to normalise by",
+    "peak_time_s": "no peak (empty window)",
+}
+
+
+def unavailable(reason: str, joint_names=()) -> dict:
+    """An :func:`evaluate_run` answer in which no metric applies, each null with ``reason``
+    (a failed run, a result without samples)."""
+    names = [str(n) for n in joint_names]
+    return {
+        "convention": ERROR_CONVENTION,
+        "step_joints": [],
+        "joints": {n: {k: None for k in JOINT_METRICS} for n in names},
+        "joint_reasons": {n: {k: reason for k in JOINT_METRICS} for n in names},
+        "aggregate": {k: None for k in AGGREGATE_METRICS},
+        "aggregate_reasons": {k: reason for k in AGGREGATE_METRICS},
+    }
+
+
+def _step_joints(ref: dict | None, t: np.ndarray, n: int) -> tuple[list, list]:
+    """(t_step or None per joint, reason per non-step joint) from a result's reference block."""
+    if not isinstance(ref, dict) or "name" not in ref:
+        return [None] * n, ["the result does not say which reference made it (meta.blocks.reference)"] * n
+    kind = ref["name"]
+    if kind != "step":
+        return [None] * n, [f"the reference is a {kind!r}, not a step (step metrics need a step reference)"] * n
+    ts = float(ref.get("t_step", 0.0))
+    initial = np.broadcast_to(np.asarray(ref.get("initial", 0.0), float), (n,))
+    final = np.broadcast_to(np.asarray(ref.get("final", 0.0), float), (n,))
+    steps, reasons = [], []
+    for j in range(n):
+        if final[j] == initial[j]:
+            steps.append(None)
+            reasons.append("this joint's step has zero amplitude (reference.initial = reference.final)")
+        elif ts > t[-1]:
+            steps.append(None)
+            reasons.append(f"the step (reference.t_step = {ts:g} s) comes after the last sample ({t[-1]:g} s)")
+        else:
+            steps.append(ts)
+            reasons.append("")
+    return steps, reasons
+
+
+def _finite_or_reason(value: float, reason: str) -> tuple[float | None, str | None]:
+    return (float(value), None) if math.isfinite(value) else (None, reason)
+
+
+def evaluate_run(result, arm=None, *, drive_torque=None, settling_threshold: float = 0.02,
+                 rise_limits: tuple[float, float] = (0.1, 0.9)) -> dict:
+    r"""The metrics of one simulation result: what ``fitsmc simulate``, ``compare``, ``montecarlo``
+    and ``reproduce`` all report.
+
+    Tracking metrics, for every joint and every reference, of the error
+    ``e = q - q_ref`` (:data:`ERROR_CONVENTION`) against the reference *trajectory*:
+    ``iae_rad_s`` = int |e| dt, ``itae_rad_s2`` = int (t - t[0]) |e| dt, ``rms_error_rad``
+    (over samples), ``max_error_rad`` = max |e|, ``final_error_rad`` = e(T) (signed); effort:
+    ``peak_torque_Nm`` and ``chattering_Nm_s`` of the drive torque, ``peak_speed_rad_s`` = max |qd|.
+
+    Step metrics (MATLAB ``stepinfo`` through :func:`step_info`, 2 % band, 10-90 % rise):
+    ``rise_time_s``, ``settling_time_s``, ``overshoot_pct``, ``undershoot_pct``,
+    ``peak_time_s`` - only for joints whose reference *is* a step (``meta.blocks.reference``
+    is a ``step`` with ``initial != final`` on that joint, at a time inside the window), with
+    y_final = the final reference and y_initial = q at the first sample at or after the step
+    instant, times measured from that sample (for ``t_step = 0``: from t = 0, as the paper's
+    Table 3).  A quintic move or a sine is not a step: its joints have no step metrics.
+
+    Aggregates: settling, rise: the largest over the step joints; overshoot, undershoot: the
+    largest; IAE, ITAE, chattering: sums over joints; RMS: over all joints and samples;
+    ``max_error_rad``, ``peak_torque_Nm``, ``peak_speed_rad_s``: the largest;
+    ``max_final_error_rad`` = max_j |e_j(T)|; ``final_tool_error_mm`` = |p(q(T)) - p(q_ref(T))|
+    of the tool point (``arm.tool_position``) [mm].
+
+    A metric that does not apply or does not exist (no step on the joint, not settled in the
+    window, no arm given for the tool error) is ``None`` and its reason is in
+    ``joint_reasons[joint][metric]`` / ``aggregate_reasons[metric]``; it is never a number.
+
+    Parameters
+    ----------
+    result : fitsmc.simulation.SimResult
+        A run with at least 2 samples (otherwise every metric is null with that reason).
+    arm : fitsmc.Arm, optional
+        The plant arm, for ``final_tool_error_mm``.
+    drive_torque : (K, n) array, optional
+        The actuator's own torque; default ``result.tau`` minus ``result.signals["disturbance"]``
+        when the run logged an external disturbance, else ``result.tau``.
+
+    Returns
+    -------
+    dict
+        ``{"convention", "step_joints", "joints": {joint: {metric: float | None}},
+        "joint_reasons": {joint: {metric: reason}}, "aggregate": {metric: float | None},
+        "aggregate_reasons": {metric: reason}}`` (JSON-ready: plain floats, None, str).
+    """
+    st = checks.open_fraction("settling_threshold", settling_threshold)
+    lo, hi = checks.fraction_pair("rise_limits", rise_limits)
+    names = [str(n) for n in result.joint_names]
+    t = np.asarray(result.time, dtype=float)
+    if t.ndim != 1 or t.size < 2:
+        return unavailable(f"the result has {t.size} sample(s); metrics need at least 2", names)
+    q, q_ref, qd = (np.asarray(a, dtype=float) for a in (result.q, result.q_ref, result.qd))
+    if drive_torque is None:
+        d = result.signals.get("disturbance")
+        drive_torque = result.tau if d is None else np.asarray(result.tau) - np.asarray(d)
+    tau = np.asarray(drive_torque, dtype=float)
+    for label, arr in (("q", q), ("q_ref", q_ref), ("qd", qd), ("drive torque", tau)):
+        checks.shape(f"evaluate_run: {label}", arr, (t.size, len(names)))
+        if not np.all(np.isfinite(arr)):
+            return unavailable(f"the logged {label} is not finite", names)
+    checks.time_vector(t)
+    n = len(names)
+    e = q - q_ref
+    ref = (result.meta.get("blocks") or {}).get("reference") if isinstance(result.meta, dict) else None
+    steps, step_reasons = _step_joints(ref, t, n)
+    joints, reasons = {}, {}
+    for j, name in enumerate(names):
+        row, why = {}, {}
+        if steps[j] is None:
+            for k in STEP_METRICS:
+                row[k], why[k] = None, step_reasons[j]
+        else:
+            w = np.flatnonzero(t >= steps[j])
+            i0 = int(w[0])
+            y_init = float(q[i0, j])
+            y_final = float(q_ref[-1, j])
+            if t.size - i0 < 2 or y_final == y_init:
+                msg = ("fewer than 2 samples after the step" if t.size - i0 < 2 else
+                       "zero amplitude: the joint starts at the step's final value")
+                for k in STEP_METRICS:
+                    row[k], why[k] = None, msg
+            else:
+                si = step_info(t[i0:], q[i0:, j], y_final=y_final, y_initial=y_init,
+                               settling_threshold=st, rise_limits=(lo, hi))
+                for k, key in _STEP_KEYS.items():
+                    row[k], r = _finite_or_reason(si[key], _NAN_REASON[k].format(hi=hi, st=st))
+                    if r:
+                        why[k] = r
+        ej = e[:, j]
+        row["iae_rad_s"] = float(iae(t, ej))
+        row["itae_rad_s2"] = float(itae(t, ej))
+        row["rms_error_rad"] = float(rms_error(ej))
+        row["max_error_rad"] = float(np.max(np.abs(ej)))
+        row["final_error_rad"] = float(ej[-1])
+        row["peak_torque_Nm"] = float(peak_abs(tau[:, j]))
+        row["chattering_Nm_s"] = float(chattering_index(t, tau[:, j]))
+        row["peak_speed_rad_s"] = float(np.max(np.abs(qd[:, j])))
+        joints[name] = {k: row[k] for k in JOINT_METRICS}
+        reasons[name] = why
+
+    agg, agg_why = {}, {}
+    step_names = [nm for j, nm in enumerate(names) if steps[j] is not None]
+    for k in ("settling_time_s", "overshoot_pct", "undershoot_pct", "rise_time_s"):
+        if not step_names:
+            agg[k], agg_why[k] = None, "no joint has a step reference: " + step_reasons[0]
+            continue
+        missing = [nm for nm in step_names if joints[nm][k] is None]
+        if missing:
+            agg[k] = None
+            agg_why[k] = f"{missing[0]}: {reasons[missing[0]][k]}"
+        else:
+            agg[k] = float(max(joints[nm][k] for nm in step_names))
+    col = {k: np.array([joints[nm][k] for nm in names], dtype=float) for k in TRACKING_METRICS + EFFORT_METRICS}
+    agg["iae_rad_s"] = float(np.sum(col["iae_rad_s"]))
+    agg["itae_rad_s2"] = float(np.sum(col["itae_rad_s2"]))
+    agg["rms_error_rad"] = float(np.sqrt(np.mean(col["rms_error_rad"] ** 2)))
+    agg["max_error_rad"] = float(np.max(col["max_error_rad"]))
+    agg["max_final_error_rad"] = float(np.max(np.abs(col["final_error_rad"])))
+    if arm is None:
+        agg["final_tool_error_mm"] = None
+        agg_why["final_tool_error_mm"] = "no arm given (the tool position needs the plant's kinematics)"
+    else:
+        dp = arm.tool_position(q[-1]) - arm.tool_position(q_ref[-1])
+        agg["final_tool_error_mm"] = float(np.linalg.norm(dp) * 1e3)
+    agg["peak_torque_Nm"] = float(np.max(col["peak_torque_Nm"]))
+    agg["chattering_Nm_s"] = float(np.sum(col["chattering_Nm_s"]))
+    agg["peak_speed_rad_s"] = float(np.max(col["peak_speed_rad_s"]))
+    return {"convention": ERROR_CONVENTION, "step_joints": step_names, "joints": joints,
+            "joint_reasons": reasons, "aggregate": {k: agg[k] for k in AGGREGATE_METRICS},
+            "aggregate_reasons": agg_why}
