@@ -7,6 +7,7 @@ import sys
 import time
 from pathlib import Path
 
+from .. import checks
 from .. import config as C
 from ..io import write_json_atomic, write_text_atomic
 from ..simulation import to_jsonable
@@ -32,16 +33,13 @@ def run_montecarlo(cfg: C.Config, runs: int, out, *, seed: int | None = None, wo
     ``out`` (the CLI drops the previous run's manifest there)."""
     from tqdm.auto import tqdm
 
-    if isinstance(runs, bool) or not isinstance(runs, int) or not 1 <= runs <= 1_000_000:
-        raise ValueError(f"--runs must be an integer in [1, 1000000], got {runs!r}")
+    checks.integer("--runs", runs, 1, 1_000_000)
     seed = cfg.montecarlo.seed if seed is None else seed
-    if isinstance(seed, bool) or not isinstance(seed, int) or not 0 <= seed <= 2**63 - 1:
-        raise ValueError(f"--seed must be an integer in [0, 2**63 - 1], got {seed!r}")
+    checks.integer("--seed", seed, 0, 2**63 - 1, hi_text="2**63 - 1")
     explicit = workers is not None
     if workers is None:
         workers = _cores()
-    if isinstance(workers, bool) or not isinstance(workers, int) or not 1 <= workers <= 1024:
-        raise ValueError(f"--workers must be an integer in [1, 1024], got {workers!r}")
+    checks.integer("--workers", workers, 1, 1024)
     validate_batch(cfg)
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)

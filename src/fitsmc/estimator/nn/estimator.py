@@ -13,6 +13,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ... import checks
 from . import files as _files
 from .packed import N_INPUTS, packed_layout, scale_inputs as _scale_inputs, validate_packed
 from .training import _minmax, _n_params, _split_theta, _train_lm, lm_residuals
@@ -23,12 +24,6 @@ __all__ = ["FrictionNN", "NotFittedError"]
 class NotFittedError(ValueError, AttributeError):
     """The estimator is used before :meth:`FrictionNN.fit` (as scikit-learn's NotFittedError)."""
 
-
-
-def _check_int(name, value, lo):
-    if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < lo:
-        raise ValueError(f"{name} must be an integer >= {lo}, got {value!r}")
-    return int(value)
 
 
 
@@ -106,8 +101,8 @@ class FrictionNN:
         return f"FrictionNN({', '.join(items)})"
 
     def _validate_hyper(self):
-        H = _check_int("hidden_units", self.hidden_units, 1)
-        max_iter = _check_int("max_iter", self.max_iter, 1)
+        H = checks.integer("hidden_units", self.hidden_units, 1)
+        max_iter = checks.integer("max_iter", self.max_iter, 1)
         tol = self.tol
         if isinstance(tol, bool) or not isinstance(tol, (int, float, np.floating)) or not (
                 math.isfinite(tol) and tol >= np.finfo(np.float64).eps):
@@ -116,11 +111,11 @@ class FrictionNN:
             raise ValueError(f"scaling must be 'minmax' or 'none', got {self.scaling!r}")
         if self.init not in ("nguyen-widrow", "normal"):
             raise ValueError(f"init must be 'nguyen-widrow' or 'normal', got {self.init!r}")
-        n_restarts = _check_int("n_restarts", self.n_restarts, 1)
+        n_restarts = checks.integer("n_restarts", self.n_restarts, 1)
         vf = self.validation_fraction
         if isinstance(vf, bool) or not isinstance(vf, (int, float, np.floating)) or not (0.0 <= vf < 0.5):
             raise ValueError(f"validation_fraction must be a float in [0, 0.5), got {vf!r}")
-        max_fail = _check_int("max_fail", self.max_fail, 1)
+        max_fail = checks.integer("max_fail", self.max_fail, 1)
         return H, max_iter, float(tol), n_restarts, float(vf), max_fail
 
     # ------------------------------------------------------------------ validation helpers

@@ -6,9 +6,10 @@ import math
 
 import numpy as np
 
+from ... import checks
 from ..._jit import kernel
 from ...friction import LuGre, lugre_step
-from .estimator import FrictionNN, _check_int
+from .estimator import FrictionNN
 
 __all__ = ["lugre_training_data", "train_default"]
 
@@ -126,13 +127,12 @@ def lugre_training_data(lugre: LuGre, joint: int = 0, duration: float = 20.0, dt
     if lugre.enabled[joint] == 0.0:
         raise ValueError(f"joint {joint} is frictionless (enabled=False): nothing to train")
     for name, val in (("duration", duration), ("dt", dt), ("v_max", v_max)):
-        if isinstance(val, bool) or not isinstance(val, (int, float, np.floating)) or not (math.isfinite(val) and val > 0):
-            raise ValueError(f"{name} must be a finite number > 0, got {val!r}")
+        checks.positive_number(name, val)
     N = int(round(duration / dt))
     if N < 2:
         raise ValueError(f"duration / dt must give at least 2 steps, got {N}")
     if max_samples is not None:
-        max_samples = _check_int("max_samples", max_samples, 1)
+        max_samples = checks.integer("max_samples", max_samples, 1)
     rng = np.random.default_rng(seed)
     v = _excitation(rng, N, float(dt), float(v_max))
     zm = np.empty(N)
