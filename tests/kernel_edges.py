@@ -113,7 +113,7 @@ def friction_phi12():
     return flat([_phi12(x) for x in xs])
 
 
-@case("friction.lugre_step", "friction.bristle_torque", "friction.lugre_zdot")
+@case("friction.lugre_step", "friction.bristle_torque", "friction.lugre_zdot", "friction.bristle_rate")
 def friction_lugre_at_the_bound():
     f = lugre3()
     m = f.model

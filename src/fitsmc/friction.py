@@ -155,10 +155,18 @@ class LuGre:
         return self.tau_static / self.sigma0
 
     def zdot(self, v, z) -> np.ndarray:
-        """Bristle rate dz/dt (Eq. 6) [rad/s]."""
-        v = self._v(v)
-        z = self._v(z, "z")
-        return v - self.sigma0 * np.abs(v) * z / self.g(v)
+        """Bristle rate dz/dt (Eq. 6) [rad/s], 0 on frictionless joints; ``v``, ``z`` (n,) or (k, n).
+
+        Computed by the kernel :func:`lugre_zdot` (Eq. 6 is coded once, in :func:`bristle_rate`).
+        """
+        v, z = np.broadcast_arrays(self._v(v), self._v(z, "z"))
+        out = np.empty(v.shape)
+        rows_v = np.ascontiguousarray(v.reshape(-1, self.n))
+        rows_z = np.ascontiguousarray(z.reshape(-1, self.n))
+        rows = out.reshape(-1, self.n)
+        for k in range(rows.shape[0]):
+            lugre_zdot(self._model, rows_v[k], rows_z[k], rows[k])
+        return out
 
     def torque(self, v, z) -> np.ndarray:
         """Instantaneous friction torque (Eq. 8) [N m]."""
@@ -349,8 +357,18 @@ def bristle_torque(m, z_mean, zdot_mean, out):
 
 
 @kernel(refcount=False)
+def bristle_rate(m, i, v, z):
+    """Bristle rate dz/dt of joint ``i`` (Eq. 6) [rad/s]: ``v - sigma0 |v| z / g(v)``.
+
+    The one statement of Eq. 6: the plant's truth rows, the nominal LuGre copies of the
+    estimators and :meth:`LuGre.zdot` all call it.  (The exact update :func:`lugre_step` and
+    :func:`lugre_held` integrate the same equation written as ``v - a z``, ``a = sigma0 |v| / g``.)
+    """
+    return v - m.sigma0[i] * abs(v) * z / stribeck(m, i, v)
+
+
+@kernel(refcount=False)
 def lugre_zdot(m, v, z, out):
-    """Bristle rate (Eq. 6) per joint, for observers and references."""
+    """Bristle rate (Eq. 6) per joint [rad/s]; 0 on frictionless joints."""
     for i in range(v.shape[0]):
-        g = stribeck(m, i, v[i])
-        out[i] = (v[i] - m.sigma0[i] * abs(v[i]) * z[i] / g) * m.enabled[i]
+        out[i] = bristle_rate(m, i, v[i], z[i]) * m.enabled[i]

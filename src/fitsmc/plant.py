@@ -34,7 +34,7 @@ import numpy as np
 
 from ._jit import kernel
 from .arm import dynamics as dyn
-from .friction import lugre_held, stribeck
+from .friction import bristle_rate, lugre_held
 
 #: Newton steps of the corrector at most, after its first quasi-Newton step (which converges
 #: alone in smooth sliding and steady stick), and its stopping rule on the next step's size:
@@ -303,8 +303,7 @@ def plant_truth(fric, q, qd, z, truth):
         truth[1, i] = v
         truth[2, i] = z[i]
         if fric.enabled[i] != 0.0:
-            g = stribeck(fric, i, v)
-            zd = v - fric.sigma0[i] * abs(v) * z[i] / g
+            zd = bristle_rate(fric, i, v, z[i])
             truth[3, i] = zd
             truth[4, i] = fric.sigma0[i] * z[i] + fric.sigma1[i] * zd + fric.sigma2[i] * v
         else:

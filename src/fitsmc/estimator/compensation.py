@@ -24,7 +24,7 @@ import numpy as np
 
 from .._jit import component, kernel
 from ..blocks import ESTIMATOR_SIG, Block
-from ..friction import LuGre, LuGreModel, _phi12, stribeck
+from ..friction import LuGre, LuGreModel, _phi12, bristle_rate, stribeck
 from . import nn as _nn
 
 MODES = {"paper": 0, "observer": 1}
@@ -72,15 +72,15 @@ def _pack_lugre(f: LuGre) -> np.ndarray:
 
 @kernel(refcount=False)
 def _advance_zhat(m, i, z, v, h):
-    """Exact bristle update of the nominal copy; returns (z_new, dz at (v, z_new))."""
+    """Exact bristle update of the nominal copy over ``h`` with ``v`` held; returns z_new."""
     if m.enabled[i] == 0.0:
-        return z, 0.0
+        return z
     g = stribeck(m, i, v)
     a = m.sigma0[i] * abs(v) / g
     if h > 0.0:
         phi1, _ = _phi12(a * h)
         z = z + (v - a * z) * h * phi1
-    return z, v - a * z
+    return z
 
 
 @kernel(refcount=False)
@@ -94,9 +94,8 @@ def lugre_observer_step(p, s, t, est, tf_hat):
         v = est[1, i]
         zp = s[2 + i]
         vp = s[2 + n + i] if started else v
-        z, _ = _advance_zhat(m, i, zp, vp, h)
-        g = stribeck(m, i, v)
-        zd = v - m.sigma0[i] * abs(v) * z / g
+        z = _advance_zhat(m, i, zp, vp, h)
+        zd = bristle_rate(m, i, v, z)
         s[2 + i] = z
         s[2 + n + i] = v
         tf_hat[i] = (m.sigma0[i] * z + m.sigma1[i] * zd + m.sigma2[i] * v) * m.enabled[i]
@@ -160,9 +159,8 @@ def nn_step(p, s, t, est, fb, truth, tf_hat):
         else:
             zp = s[oz + i]
             vp = s[ov + i] if started else v
-            z, _ = _advance_zhat(m, i, zp, vp, h)
-            g = stribeck(m, i, v)
-            zd = v - m.sigma0[i] * abs(v) * z / g
+            z = _advance_zhat(m, i, zp, vp, h)
+            zd = bristle_rate(m, i, v, z)
             s[oz + i] = z
         s[ov + i] = v
         x[0] = z
