@@ -464,13 +464,20 @@ def read_toml(path, *, kind: str, limit: int = 1 << 20, error=ValueError) -> dic
     return data
 
 
-def fmt_number(x, digits: int = 4) -> str:
-    """A number for a Markdown table: ``n/a`` for None/NaN/inf, ``0``, else ``digits`` significant
-    digits (scientific below 1e-3 and from 1e4)."""
+def fmt_number(x, digits: int = 4, *, decimals: bool = False) -> str:
+    """A number for a table or a report sentence, the one number formatter of every command.
+
+    ``n/a`` for None/NaN/inf and ``0`` for zero; otherwise ``digits`` significant digits, in
+    scientific notation (4 significant) below 1e-3 and from 1e4 (tables of mixed magnitudes:
+    ``compare``, ``montecarlo``); or, with ``decimals=True``, ``digits`` digits after the point,
+    scientific (3 significant) below 1e-3 (the paper report: Table 3 prints fixed decimals).
+    """
     if x is None or (isinstance(x, float) and not math.isfinite(x)):
         return "n/a"
     if x == 0:
         return "0"
+    if decimals:
+        return f"{x:.2e}" if abs(x) < 1e-3 else f"{x:.{digits}f}"
     if abs(x) >= 1e4 or abs(x) < 1e-3:
         return f"{x:.3e}"
     return f"{x:.{digits}g}"
