@@ -32,8 +32,8 @@ Examples
 
 from __future__ import annotations
 
-from .run import (AGGREGATE_METRICS, EFFORT_METRICS, ERROR_CONVENTION, JOINT_METRICS, STEP_METRICS,
-                  TRACKING_METRICS, evaluate_run, unavailable)
+from .run import (AGGREGATE_METRICS, EFFORT_METRICS, ERROR_CONVENTION, JOINT_METRICS, RISE_LIMITS,
+                  SETTLING_BAND, STEP_METRICS, TRACKING_METRICS, evaluate_run, unavailable)
 from .step import STEP_INFO_KEYS, step_info
 from .tracking import chattering_index, final_error, iae, itae, peak_abs, rms_error
 

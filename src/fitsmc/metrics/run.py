@@ -20,10 +20,13 @@ from .step import step_info
 from .tracking import chattering_index, iae, itae, peak_abs, rms_error
 
 __all__ = ["ERROR_CONVENTION", "STEP_METRICS", "TRACKING_METRICS", "EFFORT_METRICS", "JOINT_METRICS",
-           "AGGREGATE_METRICS", "evaluate_run", "unavailable"]
+           "AGGREGATE_METRICS", "SETTLING_BAND", "RISE_LIMITS", "evaluate_run", "unavailable"]
 
 #: the sign convention of every error fitsmc reports
 ERROR_CONVENTION = "e = q - q_ref [rad]: positive when the joint is past (above) its reference"
+#: the step metrics' settling band (fraction of the step) and rise limits (MATLAB stepinfo defaults)
+SETTLING_BAND = 0.02
+RISE_LIMITS = (0.1, 0.9)
 
 #: step metrics (MATLAB stepinfo) -> the :func:`step_info` key they come from
 _STEP_KEYS = {"rise_time_s": "rise_time", "settling_time_s": "settling_time", "overshoot_pct": "overshoot",
@@ -91,8 +94,8 @@ def _finite_or_reason(value: float, reason: str) -> tuple[float | None, str | No
     return (float(value), None) if math.isfinite(value) else (None, reason)
 
 
-def evaluate_run(result, arm=None, *, drive_torque=None, settling_threshold: float = 0.02,
-                 rise_limits: tuple[float, float] = (0.1, 0.9)) -> dict:
+def evaluate_run(result, arm=None, *, drive_torque=None, settling_threshold: float = SETTLING_BAND,
+                 rise_limits: tuple[float, float] = RISE_LIMITS) -> dict:
     r"""The metrics of one simulation result: what ``fitsmc simulate``, ``compare``, ``montecarlo``
     and ``reproduce`` all report.
 
