@@ -363,3 +363,30 @@ def test_bad_arguments_rejected():
         f.step(np.zeros(2), np.zeros(1), 1e-3)
     with pytest.raises(ValueError, match="v must have last dimension 2"):
         f.g(np.zeros(5))
+
+
+# ============================================================================ Eq. 6 in one place
+def test_bristle_rate_is_eq6_and_every_copy_calls_it():
+    """friction.bristle_rate is the one statement of Eq. 6; LuGre.zdot and lugre_zdot go through it."""
+    from pathlib import Path
+
+    from fitsmc.friction import bristle_rate
+
+    f = LuGre(3, exponent=[1.0, 2.0, 1.5], enabled=[True, True, False])
+    v = np.array([0.3, -1e-3, 2.0])
+    z = np.array([1e-3, -2e-3, 5e-4])
+    for i, k in enumerate((1.0, 2.0)):
+        assert bristle_rate(f.model, i, v[i], z[i]) == pytest.approx(ref.zdot(v[i], z[i], **params(k)), rel=1e-14)
+    out = np.empty(3)
+    lugre_zdot(f.model, v, z, out)
+    np.testing.assert_array_equal(f.zdot(v, z), out)
+    assert out[2] == 0.0                                     # frictionless joint: no bristle dynamics
+    np.testing.assert_array_equal(f.zdot(np.tile(v, (4, 1)), z), np.tile(out, (4, 1)))
+    # no other module writes Eq. 6 out (v - sigma0 |v| z / g)
+    src = Path(__file__).resolve().parents[1] / "src" / "fitsmc"
+    import re
+
+    eq6 = re.compile(r"-\s*[\w.]*sigma0(\[\w+\])?\s*\*\s*(np\.)?abs\([^)]*\)\s*\*\s*z")
+    hits = [(p.relative_to(src).as_posix(), n) for p in sorted(src.rglob("*.py"))
+            for n, line in enumerate(p.read_text().splitlines(), 1) if eq6.search(line) and not line.lstrip().startswith("#")]
+    assert [h[0] for h in hits] == ["friction.py"], hits
