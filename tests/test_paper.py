@@ -31,7 +31,7 @@ def test_reproduce_writes_every_file(reproduced):
 def test_metrics_json_is_complete_and_finite(reproduced):
     m = json.loads((reproduced / "metrics.json").read_text(), parse_constant=lambda c: pytest.fail(f"non-JSON {c}"))
     for j in ("waist", "shoulder", "elbow", "wrist"):
-        for k in TABLE3_KEYS + ("peak_torque_Nm", "peak_speed_rad_s"):
+        for k in TABLE3_KEYS + ("peak_torque_Nm", "peak_speed_rad_per_s"):
             v = m["table3"][j][k]
             assert v is not None and math.isfinite(v), (j, k)
         for k in TABLE3_KEYS:
@@ -104,5 +104,5 @@ def test_table3_comes_from_the_one_metrics_entry_point(reproduced):
     m = json.loads((reproduced / "metrics.json").read_text())
     ev = m["runs"]["with_red"]["metrics"]
     for tj, aj in {"waist": "waist", "shoulder": "shoulder", "elbow": "elbow", "wrist": "wrist_pitch"}.items():
-        for k in TABLE3_KEYS + ("peak_torque_Nm", "peak_speed_rad_s", "final_error_rad"):
+        for k in TABLE3_KEYS + ("peak_torque_Nm", "peak_speed_rad_per_s", "final_error_rad"):
             assert m["table3"][tj][k] == ev["joints"][aj][k], (tj, k)

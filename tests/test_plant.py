@@ -136,13 +136,22 @@ def test_stick_slope_at_rest():
 # ============================================================================ against LSODA
 def test_max_step_from_the_model():
     arm = light_arm()
-    h = pl.max_step(arm, LuGre(5))
-    # overdamped pre-sliding: 1/(4 |lambda|) with |lambda| just above sigma0 / (sigma1 + sigma2)
-    assert 0.9 * (45.2 + 1.819) / (4 * 2750) < h < (45.2 + 1.819) / (4 * 2750)
+    c, s0 = 45.2 + 1.819, 2750.0
+    # the light arm presents inertias on both sides of critical damping m* = c^2 / (4 sigma0):
+    # there the slow pre-sliding root is fastest, 2 sigma0 / c, and h = 1/(4 |lambda|) = c / (8 sigma0)
+    lo, hi = pl._inertia_range(arm, np.zeros(5))
+    assert lo < c * c / (4 * s0) < hi
+    assert pl.max_step(arm, LuGre(5)) == pytest.approx(c / (8 * s0), rel=1e-12)
     assert pl.max_step(arm, LuGre(5, enabled=False)) == float("inf")
-    # undamped bristles: the spring-mass period of the lightest joint bounds the step
-    m = np.linalg.eigvalsh(arm.mass_matrix(np.zeros(5)))[0]
-    assert pl.max_step(arm, LuGre(5, sigma1=0.0, sigma2=0.0)) == pytest.approx(np.sqrt(m / 2750.0) / 4, rel=1e-12)
+    # undamped bristles (zeta = 0): implicit Euler's numerical damping must stay small, omega h <= 0.01
+    # at the lightest inertia the arm presents
+    assert pl.max_step(arm, LuGre(5, sigma1=0.0, sigma2=0.0)) == pytest.approx(0.01 * np.sqrt(lo / s0), rel=1e-12)
+    # a heavy one-joint arm with weak damping (underdamped): the rule min(1/(4 omega), 2 zeta / omega)
+    heavy = fitsmc.ed7220c(joints=1)
+    m = pl._inertia_range(heavy, np.zeros(1))[0]
+    omega, zeta = np.sqrt(s0 / m), 1.0 / (2 * np.sqrt(s0 * m))
+    assert pl.max_step(heavy, LuGre(1, sigma1=1.0, sigma2=0.0)) == pytest.approx(
+        min(1 / (4 * omega), max(2 * zeta, 0.01) / omega), rel=1e-12)
 
 
 @pytest.mark.parametrize("h", ["largest accepted", 1e-4])

@@ -42,6 +42,8 @@ class _Parser(argparse.ArgumentParser):
 
 
 def _out_dir(path: str) -> Path:
+    if not str(path).strip():
+        raise UsageError("--out: give a directory (an empty path would write into the current directory)")
     p = Path(path)
     if p.exists() and not p.is_dir():
         raise UsageError(f"--out {path}: exists and is not a directory")
@@ -59,6 +61,13 @@ def _out_dir(path: str) -> Path:
             raise UsageError(str(exc)) from None
         except OSError as exc:
             raise UsageError(f"--out {path}: cannot lock the directory ({exc.strerror or exc})") from None
+        # a folder holds one command's outputs: replacing a Monte Carlo batch's runs.jsonl with a
+        # simulate run's files would silently delete the batch
+        prev = io.previous_command(p)
+        if prev is not None and prev != _RUN["command"]:
+            io._ACTIVE.close()
+            raise UsageError(f"--out {path}: holds the outputs of 'fitsmc {prev}' (see its manifest.json); "
+                             f"'fitsmc {_RUN['command']}' would replace them: choose another --out")
     return p
 
 

@@ -149,6 +149,16 @@ def _plain_name(name) -> bool:
         and "\0" not in name
 
 
+def previous_command(out) -> str | None:
+    """The command named by the manifest in ``out`` (None when there is none or it is unreadable)."""
+    try:
+        doc = read_json_bounded(Path(out) / MANIFEST_NAME, kind="manifest", limit=MAX_MANIFEST_BYTES)
+    except ValueError:
+        return None
+    cmd = doc.get("command") if isinstance(doc, dict) else None
+    return cmd if isinstance(cmd, str) else None
+
+
 class OutputSession:
     """The exclusive writer of one output folder for one command.
 

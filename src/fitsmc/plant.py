@@ -64,30 +64,71 @@ def make_plant_work(n: int) -> PlantWork:
 STEPS_PER_PRESLIDING_TIME = 4.0
 
 
+#: fewest radians of an underdamped pre-sliding oscillation a step may span per unit damping ratio
+#: (implicit Euler damps it by about omega h / 2 per radian: at h <= 2 zeta / omega the numerical
+#: damping stays below the physical one), and the floor used for an undamped bristle
+UNDERDAMPED_STEP_PER_ZETA = 2.0
+UNDERDAMPED_MIN_OMEGA_H = 0.01
+#: seeded poses inside the joint limits at which the mass matrix's eigenvalue range is sampled
+MAX_STEP_POSES = 16
+
+
+def _inertia_range(arm, q) -> tuple[float, float]:
+    """(smallest, largest) eigenvalue of M over ``q`` and :data:`MAX_STEP_POSES` seeded poses inside
+    the joint limits (the stick modes of identical joint friction are M's eigenvectors)."""
+    lo, hi = np.asarray(arm.limits, dtype=np.float64).T
+    lo = np.where(np.isfinite(lo), lo, -np.pi)
+    hi = np.where(np.isfinite(hi), hi, np.pi)
+    poses = [np.asarray(q, dtype=np.float64)]
+    rng = np.random.default_rng(0)
+    poses += [lo + (hi - lo) * rng.random(arm.n) for _ in range(MAX_STEP_POSES)]
+    eig = np.array([np.linalg.eigvalsh(arm.mass_matrix(p))[[0, -1]] for p in poses])
+    return float(eig[:, 0].min()), float(eig[:, 1].max())
+
+
 def max_step(arm, friction, q=None) -> float:
     """The largest plant step [s] at which the plant stays accurate, computed from the model.
 
-    The implicit friction keeps every step stable; what bounds accuracy is the slow mode of
-    pre-sliding, ``m x'' + (sigma1 + sigma2) x' + sigma0 x = 0`` per joint with ``m`` the
-    smallest eigenvalue of ``M(q)`` (default q = 0; ``simulate`` passes q0): ``|lambda| = (c - sqrt(c^2 - 4 sigma0 m))
-    / (2 m)`` when overdamped (about ``sigma0 / (sigma1 + sigma2)`` = 58 1/s with Table 2), else
-    ``sqrt(sigma0 / m)``.  A step must resolve it: ``h <= 1 / (4 |lambda|)`` (4.3 ms for a
-    light joint with Table 2).  Measured against LSODA (tests/test_plant.py, docs/paper-notes.md
-    §3.4): a stuck joint within 2e-4 rad and a sliding one within 1.5 % of its travel there.
+    The implicit friction keeps every step stable; what bounds accuracy is the pre-sliding mode
+    ``m x'' + c x' + sigma0 x = 0`` per joint (c = sigma1 + sigma2), for every inertia ``m`` the
+    arm can present: the eigenvalue range of ``M`` over ``q`` (default 0; ``simulate`` passes q0)
+    and :data:`MAX_STEP_POSES` seeded poses inside the joint limits.
+
+    * Overdamped (``c^2 >= 4 sigma0 m``): the slow root ``|lambda| = 2 sigma0 / (c + sqrt(c^2 -
+      4 sigma0 m))`` must be resolved, ``h <= 1 / (4 |lambda|)``.  ``|lambda|`` grows with ``m`` up
+      to ``2 sigma0 / c`` at critical damping ``m* = c^2 / (4 sigma0)`` (0.2 kg m^2 with Table 2),
+      so ``m*`` is taken when it lies in the range: ``h <= c / (8 sigma0)`` = 2.1 ms with Table 2.
+    * Underdamped: ``h <= min(1 / (4 omega), max(2 zeta, 0.01) / omega)`` with ``omega =
+      sqrt(sigma0 / m)`` and ``zeta = c / (2 sqrt(sigma0 m))``: implicit Euler damps the oscillation
+      by about ``omega h / 2`` per radian, which then stays below the physical damping (an undamped
+      bristle, ``c = 0``, gets the floor ``omega h <= 0.01``).
+
+    Measured against LSODA (tests/test_plant.py, docs/paper-notes.md §3.4): a stuck joint within
+    2e-4 rad and a sliding one within 1.5 % of its travel at 4 ms with Table 2.
     """
     on = np.asarray(friction.enabled) != 0
     if not np.any(on):
         return float("inf")
     q = np.zeros(arm.n) if q is None else np.asarray(q, dtype=np.float64)
-    m = float(np.linalg.eigvalsh(arm.mass_matrix(q))[0])
-    s0 = np.asarray(friction.sigma0)[on]
-    c = (np.asarray(friction.sigma1) + np.asarray(friction.sigma2))[on]
-    disc = c * c - 4.0 * s0 * m
-    over = disc >= 0
-    with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
-        # overdamped: (c - sqrt(disc)) / 2m written without the cancellation
-        lam = np.where(over, 2.0 * s0 / (c + np.sqrt(np.where(over, disc, 0.0))), np.sqrt(s0 / m))
-    return float(1.0 / (STEPS_PER_PRESLIDING_TIME * np.max(lam)))
+    m_lo, m_hi = _inertia_range(arm, q)
+    s0 = np.asarray(friction.sigma0, dtype=np.float64)[on]
+    c = (np.asarray(friction.sigma1, dtype=np.float64) + np.asarray(friction.sigma2, dtype=np.float64))[on]
+    h = np.inf
+    for j in range(s0.size):
+        m_crit = c[j] * c[j] / (4.0 * s0[j])
+        for m in {m_lo, m_hi, min(max(m_crit, m_lo), m_hi)}:
+            disc = c[j] * c[j] - 4.0 * s0[j] * m
+            if disc >= 0:
+                # overdamped: (c - sqrt(disc)) / 2m written without the cancellation
+                lam = 2.0 * s0[j] / (c[j] + np.sqrt(disc))
+                hj = 1.0 / (STEPS_PER_PRESLIDING_TIME * lam)
+            else:
+                omega = np.sqrt(s0[j] / m)
+                zeta = c[j] / (2.0 * np.sqrt(s0[j] * m))
+                hj = min(1.0 / (STEPS_PER_PRESLIDING_TIME * omega),
+                         max(UNDERDAMPED_STEP_PER_ZETA * zeta, UNDERDAMPED_MIN_OMEGA_H) / omega)
+            h = min(h, hj)
+    return float(h)
 
 
 def check_step(arm, friction, dt: float, q=None) -> None:

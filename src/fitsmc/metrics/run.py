@@ -34,14 +34,14 @@ _STEP_KEYS = {"rise_time_s": "rise_time", "settling_time_s": "settling_time", "o
 STEP_METRICS: tuple[str, ...] = tuple(_STEP_KEYS)
 TRACKING_METRICS: tuple[str, ...] = ("iae_rad_s", "itae_rad_s2", "rms_error_rad", "max_error_rad",
                                      "final_error_rad")
-EFFORT_METRICS: tuple[str, ...] = ("peak_torque_Nm", "chattering_Nm_s", "peak_speed_rad_s")
+EFFORT_METRICS: tuple[str, ...] = ("peak_torque_Nm", "chattering_Nm_per_s", "peak_speed_rad_per_s")
 #: per-joint metrics of :func:`evaluate_run`, in a stable order
 JOINT_METRICS: tuple[str, ...] = STEP_METRICS + TRACKING_METRICS + EFFORT_METRICS
 #: aggregated metrics of :func:`evaluate_run` (also the metrics a Monte Carlo target may bound)
 AGGREGATE_METRICS: tuple[str, ...] = (
     "settling_time_s", "overshoot_pct", "undershoot_pct", "rise_time_s", "iae_rad_s", "itae_rad_s2",
     "rms_error_rad", "max_error_rad", "max_final_error_rad", "final_tool_error_mm", "peak_torque_Nm",
-    "chattering_Nm_s", "peak_speed_rad_s")
+    "chattering_Nm_per_s", "peak_speed_rad_per_s")
 
 _NAN_REASON = {
     "rise_time_s": "the response never reached {hi:.0%} of the step within the window",
@@ -64,6 +64,10 @@ def unavailable(reason: str, joint_names=()) -> dict:
         "aggregate": {k: None for k in AGGREGATE_METRICS},
         "aggregate_reasons": {k: reason for k in AGGREGATE_METRICS},
     }
+
+
+#: fewest log samples per 10-90 % rise for sampled step metrics to mean something
+MIN_SAMPLES_PER_RISE = 10
 
 
 def _step_joints(ref: dict | None, t: np.ndarray, n: int) -> tuple[list, list]:
@@ -103,19 +107,24 @@ def evaluate_run(result, arm=None, *, drive_torque=None, settling_threshold: flo
     ``e = q - q_ref`` (:data:`ERROR_CONVENTION`) against the reference *trajectory*:
     ``iae_rad_s`` = int |e| dt, ``itae_rad_s2`` = int (t - t[0]) |e| dt, ``rms_error_rad``
     (over samples), ``max_error_rad`` = max |e|, ``final_error_rad`` = e(T) (signed); effort:
-    ``peak_torque_Nm`` and ``chattering_Nm_s`` of the drive torque, ``peak_speed_rad_s`` = max |qd|.
+    ``peak_torque_Nm`` and ``chattering_Nm_per_s`` of the drive torque, ``peak_speed_rad_per_s`` = max |qd|.
 
     Step metrics (MATLAB ``stepinfo`` through :func:`step_info`, 2 % band, 10-90 % rise):
     ``rise_time_s``, ``settling_time_s``, ``overshoot_pct``, ``undershoot_pct``,
     ``peak_time_s`` - only for joints whose reference *is* a step (``meta.blocks.reference``
     is a ``step`` with ``initial != final`` on that joint, at a time inside the window), with
-    y_final = the final reference and y_initial = q at the first sample at or after the step
-    instant, times measured from that sample (for ``t_step = 0``: from t = 0, as the paper's
-    Table 3).  A quintic move or a sine is not a step: its joints have no step metrics.
+    y_final = the final reference and y_initial = the step's initial value, times measured from
+    the step instant (for ``t_step = 0``: from t = 0, as the paper's Table 3).  A quintic move or
+    a sine is not a step: its joints have no step metrics.  Step metrics are also null, with the
+    reason, when there is no log sample at the step instant, when the joint is not at the step's
+    initial value there (more than the settling band away: not a step response), or when the log
+    is too coarse for the response (fewer than :data:`MIN_SAMPLES_PER_RISE` samples per rise).
+    ``chattering_Nm_per_s`` is null when the log is coarser than the control period (it would
+    miss torque changes).
 
     Aggregates: settling, rise: the largest over the step joints; overshoot, undershoot: the
     largest; IAE, ITAE, chattering: sums over joints; RMS: over all joints and samples;
-    ``max_error_rad``, ``peak_torque_Nm``, ``peak_speed_rad_s``: the largest;
+    ``max_error_rad``, ``peak_torque_Nm``, ``peak_speed_rad_per_s``: the largest;
     ``max_final_error_rad`` = max_j |e_j(T)|; ``final_tool_error_mm`` = |p(q(T)) - p(q_ref(T))|
     of the tool point (``arm.tool_position``) [mm].
 
@@ -160,6 +169,17 @@ def evaluate_run(result, arm=None, *, drive_torque=None, settling_threshold: flo
     e = q - q_ref
     ref = (result.meta.get("blocks") or {}).get("reference") if isinstance(result.meta, dict) else None
     steps, step_reasons = _step_joints(ref, t, n)
+    initial = (np.broadcast_to(np.asarray(ref.get("initial", 0.0), float), (n,)) if isinstance(ref, dict)
+               else np.zeros(n))
+    meta = result.meta if isinstance(result.meta, dict) else {}
+    dt_log = float(meta.get("log_period") or np.max(np.diff(t)))
+    dt_ctl = meta.get("control_period")
+    # the torque is held over a control period: a log coarser than that skips changes, so the
+    # total variation it sees is not the controller's chattering
+    chatter_reason = None
+    if dt_ctl is not None and dt_log > float(dt_ctl) * (1 + 1e-9):
+        chatter_reason = (f"chattering needs the torque at every control update, and the log holds it every "
+                          f"{dt_log:g} s (sim.log_period > sim.control_period = {float(dt_ctl):g} s)")
     joints, reasons = {}, {}
     for j, name in enumerate(names):
         row, why = {}, {}
@@ -167,22 +187,46 @@ def evaluate_run(result, arm=None, *, drive_torque=None, settling_threshold: flo
             for k in STEP_METRICS:
                 row[k], why[k] = None, step_reasons[j]
         else:
-            w = np.flatnonzero(t >= steps[j])
+            w = np.flatnonzero(t >= steps[j] - 1e-9 * max(1.0, abs(steps[j])))
             i0 = int(w[0])
-            y_init = float(q[i0, j])
+            y_init = float(initial[j])
             y_final = float(q_ref[-1, j])
-            if t.size - i0 < 2 or y_final == y_init:
-                msg = ("fewer than 2 samples after the step" if t.size - i0 < 2 else
-                       "zero amplitude: the joint starts at the step's final value")
+            amp = abs(y_final - y_init)
+            msg = None
+            if t.size - i0 < 2:
+                msg = "fewer than 2 samples after the step"
+            elif abs(t[i0] - steps[j]) > 1e-9 * max(1.0, abs(steps[j])):
+                # the first logged sample after the step would become its start: a coarse log
+                # turns the approach into a fake step (issue 9: 185 % undershoot at log 0.1 s)
+                msg = (f"no log sample at the step instant (reference.t_step = {steps[j]:g} s, first sample "
+                       f"after it at {t[i0]:g} s): make reference.t_step a multiple of sim.log_period")
+            elif abs(q[i0, j] - y_init) > st * amp:
+                # a joint that does not start at the step's initial value does not make a step
+                # response from initial to final; normalising by the actual (tiny or different)
+                # motion gave overshoots of 60,000 %
+                msg = (f"the joint is at q = {q[i0, j]:.6g} rad at the step instant, not at the step's initial "
+                       f"value {y_init:.6g} rad (more than {st:.0%} of the step away): not a step response "
+                       "(set sim.q0 to reference.initial)")
+            if msg is not None:
                 for k in STEP_METRICS:
                     row[k], why[k] = None, msg
             else:
                 si = step_info(t[i0:], q[i0:, j], y_final=y_final, y_initial=y_init,
                                settling_threshold=st, rise_limits=(lo, hi))
-                for k, key in _STEP_KEYS.items():
-                    row[k], r = _finite_or_reason(si[key], _NAN_REASON[k].format(hi=hi, st=st))
-                    if r:
-                        why[k] = r
+                rise = si["rise_time"]
+                if math.isfinite(rise) and rise < MIN_SAMPLES_PER_RISE * dt_log:
+                    # sampled stepinfo is only as fine as its grid: below ~10 samples per rise the
+                    # interpolated crossings, overshoot and settling instant are artefacts of the log
+                    msg = (f"the log is too coarse for this response: the 10-90 % rise ({rise:.3g} s) spans fewer "
+                           f"than {MIN_SAMPLES_PER_RISE} log samples (sim.log_period = {dt_log:g} s); set "
+                           f"sim.log_period <= {rise / MIN_SAMPLES_PER_RISE:.2g} s")
+                    for k in STEP_METRICS:
+                        row[k], why[k] = None, msg
+                else:
+                    for k, key in _STEP_KEYS.items():
+                        row[k], r = _finite_or_reason(si[key], _NAN_REASON[k].format(hi=hi, st=st))
+                        if r:
+                            why[k] = r
         ej = e[:, j]
         row["iae_rad_s"] = float(iae(t, ej))
         row["itae_rad_s2"] = float(itae(t, ej))
@@ -190,8 +234,11 @@ def evaluate_run(result, arm=None, *, drive_torque=None, settling_threshold: flo
         row["max_error_rad"] = float(np.max(np.abs(ej)))
         row["final_error_rad"] = float(ej[-1])
         row["peak_torque_Nm"] = float(peak_abs(tau[:, j]))
-        row["chattering_Nm_s"] = float(chattering_index(t, tau[:, j]))
-        row["peak_speed_rad_s"] = float(np.max(np.abs(qd[:, j])))
+        if chatter_reason is None:
+            row["chattering_Nm_per_s"] = float(chattering_index(t, tau[:, j]))
+        else:
+            row["chattering_Nm_per_s"], why["chattering_Nm_per_s"] = None, chatter_reason
+        row["peak_speed_rad_per_s"] = float(np.max(np.abs(qd[:, j])))
         joints[name] = {k: row[k] for k in JOINT_METRICS}
         reasons[name] = why
 
@@ -220,8 +267,11 @@ def evaluate_run(result, arm=None, *, drive_torque=None, settling_threshold: flo
         dp = arm.tool_position(q[-1]) - arm.tool_position(q_ref[-1])
         agg["final_tool_error_mm"] = float(np.linalg.norm(dp) * 1e3)
     agg["peak_torque_Nm"] = float(np.max(col["peak_torque_Nm"]))
-    agg["chattering_Nm_s"] = float(np.sum(col["chattering_Nm_s"]))
-    agg["peak_speed_rad_s"] = float(np.max(col["peak_speed_rad_s"]))
+    if chatter_reason is None:
+        agg["chattering_Nm_per_s"] = float(np.sum(col["chattering_Nm_per_s"]))
+    else:
+        agg["chattering_Nm_per_s"], agg_why["chattering_Nm_per_s"] = None, chatter_reason
+    agg["peak_speed_rad_per_s"] = float(np.max(col["peak_speed_rad_per_s"]))
     return {"convention": ERROR_CONVENTION, "step_joints": step_names, "joints": joints,
             "joint_reasons": reasons, "aggregate": {k: agg[k] for k in AGGREGATE_METRICS},
             "aggregate_reasons": agg_why}

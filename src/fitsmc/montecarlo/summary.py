@@ -20,7 +20,7 @@ from ..io import fmt_number, md_table
 PERCENTILES = (5, 25, 50, 75, 95)
 #: metrics shown in the Markdown summary and the plots
 SUMMARY_METRICS = ("final_tool_error_mm", "itae_rad_s2", "rms_error_rad", "settling_time_s", "overshoot_pct",
-                   "peak_torque_Nm", "chattering_Nm_s")
+                   "peak_torque_Nm", "chattering_Nm_per_s")
 
 
 def _values(records, ctl, metric):

@@ -61,7 +61,7 @@ def joint_metrics(res: SimResult, arm=None) -> dict:
     q - q_ref), plus peak |tau|, peak |qd| and the final error.  A metric that does not exist
     (e.g. not settled) is None."""
     ev = evaluate_run(res, arm)
-    keys = METRICS + ("peak_torque_Nm", "peak_speed_rad_s", "final_error_rad")
+    keys = METRICS + ("peak_torque_Nm", "peak_speed_rad_per_s", "final_error_rad")
     return {tj: {k: ev["joints"][aj][k] for k in keys} for tj, aj in TABLE_JOINTS.items() if aj in ev["joints"]}
 
 
@@ -320,7 +320,7 @@ def _write_table3(path, ours, paper):
         for j in TABLE_JOINTS:
             a, b = _num(ours[j][k]), paper[j][k]
             rows.append([k, j, repr(a), repr(b), repr(a - b)])
-    for k in ("peak_torque_Nm", "peak_speed_rad_s"):
+    for k in ("peak_torque_Nm", "peak_speed_rad_per_s"):
         for j in TABLE_JOINTS:
             rows.append([k, j, repr(ours[j][k]), "", ""])
     _write_csv(path, rows)

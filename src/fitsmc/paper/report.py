@@ -62,7 +62,8 @@ def _scenario(cfg, arm) -> dict:
     actuator = ("no actuator limits (as in the paper)" if getattr(cfg.actuator, "kind", "ideal") == "ideal"
                 else f"a {cfg.actuator.kind} actuator (the paper has no actuator limits)")
     joints = f"{n} reported joints of the ED-7220C" + (" (roll locked)" if n == len(TABLE_JOINTS) else "")
-    q_start = np.atleast_1d(np.asarray(cfg.reference.initial, float))
+    # where the plant starts (sim.q0), which need not be the step's initial value
+    q_start = np.atleast_1d(np.asarray(cfg.sim.q0, float))
     start = "q = 0" if not np.any(q_start) else f"q = {_fl(q_start)} rad"
 
     def k2(g2):
@@ -94,8 +95,9 @@ def report_markdown(cfg, cfg_path, metrics, ours, paper, results, arms, ablation
     conv = metrics["convergence"]
     L.append("## Summary\n")
     L.append(f"* Scenario: the {facts['joints']}, {cfg.arm.payload:g} kg payload, {facts['friction']}, "
-             f"steps of {_fl(cfg.reference.final)} rad from {facts['start']}, "
-             f"{cfg.sim.t_final:g} s, RK4 plant at {cfg.sim.dt_plant:g} s, controller every {cfg.sim.control_period or cfg.sim.dt_plant:g} s, "
+             f"steps at t = {cfg.reference.t_step:g} s from reference {_fl(cfg.reference.initial)} rad to {_fl(cfg.reference.final)} rad, "
+             f"plant starting at {facts['start']}, "
+             f"{cfg.sim.t_final:g} s, implicit-friction RK4 plant at {cfg.sim.dt_plant:g} s, controller every {cfg.sim.control_period or cfg.sim.dt_plant:g} s, "
              f"{facts['actuator']}.")
     L.append(f"* Targets (every joint settles faster than Table 3 and overshoots at most {OVERSHOOT_TARGET_PCT:.1f} %): "
              f"**{'met' if tg['all_met'] else 'NOT met'}**.")
@@ -114,7 +116,7 @@ def report_markdown(cfg, cfg_path, metrics, ours, paper, results, arms, ablation
     for k, lab in METRIC_LABELS.items():
         rows.append([lab] + [f"{_fmt(t3[j][k])} ({_fmt(p3[j][k])})" for j in TABLE_JOINTS])
     rows.append(["Peak torque [N m]"] + [f"{t3[j]['peak_torque_Nm']:.0f}" for j in TABLE_JOINTS])
-    rows.append(["Peak speed [rad/s]"] + [f"{t3[j]['peak_speed_rad_s']:.2f}" for j in TABLE_JOINTS])
+    rows.append(["Peak speed [rad/s]"] + [f"{t3[j]['peak_speed_rad_per_s']:.2f}" for j in TABLE_JOINTS])
     L.append(md_table(["metric"] + list(TABLE_JOINTS), rows) + "\n")
 
     L.append("## Table 4 - with and without RED (waist, shoulder)\n")
@@ -201,7 +203,7 @@ def report_markdown(cfg, cfg_path, metrics, ours, paper, results, arms, ablation
     L.append(f"* **Torques and speed.** The {facts['steps']} demand peak torques of "
              + ", ".join(f"{j} {t3[j]['peak_torque_Nm']:.0f} N m" for j in TABLE_JOINTS)
              + " and joint speeds up to "
-             + f"{max(t3[j]['peak_speed_rad_s'] for j in TABLE_JOINTS):.1f} rad/s at t = 0, far beyond a "
+             + f"{max(t3[j]['peak_speed_rad_per_s'] for j in TABLE_JOINTS):.1f} rad/s at t = 0, far beyond a "
              f"{table1.get('weight_kg', math.nan):g} kg educational arm whose Table 1 tool speed is about "
              f"{table1.get('tool_speed_mm_s', math.nan):g} mm/s; {max(_num(t3[j]['settling_time_s']) for j in TABLE_JOINTS):.1f} s "
              "settling is a property of the paper's idealised setting (no torque limits), not of the real ED-7220C.\n")
