@@ -372,3 +372,58 @@ def test_compare_table_has_no_numbers_for_a_suspect_run(tmp_path):
     row = next(line for line in md.splitlines() if line.startswith("| ctc |"))
     assert row.startswith("| ctc | suspect | - | - |")
     assert "* `ctc` suspect: suspect: joint_range: waist" in md
+
+
+# ============================================================================ hostile-test findings
+def _first_order(t, t_step=0.0, y0=0.0, y1=1.0, tau=0.05):
+    """A first-order step response from y0 to y1 starting at t_step (analytic)."""
+    s = np.clip(t - t_step, 0.0, None)
+    return np.where(t < t_step, y0, y1 + (y0 - y1) * np.exp(-s / tau))
+
+
+def test_step_metrics_are_null_when_the_joint_is_not_at_the_steps_initial_value():
+    # the reference steps 0 -> -0.3 but the joint already sits at -0.2999: normalising by the
+    # actual 1e-4 rad motion gave 62,946 % overshoot with status ok
+    t = np.linspace(0.0, 0.5, 501)
+    q = -0.2999 + 0.0 * t
+    block = {"kind": "reference", "name": "step", "initial": 0.0, "final": -0.3, "t_step": 0.0}
+    ev = evaluate_run(_result(t, q, np.full_like(t, -0.3), ref_block=block))
+    for k in STEP_METRICS:
+        assert ev["joints"]["j0"][k] is None
+        assert "not a step response" in ev["joint_reasons"]["j0"][k]
+    assert ev["aggregate"]["overshoot_pct"] is None
+    # within the 2 % band of the initial value it is a step response, normalised by the reference
+    q = _first_order(t, y0=0.001, y1=1.0)
+    block = {"kind": "reference", "name": "step", "initial": 0.0, "final": 1.0, "t_step": 0.0}
+    row = evaluate_run(_result(t, q, np.ones_like(t), ref_block=block))["joints"]["j0"]
+    assert row["overshoot_pct"] == 0.0 and row["rise_time_s"] == pytest.approx(0.05 * np.log(9), rel=2e-2)
+
+
+def test_step_metrics_are_null_without_a_log_sample_at_the_step_or_with_a_coarse_log():
+    block = {"kind": "reference", "name": "step", "initial": 0.0, "final": 1.0, "t_step": 0.01}
+    # log every 0.1 s, step at 0.01 s: the first sample after the step would become its start
+    t = np.arange(0.0, 1.0 + 1e-12, 0.1)
+    ev = evaluate_run(_result(t, _first_order(t, 0.01), np.where(t >= 0.01, 1.0, 0.0), ref_block=block))
+    assert all(ev["joints"]["j0"][k] is None for k in STEP_METRICS)
+    assert "no log sample at the step instant" in ev["joint_reasons"]["j0"]["rise_time_s"]
+    # a sample at the step, but a rise (0.11 s) resolved by ~1 sample: too coarse
+    block["t_step"] = 0.0
+    ev = evaluate_run(_result(t, _first_order(t), np.ones_like(t), ref_block=block))
+    assert all(ev["joints"]["j0"][k] is None for k in STEP_METRICS)
+    assert "too coarse" in ev["joint_reasons"]["j0"]["rise_time_s"]
+    # a fine log gives the analytic rise time tau ln 9
+    t = np.linspace(0.0, 1.0, 10001)
+    row = evaluate_run(_result(t, _first_order(t), np.ones_like(t), ref_block=block))["joints"]["j0"]
+    assert row["rise_time_s"] == pytest.approx(0.05 * np.log(9), rel=1e-4)
+
+
+def test_chattering_is_null_when_the_log_is_coarser_than_the_control_period():
+    t = np.linspace(0.0, 1.0, 11)
+    tau = np.where(np.arange(11) % 2 == 0, 1.0, -1.0)
+    r = _result(t, np.zeros(11), np.zeros(11), tau=tau, ref_block={"kind": "reference", "name": "sine"})
+    r.meta.update(log_period=0.1, control_period=0.1)
+    assert evaluate_run(r)["aggregate"]["chattering_Nm_per_s"] == pytest.approx(20.0)
+    r.meta.update(control_period=1e-3)
+    ev = evaluate_run(r)
+    assert ev["aggregate"]["chattering_Nm_per_s"] is None and ev["joints"]["j0"]["chattering_Nm_per_s"] is None
+    assert "every control update" in ev["aggregate_reasons"]["chattering_Nm_per_s"]

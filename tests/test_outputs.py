@@ -384,3 +384,31 @@ def test_writers_keep_their_names_without_a_suffix(tmp_path):
     assert res.save_npz(tmp_path / "r") == tmp_path / "r.npz"
     SimResult.load_npz(tmp_path / "r.npz")
     assert sorted(p.name for p in tmp_path.iterdir() if p.suffix != ".toml") == ["r.npz"]
+
+
+def test_out_holding_another_commands_outputs_is_refused(tmp_path, capsys):
+    """simulate into a Monte Carlo folder used to delete runs.jsonl silently (hostile test)."""
+    cfg = short_config(tmp_path)
+    mc = tmp_path / "mc.toml"
+    mc.write_text(cfg.read_text() + '\n[montecarlo]\nseed = 0\ncontrollers = ["ctc"]\n')
+    out = tmp_path / "mc"
+    assert main(["montecarlo", str(mc), "--runs", "1", "--workers", "1", "--out", str(out), "--quiet",
+                 "--no-plots"]) == 0
+    before = {p.name: p.read_bytes() for p in out.iterdir() if p.is_file()}
+    capsys.readouterr()
+    assert main(["simulate", str(cfg), "--out", str(out), "--quiet", "--no-plots"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "holds the outputs of 'fitsmc montecarlo'" in err[0]
+    assert {p.name: p.read_bytes() for p in out.iterdir() if p.is_file()} == before
+    assert_consistent(out)
+    # the same command may replace its own outputs
+    assert main(["montecarlo", str(mc), "--runs", "1", "--workers", "1", "--out", str(out), "--quiet",
+                 "--no-plots", "--resume"]) == 0
+
+
+def test_an_empty_out_is_refused(tmp_path, capsys, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    cfg = short_config(tmp_path)
+    assert main(["simulate", str(cfg), "--out", "", "--quiet"]) == 2
+    assert "--out: give a directory" in capsys.readouterr().err
+    assert not (tmp_path / "result.npz").exists()
