@@ -441,3 +441,24 @@ def test_resume_without_or_with_a_corrupt_experiment_file_is_refused(tmp_path):
         with pytest.raises(ValueError, match=needle):
             run_montecarlo(C.parse_config(d), 2, out, resume=True, **_quiet())
         assert (out / RUNS_FILE).read_bytes() == before
+
+
+def test_time_grid_keys_need_a_choice_and_pairs_are_checked_at_opposite_ends(tmp_path):
+    """Hostile test: sampling sim.t_final uniformly made every run fail (torn horizons), and
+    tau_static low with tau_coulomb high failed a third of the runs; both are now refused up front."""
+    from fitsmc import config as C
+    from fitsmc.montecarlo.sampling import validate_batch
+
+    def cfg_with(sample):
+        d = {"name": "g", "arm": {"joints": 2}, "sim": {"t_final": 0.2, "dt_plant": 1e-4, "control_period": 1e-3},
+             "reference": {"final": 0.2}, "montecarlo": {"controllers": ["ctc"], "sample": sample}}
+        return C.parse_config(d)
+
+    with pytest.raises(C.ConfigError, match='time-grid key can only be sampled with dist = "choice"'):
+        validate_batch(cfg_with({"sim.t_final": {"dist": "uniform", "low": 0.2, "high": 0.3}}))
+    with pytest.raises(C.ConfigError, match="sim.t_final.*0.2505"):
+        validate_batch(cfg_with({"sim.t_final": {"dist": "choice", "values": [0.2, 0.2505, 0.3]}}))
+    assert validate_batch(cfg_with({"sim.t_final": {"dist": "choice", "values": [0.2, 0.3]}})) == 2
+    with pytest.raises(C.ConfigError, match='"friction.tau_static" = 7 with "friction.tau_coulomb" = 8.5'):
+        validate_batch(cfg_with({"friction.tau_static": {"dist": "uniform", "low": 7.0, "high": 9.0},
+                                 "friction.tau_coulomb": {"dist": "uniform", "low": 6.0, "high": 8.5}}))

@@ -20,9 +20,14 @@ kind only, or silently none), and so are keys no controller of the batch uses
 Before the first run the whole batch is validated (:func:`validate_batch`): every controller's
 config is parsed with every sampled key at each extreme of its distribution (uniform and
 log-uniform: low and high; normal: low/high when given, else mean -/+ 6 std; choice: the
-smallest and largest value), one key at a time on the config's own values, then all keys at
-their smallest and all at their largest value.  A key that makes any controller's config invalid is a one-line error before anything
-runs.  A run that still fails (a diverging controller, a normal draw beyond 6 std) is recorded
+smallest and largest value), one key at a time on the config's own values, then (up to
+:data:`MAX_PAIRWISE_KEYS` keys) every pair at opposite ends, then all keys at their smallest and
+all at their largest value.  Keys on the time grid (:data:`GRID_KEYS`: ``sim.t_final``,
+``sim.dt_plant``, ...) take only ``dist = "choice"``, and every listed value is checked.  A key
+that makes any controller's config invalid is a one-line error before anything runs.  What is
+not guaranteed: the interior of a region whose ends are valid (a constraint that fails only
+between the ends), and combinations of three or more keys at mixed ends.  A run that still fails
+(a diverging controller, a normal draw beyond 6 std) is recorded
 with ``status = "failed"``; the batch goes on and ``fitsmc montecarlo`` exits 1, printing the
 count and the first reasons.
 """
@@ -125,6 +130,13 @@ def apply_sample(base: dict, sample: dict, nseed: int | None) -> dict:
     return d
 
 
+#: keys on the time grid of a run (see :func:`validate_batch`)
+GRID_KEYS = frozenset({"sim.t_final", "sim.dt_plant", "sim.control_period", "sim.log_period", "reference.t_step",
+                       "reference.t_start", "reference.duration"})
+#: up to this many sampled keys, every pair is also checked at opposite ends (2 k (k - 1) / 2 configs)
+MAX_PAIRWISE_KEYS = 12
+
+
 def validate_batch(cfg: C.Config) -> int:
     """Parse every controller's config of the batch at the extremes of every sampled key.
 
@@ -142,13 +154,30 @@ def validate_batch(cfg: C.Config) -> int:
     def val(key, x):
         return [x] * n if sample[key].per_joint else x
 
-    # one key at a time on the config's own values (so a message blames the right key), then all
-    # keys together at their smallest and largest values (interactions between keys)
+    # keys on the time grid: a continuous draw is almost never a whole number of control periods
+    # (every run of such a batch failed), so they take a choice, and every choice is checked
+    for key, dist in sample.items():
+        if key in GRID_KEYS and dist.dist != "choice":
+            raise C.ConfigError(f'montecarlo.sample."{key}": a time-grid key can only be sampled with dist = "choice" '
+                                f"(a {dist.dist} draw is almost never a whole number of control and log periods); "
+                                "list the values to try")
+    # one key at a time on the config's own values (so a message blames the right key), then
+    # pairs of keys at opposite ends (tau_static low with tau_coulomb high), then all keys
+    # together at their smallest and largest values (interactions between keys)
     probes = []
     for key, (lo, _, hi) in ext.items():
-        for x in (lo, hi):
+        values = sorted(set(sample[key].values)) if key in GRID_KEYS else (lo, hi)
+        for x in values:
             probes.append((f'montecarlo.sample."{key}" = {x:.6g}' + (" (every joint)" if sample[key].per_joint else ""),
                            {key: val(key, x)}))
+    keys = list(ext)
+    if 1 < len(keys) <= MAX_PAIRWISE_KEYS:
+        for a in range(len(keys)):
+            for b in range(a + 1, len(keys)):
+                ka, kb = keys[a], keys[b]
+                for ia, ib in ((0, 2), (2, 0)):
+                    probes.append((f'montecarlo.sample."{ka}" = {ext[ka][ia]:.6g} with "{kb}" = {ext[kb][ib]:.6g}',
+                                   {ka: val(ka, ext[ka][ia]), kb: val(kb, ext[kb][ib])}))
     if len(sample) > 1:
         for side, j in (("smallest", 0), ("largest", 2)):
             probes.append((f"every sampled key at its {side} value", {k: val(k, e[j]) for k, e in ext.items()}))
