@@ -69,7 +69,8 @@ def test_a_scoped_gain_reaches_its_kind_only():
         assert vc.beta == cfg.controller.beta                 # the rest of [controller] is kept
     assert variant_config(pc, "pid").controller == variant_config(cfg, "pid").controller
     k = len(cfg.montecarlo.sample)
-    assert MC.validate_batch(cfg) == (2 * k + 2) * 3          # (2 extremes per key + all low + all high) x 3
+    # (2 extremes per key + 2 per pair of keys + all low + all high) x 3 controllers
+    assert MC.validate_batch(cfg) == (2 * k + k * (k - 1) + 2) * 3
 
 
 def test_the_batch_is_validated_per_controller_before_the_first_run(tmp_path, capsys):
