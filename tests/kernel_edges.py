@@ -35,6 +35,7 @@ from fitsmc import observer as obs
 from fitsmc import plant as pl
 from fitsmc import reference as refm
 from fitsmc import sensors as sen
+from fitsmc import loop as loopm
 from fitsmc import simulation as simm
 from fitsmc.arm import dynamics as dyn
 from fitsmc.controller import ctc as ctcm
@@ -609,14 +610,14 @@ def actuator_edges():
 
 
 # ============================================================================ the loop itself
-@case("simulation._check_state")
+@case("loop._check_state")
 def simulation_check_state():
     out = []
     for bad in (0.0, HUGE, np.nextafter(HUGE, math.inf), math.inf, -math.inf, math.nan):
         q = np.zeros(3)
         q[1] = bad
-        out.append(simm._check_state(q, np.zeros(3), np.zeros(3), HUGE))
-        out.append(simm._check_state(np.zeros(3), np.zeros(3), q, HUGE))
+        out.append(loopm._check_state(q, np.zeros(3), np.zeros(3), HUGE))
+        out.append(loopm._check_state(np.zeros(3), np.zeros(3), q, HUGE))
     return flat(out)
 
 
@@ -630,7 +631,7 @@ def _loop(blocks, qd0, z0, t_final=0.0006, dt=1e-4, control_period=2e-4, frictio
                 res.z, res.tau, res.friction, res.q_hat, res.qd_hat, res.friction_hat)
 
 
-@case("simulation.run_loop", "simulation._log_sample", "simulation._check_state", "observer._red_c",
+@case("loop.run_loop", "loop._log_sample", "loop._check_state", "control.control_update", "observer._red_c",
       "fitsmc._fitsmc_c", "compensation._lugre_obs_c", "reference._step_c",
       "sensors._ideal_encoder_c", "sensors._ideal_actuator_c")
 def loop_paper_blocks_at_edges():
@@ -647,7 +648,7 @@ def loop_paper_blocks_at_edges():
     return out
 
 
-@case("simulation.run_loop", "observer._levant_c", "observer._bd_c", "observer._true_c", "ctc._ctc_c",
+@case("loop.run_loop", "observer._levant_c", "observer._bd_c", "observer._true_c", "ctc._ctc_c",
       "compensation._none_c", "compensation._ideal_c", "compensation._nn_c",
       "pid._pid_c", "smc._smc_c", "reference._quintic_c", "reference._sine_c",
       "sensors._encoder_c", "sensors._limited_actuator_c")
@@ -673,7 +674,7 @@ def loop_other_blocks_at_edges():
     return out
 
 
-@case("simulation.run_loop", "simulation._check_state")
+@case("loop.run_loop", "loop._check_state")
 def loop_diverging_start():
     # qd0 = 1e10 with dt = 1 ms: the plant state overflows in the first step and the loop stops
     # with status diverged; the logged prefix (one sample) is finite

@@ -89,7 +89,7 @@ def max_scaled_error(a, b) -> float:
 # function pointer, so the two below run in the same compiled loop as the built-in ones: adding a
 # controller never requires editing the simulation kernel.
 @component(CONTROLLER_SIG)
-def _zero_torque_c(p, s, t, q_meas, est, ref, tf_hat, tau, fb, sig):
+def _zero_torque_c(p, s, t, q_meas, obs, ref, tf_hat, tau, fb, sig):
     for i in range(tau.shape[0]):
         tau[i] = 0.0
         fb[i] = 0.0
@@ -97,7 +97,7 @@ def _zero_torque_c(p, s, t, q_meas, est, ref, tf_hat, tau, fb, sig):
 
 
 @component(CONTROLLER_SIG)
-def _failing_c(p, s, t, q_meas, est, ref, tf_hat, tau, fb, sig):
+def _failing_c(p, s, t, q_meas, obs, ref, tf_hat, tau, fb, sig):
     # zero torque until t >= p[0], then error code 7
     for i in range(tau.shape[0]):
         tau[i] = 0.0
@@ -477,3 +477,24 @@ def test_results_record_versions_hash_and_seed():
     assert m["blocks"]["controller"]["name"] == "fitsmc" and m["blocks"]["observer"]["name"] == "red"
     assert m["reads_truth"] == []
     json.dumps(m, allow_nan=False)
+
+
+def test_result_names_stay_importable_from_simulation():
+    # the result object, its I/O and the JSON helpers moved to fitsmc.result; old imports work
+    from fitsmc import loop, result, simulation
+
+    for name in ("SimResult", "RunStatus", "SanityCheck", "sanity_checks", "to_jsonable", "config_hash",
+                 "environment_meta", "STATUS_NAMES", "RANGE_MARGIN"):
+        assert getattr(simulation, name) is getattr(result, name), name
+    for name in ("run_loop", "DIVERGENCE_LIMIT", "_check_state", "_log_sample"):
+        assert getattr(simulation, name) is getattr(loop, name), name
+    assert loop.STATUS_BLOCK_ERROR == result.RunStatus.BLOCK_ERROR.code
+
+
+def test_loop_front_and_result_modules_stay_small():
+    # split by reason to change (issue 10): kernel, front, result + I/O, control update, deploy
+    from fitsmc import control, deploy, loop, result, simulation
+
+    for mod in (control, deploy, loop, result, simulation):
+        lines = Path(mod.__file__).read_text(encoding="utf-8").count("\n")
+        assert lines <= 500, f"{mod.__name__} has {lines} lines"

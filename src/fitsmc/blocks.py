@@ -11,7 +11,8 @@ non-zero return value stops the run and is reported with the block's name.
 Signal layouts (n = number of joints)
 -------------------------------------
 ``ref``   (3, n): desired position, velocity, acceleration q_d, qd_d, qdd_d  [rad, rad/s, rad/s^2]
-``est``   (2, n): observer output q_hat, qd_hat                              [rad, rad/s]
+``obs``   (2, n): observer output q_hat, qd_hat (the *state* estimate; the estimator block
+          estimates the friction, ``tf_hat``)                               [rad, rad/s]
 ``truth`` (5, n): plant internals q, qd, z, dz/dt, T_F at the sampling instant.  Only the
           sensor, the observer and the estimator receive it, and only implementations whose
           config explicitly asks for plant truth (``observer.kind = "true_state"``,
@@ -35,17 +36,17 @@ i8 = types.int64
 TRUTH_Q, TRUTH_QD, TRUTH_Z, TRUTH_ZDOT, TRUTH_TF = range(5)
 N_TRUTH = 5
 REF_Q, REF_QD, REF_QDD = range(3)
-EST_Q, EST_QD = range(2)
+OBS_Q, OBS_QD = range(2)
 
 #: reference(params, t, ref_out) -> status
 REFERENCE_SIG = i8(A1, f8, A2)
 #: sensor(params, state, t, truth, q_meas_out) -> status
 SENSOR_SIG = i8(A1, A1, f8, A2, A1)
-#: observer(params, state, t, q_meas, truth, est_out) -> status
+#: observer(params, state, t, q_meas, truth, obs_out) -> status
 OBSERVER_SIG = i8(A1, A1, f8, A1, A2, A2)
-#: estimator(params, state, t, q_meas, est, fb, truth, tf_hat_out) -> status
+#: estimator(params, state, t, q_meas, obs, fb, truth, tf_hat_out) -> status
 ESTIMATOR_SIG = i8(A1, A1, f8, A1, A2, A1, A2, A1)
-#: controller(params, state, t, q_meas, est, ref, tf_hat, tau_out, fb_out, sig_out) -> status
+#: controller(params, state, t, q_meas, obs, ref, tf_hat, tau_out, fb_out, sig_out) -> status
 CONTROLLER_SIG = i8(A1, A1, f8, A1, A2, A2, A1, A1, A1, A2)
 #: actuator(params, state, t, tau_cmd, tau_out) -> status
 ACTUATOR_SIG = i8(A1, A1, f8, A1, A1)

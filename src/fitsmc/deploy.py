@@ -1,12 +1,13 @@
 """Deployment API: the controller stack as one call per sample, fed measured positions only.
 
 ``DeployedController(controller, observer, estimator, reference).step(t, q_measured) -> tau``
-runs the reference, observer, estimator and controller blocks exactly as the simulation loop
-does at one control instant (same kernels, same state layouts), for use on a real arm or in
-another simulator.  There is no plant here, so blocks that read plant internals
-(``reads_truth``) are refused.
+runs :func:`fitsmc.control.control_update` - the very function the simulation loop calls at
+each control instant - with the measured angles in place of the plant sample, for use on a
+real arm or in another simulator.  The sensor is the ideal encoder (the measurement *is* the
+angle) and the actuator the ideal one (the torque returned is the command).  There is no plant
+here, so blocks that read plant internals (``reads_truth``) are refused.
 
-All block parameters, states and signals live in one flat buffer, so a step is a single
+All block parameters, states and bus signals live in one flat buffer, so a step is a single
 compiled call with five arguments (the per-argument unboxing of a numba call dominates at this
 size: measured ~0.15 us per array argument).
 """
@@ -18,9 +19,23 @@ import math
 import numpy as np
 
 from ._jit import JIT_DISABLED
-from .blocks import N_TRUTH
+from .blocks import BLOCK_ORDER, N_TRUTH, TRUTH_Q
+from .control import Bus, control_update
+from .sensors import ideal_actuator, ideal_encoder
 
 _STEP_CACHE: dict = {}
+
+#: the step's return value for a failing block: BLOCK_CODE_BASE * code + index in BLOCK_ORDER + 1
+BLOCK_CODE_BASE = 8
+#: flat-buffer slots, in order: (name, rows per joint); block parameters and states come first
+_BUS_LAYOUT = (("ref", 3), ("truth", N_TRUTH), ("q_meas", 1), ("obs", 2), ("tf_hat", 1), ("tau_cmd", 1),
+               ("fb_new", 1), ("sig", None), ("fb", 1), ("friction", 1))
+#: the offsets vector ``off``: the boundaries of the 12 block parts (params, state per block in
+#: BLOCK_ORDER), then of the bus slots (slot k is ``buf[off[_OFF_BUS + k]:off[_OFF_BUS + k + 1]]``),
+#: then the number of controller signal rows
+_N_PARTS = 12
+_OFF_BUS = _N_PARTS
+_OFF_NSIG = _OFF_BUS + len(_BUS_LAYOUT) + 1
 
 
 def _time_arg(name: str, t) -> float:
@@ -33,53 +48,51 @@ def _time_arg(name: str, t) -> float:
     return t
 
 
-def _make_step(ref_k, obs_k, est_k, ctl_k):
-    """Compile (once per block-kernel combination and process) the fused control step."""
-    key = (ref_k, obs_k, est_k, ctl_k)
-    if key in _STEP_CACHE:
-        return _STEP_CACHE[key]
+def _make_step(steps):
+    """Compile (once per block-kernel combination and process) the deployment step around
+    :func:`fitsmc.control.control_update`; ``steps`` are the six njit kernels in BLOCK_ORDER."""
+    if steps in _STEP_CACHE:
+        return _STEP_CACHE[steps]
 
     def step(t, q_meas, buf, off, tau):
         n = q_meas.shape[0]
         for i in range(n):
             if not (abs(q_meas[i]) < 1e10):
                 return -1
-        ref_p = buf[off[0]:off[1]]
-        obs_p = buf[off[1]:off[2]]
-        obs_s = buf[off[2]:off[3]]
-        est_p = buf[off[3]:off[4]]
-        est_s = buf[off[4]:off[5]]
-        ctl_p = buf[off[5]:off[6]]
-        ctl_s = buf[off[6]:off[7]]
-        ref = buf[off[7]:off[7] + 3 * n].reshape((3, n))
-        est = buf[off[8]:off[8] + 2 * n].reshape((2, n))
-        truth = buf[off[9]:off[9] + N_TRUTH * n].reshape((N_TRUTH, n))
-        tfh = buf[off[10]:off[10] + n]
-        fb = buf[off[11]:off[11] + n]
-        fb_new = buf[off[12]:off[12] + n]
-        nsig = off[14]
-        sig = buf[off[13]:off[13] + nsig * n].reshape((nsig, n))
-        c = ref_k(ref_p, t, ref)
-        if c != 0:
-            return 10 + c
-        c = obs_k(obs_p, obs_s, t, q_meas, truth, est)
-        if c != 0:
-            return 20 + c
-        c = est_k(est_p, est_s, t, q_meas, est, fb, truth, tfh)
-        if c != 0:
-            return 30 + c
-        c = ctl_k(ctl_p, ctl_s, t, q_meas, est, ref, tfh, tau, fb_new, sig)
-        if c != 0:
-            return 40 + c
+        # block k's parameters are buf[off[2k]:off[2k+1]], its state buf[off[2k+1]:off[2k+2]]
+        params = (buf[off[0]:off[1]], buf[off[2]:off[3]], buf[off[4]:off[5]], buf[off[6]:off[7]],
+                  buf[off[8]:off[9]], buf[off[10]:off[11]])
+        states = (buf[off[1]:off[2]], buf[off[3]:off[4]], buf[off[5]:off[6]], buf[off[7]:off[8]],
+                  buf[off[9]:off[10]], buf[off[11]:off[12]])
+        o = _OFF_BUS
+        nsig = off[_OFF_NSIG]
+        bus = Bus(ref=buf[off[o]:off[o + 1]].reshape((3, n)),
+                  truth=buf[off[o + 1]:off[o + 2]].reshape((N_TRUTH, n)),
+                  q_meas=buf[off[o + 2]:off[o + 3]],
+                  obs=buf[off[o + 3]:off[o + 4]].reshape((2, n)),
+                  tf_hat=buf[off[o + 4]:off[o + 5]],
+                  tau_cmd=buf[off[o + 5]:off[o + 6]],
+                  fb_new=buf[off[o + 6]:off[o + 7]],
+                  sig=buf[off[o + 7]:off[o + 8]].reshape((nsig, n)),
+                  tau=tau,
+                  fb=buf[off[o + 8]:off[o + 9]],
+                  friction=buf[off[o + 9]:off[o + 10]])
+        # the measurement stands where the loop puts the plant sample (the ideal encoder reads it)
+        truth = bus.truth
         for i in range(n):
-            fb[i] = fb_new[i]
+            truth[TRUTH_Q, i] = q_meas[i]
+        blk, c = control_update(t, steps, params, states, bus)
+        if blk >= 0:
+            return BLOCK_CODE_BASE * c + blk + 1
         return 0
 
     if not JIT_DISABLED:
         import numba
 
-        step = numba.njit(nogil=True)(step)
-    _STEP_CACHE[key] = step
+        # no reference counting: the ~25 views below would each cost an atomic incref/decref pair
+        # (the step neither allocates nor returns an array)
+        step = numba.njit(nogil=True, _nrt=False, error_model="numpy")(step)
+    _STEP_CACHE[steps] = step
     return step
 
 
@@ -127,7 +140,8 @@ class DeployedController:
         self.n = n
         self.blocks = blocks
         self.signal_names = tuple(controller.signal_names)
-        self._fn = _make_step(reference.kernel, observer.kernel, estimator.kernel, controller.kernel)
+        self._fn = _make_step((reference.kernel, ideal_encoder, observer.kernel, estimator.kernel, controller.kernel,
+                               ideal_actuator))
         self._tau = np.zeros(n)
         self._started = False
         self._t_prev = -math.inf
@@ -152,22 +166,21 @@ class DeployedController:
             from .reference import Step
 
             b["reference"] = Step(self.n, q0, q0)
-        parts = [b["reference"].params(),
-                 b["observer"].params(), b["observer"].initial_state(q0.copy(), t0),
-                 b["estimator"].params(), b["estimator"].initial_state(q0.copy(), t0),
-                 b["controller"].params(), b["controller"].initial_state(q0.copy(), t0)]
-        nsig = max(len(self.signal_names), 1)
+        from .sensors import IdealActuator, IdealEncoder
+
         n = self.n
-        sizes = [p.size for p in parts] + [3 * n, 2 * n, N_TRUTH * n, n, n, n, nsig * n]
-        off = np.zeros(15, dtype=np.int64)
-        off[1:14] = np.cumsum(sizes)[:13]
-        off[14] = nsig
-        buf = np.zeros(int(np.sum(sizes)))
-        o = 0
-        for p in parts:
-            buf[o:o + p.size] = p
-            o += p.size
-        buf[off[9]:off[9] + N_TRUTH * n] = np.nan   # no plant: a block reading truth gets NaN
+        stack = (b["reference"], IdealEncoder(n), b["observer"], b["estimator"], b["controller"], IdealActuator(n))
+        parts = []
+        for blk in stack:
+            parts += [np.ascontiguousarray(blk.params(), dtype=np.float64).ravel(),
+                      np.ascontiguousarray(blk.initial_state(q0.copy(), t0), dtype=np.float64).ravel()]
+        nsig = max(len(self.signal_names), 1)
+        parts += [np.zeros(n * (nsig if rows is None else rows)) for _name, rows in _BUS_LAYOUT]
+        off = np.concatenate([[0], np.cumsum([p.size for p in parts]), [nsig]]).astype(np.int64)
+        assert off.size == _OFF_NSIG + 1
+        buf = np.concatenate(parts)
+        o = off[_OFF_BUS + 1]                     # the truth slot
+        buf[o:o + N_TRUTH * n] = np.nan           # no plant: a block reading truth gets NaN
         self._buf = buf
         self._off = off
         self._started = True
@@ -192,21 +205,23 @@ class DeployedController:
         if code != 0:
             if code == -1:
                 raise ValueError(f"q_measured must be finite with |q| < 1e10 rad, got {np.asarray(q).tolist()}")
-            kind = {1: "reference", 2: "observer", 3: "estimator", 4: "controller"}[code // 10]
-            blk = self.blocks[kind]
-            detail = blk.error_message(code % 10) if hasattr(blk, "error_message") else f"code {code % 10}"
-            raise RuntimeError(f"{kind} block {blk.name!r} failed at t = {t:g} s: {detail}")
+            idx, bcode = code % BLOCK_CODE_BASE - 1, code // BLOCK_CODE_BASE
+            kind = BLOCK_ORDER[idx]
+            blk = self.blocks.get(kind)
+            name = blk.name if blk is not None else "ideal"
+            detail = blk.error_message(bcode) if hasattr(blk, "error_message") else f"code {bcode}"
+            raise RuntimeError(f"{kind} block {name!r} failed at t = {t:g} s: {detail}")
         self._t_prev = t
         return self._tau.copy()
 
     @property
     def velocity_estimate(self) -> np.ndarray:
         """The observer's current qd_hat [rad/s]."""
-        o = self._off[8]
+        o = self._off[_OFF_BUS + 3]               # the obs slot: q_hat, qd_hat
         return self._buf[o + self.n:o + 2 * self.n].copy()
 
     @property
     def friction_estimate(self) -> np.ndarray:
         """The estimator's current T_F_hat [N m]."""
-        o = self._off[10]
+        o = self._off[_OFF_BUS + 4]               # the tf_hat slot
         return self._buf[o:o + self.n].copy()

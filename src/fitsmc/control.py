@@ -1,0 +1,106 @@
+"""One control update of Fig. 2: every block once, in order, for one sample.
+
+:func:`control_update` is the only place where the blocks are chained.  The simulation loop
+(:func:`fitsmc.loop.run_loop`, after sampling the plant into ``bus.truth``) and the deployment
+step (:class:`fitsmc.deploy.DeployedController`, with the measured angles in ``bus.truth``) both
+call it, so a deployed controller computes what the simulated one does by construction.
+
+The bus
+-------
+:class:`Bus` holds the signals between the blocks (n = joints), allocated once per run by
+:func:`make_bus`.  Its field names say whose output a signal is:
+
+``ref``      (3, n)  reference: q_d, qd_d, qdd_d [rad, rad/s, rad/s^2]
+``truth``    (5, n)  the loop: plant q, qd, z, dz/dt, T_F at the sample (deployment: the
+                     measured angles in row ``TRUTH_Q``, NaN elsewhere) [SI]
+``q_meas``   (n,)    sensor: measured joint angles [rad]
+``obs``      (2, n)  observer: q_hat, qd_hat (rows ``OBS_Q``, ``OBS_QD`` of
+                     :mod:`fitsmc.blocks`) [rad, rad/s]
+``tf_hat``   (n,)    estimator: friction estimate T_F_hat [N m]
+``tau_cmd``  (n,)    controller: commanded torque [N m]
+``fb_new``   (n,)    controller: adaptation feedback (FIT-SMC: M^-1 s) for the next update
+``sig``      (k, n)  controller: named signals for logging (k >= 1 rows)
+``tau``      (n,)    actuator: torque applied to the plant, held until the next update [N m]
+``fb``       (n,)    ``fb_new`` of the previous update, read by the estimator
+``friction`` (n,)    the loop: plant friction over the current plant step [N m]
+
+"observer" and "estimator" are different blocks: the observer estimates the *state*
+(``obs``), the estimator the *friction* (``tf_hat``).
+"""
+
+from __future__ import annotations
+
+from collections import namedtuple
+
+import numpy as np
+
+from ._jit import kernel
+from .blocks import N_TRUTH
+
+#: the signals between the blocks; see the module docstring
+Bus = namedtuple("Bus", ("ref", "truth", "q_meas", "obs", "tf_hat", "tau_cmd", "fb_new", "sig", "tau", "fb",
+                         "friction"))
+
+
+def make_bus(n: int, n_signals: int) -> Bus:
+    """A zeroed :class:`Bus` for ``n`` joints and ``n_signals`` controller signals (at least one
+    row is allocated, so a controller without signals still gets a valid array)."""
+    k = max(int(n_signals), 1)
+    return Bus(ref=np.zeros((3, n)), truth=np.zeros((N_TRUTH, n)), q_meas=np.zeros(n), obs=np.zeros((2, n)),
+               tf_hat=np.zeros(n), tau_cmd=np.zeros(n), fb_new=np.zeros(n), sig=np.zeros((k, n)),
+               tau=np.zeros(n), fb=np.zeros(n), friction=np.zeros(n))
+
+
+# inlined into its callers at numba IR level: as a call it passes ~25 array structs by value
+# (measured: the loop 6 % slower, the deployment step 0.3 us slower)
+@kernel(inline="always", refcount=False)
+def control_update(t, steps, params, states, bus):
+    """Run reference, sensor, observer, estimator, controller and actuator once at time ``t`` [s].
+
+    Parameters
+    ----------
+    t : float
+        The sampling instant [s].
+    steps, params, states : 6-tuples in :data:`fitsmc.blocks.BLOCK_ORDER`
+        The blocks' step functions (cfuncs in the loop, njit kernels in deployment: the same
+        Python source), their parameter vectors and their states (updated in place).
+    bus : Bus
+        ``bus.truth`` must hold the current sample; every other field is written here
+        (``bus.fb`` is the previous update's ``fb_new``).
+
+    Returns
+    -------
+    (int, int)
+        ``(-1, 0)`` when every block succeeded; else the index in ``BLOCK_ORDER`` of the first
+        block that failed and its non-zero code (the blocks after it did not run, ``bus.fb``
+        is not advanced).
+    """
+    ref_f, sen_f, obs_f, est_f, ctl_f, act_f = steps
+    ref_p, sen_p, obs_p, est_p, ctl_p, act_p = params
+    _ref_s, sen_s, obs_s, est_s, ctl_s, act_s = states
+    c = ref_f(ref_p, t, bus.ref)
+    if c != 0:
+        return 0, c
+    c = sen_f(sen_p, sen_s, t, bus.truth, bus.q_meas)
+    if c != 0:
+        return 1, c
+    c = obs_f(obs_p, obs_s, t, bus.q_meas, bus.truth, bus.obs)
+    if c != 0:
+        return 2, c
+    c = est_f(est_p, est_s, t, bus.q_meas, bus.obs, bus.fb, bus.truth, bus.tf_hat)
+    if c != 0:
+        return 3, c
+    c = ctl_f(ctl_p, ctl_s, t, bus.q_meas, bus.obs, bus.ref, bus.tf_hat, bus.tau_cmd, bus.fb_new, bus.sig)
+    if c != 0:
+        return 4, c
+    c = act_f(act_p, act_s, t, bus.tau_cmd, bus.tau)
+    if c != 0:
+        return 5, c
+    # the estimator adapts on this update's controller feedback at the next update (explicit
+    # Euler in time, as a discrete controller)
+    fb = bus.fb
+    fb_new = bus.fb_new
+    for i in range(fb.shape[0]):
+        fb[i] = fb_new[i]
+    return -1, 0
+

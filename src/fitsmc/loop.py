@@ -1,0 +1,153 @@
+"""The hall of Fig. 2: the sampled-data closed loop as one numba kernel.
+
+Timing (a Simulink fixed-step model with a discrete controller): the plant is integrated at
+``dt_plant`` (implicit friction around RK4, :mod:`fitsmc.plant`); every
+``control_period = n_sub * dt_plant`` the plant is sampled into ``bus.truth`` and
+:func:`fitsmc.control.control_update` runs every block once; the actuator torque is held
+(zero-order hold) until the next update.  Samples are logged every ``log_every`` plant steps
+into a :class:`Log`.  A state that turns NaN/inf or exceeds the limit stops the run with a
+status (:data:`ST_CODE` ...) that says at which step and joint.
+
+:func:`fitsmc.simulation.simulate` is the Python front that validates, allocates and calls
+:func:`run_loop` chunk by chunk.
+"""
+
+from __future__ import annotations
+
+from collections import namedtuple
+
+import numpy as np
+
+from ._jit import kernel
+from .control import control_update
+from .plant import plant_commit, plant_solve, plant_truth
+from .result import RunStatus
+
+DIVERGENCE_LIMIT = 1e10
+
+# run codes (RunStatus carries their labels and meanings)
+STATUS_OK = RunStatus.OK.code
+STATUS_DIVERGED = RunStatus.DIVERGED.code
+STATUS_BLOCK_ERROR = RunStatus.BLOCK_ERROR.code
+STATUS_SINGULAR = RunStatus.SINGULAR.code
+
+#: status vector layout: [code, plant step, joint, block index, block code, samples logged]
+ST_CODE, ST_STEP, ST_JOINT, ST_BLOCK, ST_BCODE, ST_NLOG = range(6)
+STATUS_SIZE = 6
+
+#: the logged series, one row per sample (K samples, n joints, k controller signals)
+Log = namedtuple("Log", ("time", "q", "qd", "z", "tau", "friction", "ref", "q_meas", "obs", "tf_hat", "sig"))
+
+
+def make_log(n_samples: int, n: int, n_signals: int) -> Log:
+    """Zeroed :class:`Log` buffers: ``time`` (K,), ``ref`` (K, 3, n), ``obs`` (K, 2, n),
+    ``sig`` (K, max(k, 1), n), every other series (K, n)."""
+    K = int(n_samples)
+
+    def z():
+        return np.zeros((K, n))
+
+    return Log(time=np.zeros(K), q=z(), qd=z(), z=z(), tau=z(), friction=z(), ref=np.zeros((K, 3, n)), q_meas=z(),
+               obs=np.zeros((K, 2, n)), tf_hat=z(), sig=np.zeros((K, max(int(n_signals), 1), n)))
+
+
+@kernel(refcount=False)
+def _check_state(q, qd, z, limit):
+    """Index of the first joint whose state is non-finite or beyond ``limit``, or -1."""
+    for i in range(q.shape[0]):
+        a = q[i]
+        b = qd[i]
+        c = z[i]
+        # written so that NaN fails every comparison
+        if not (abs(a) <= limit and abs(b) <= limit and abs(c) <= limit):
+            return i
+    return -1
+
+
+@kernel(refcount=False)
+def _log_sample(k, t, q, qd, z, bus, log):
+    """Write sample ``k``: the plant state, the bus signals and the time ``t`` [s]."""
+    n = q.shape[0]
+    log.time[k] = t
+    for i in range(n):
+        log.q[k, i] = q[i]
+        log.qd[k, i] = qd[i]
+        log.z[k, i] = z[i]
+        log.tau[k, i] = bus.tau[i]
+        log.friction[k, i] = bus.friction[i]
+        log.q_meas[k, i] = bus.q_meas[i]
+        log.tf_hat[k, i] = bus.tf_hat[i]
+        for r in range(3):
+            log.ref[k, r, i] = bus.ref[r, i]
+        for r in range(2):
+            log.obs[k, r, i] = bus.obs[r, i]
+        for r in range(bus.sig.shape[0]):
+            log.sig[k, r, i] = bus.sig[r, i]
+
+
+@kernel(refcount=False)
+def run_loop(arm, fric, pw, q, qd, z, steps, params, states, bus, iconf, fconf, log, status):
+    """Run ``iconf[1]`` control periods of the closed loop in place; see the module docstring.
+
+    ``steps``/``params``/``states`` are 6-tuples in :data:`fitsmc.blocks.BLOCK_ORDER` (as
+    :func:`fitsmc.control.control_update` takes them); ``bus`` a :class:`fitsmc.control.Bus`
+    that persists between calls; ``iconf = [n_sub, n_control_steps, log_every, start_step,
+    last_chunk]``, ``fconf = [dt_plant, t0, limit]``; ``log`` a preallocated :class:`Log`;
+    ``status`` in/out (layout :data:`ST_CODE` ..., ``status[ST_NLOG]`` = samples logged so far).
+    Calling it chunk by chunk gives bitwise the same result as one call.
+    """
+    truth = bus.truth
+    tau = bus.tau
+    tf = bus.friction
+    n = q.shape[0]
+    n_sub = iconf[0]
+    n_ctl = iconf[1]
+    log_every = iconf[2]
+    step = iconf[3]
+    dt = fconf[0]
+    t0 = fconf[1]
+    limit = fconf[2]
+    n_log_max = log.time.shape[0]
+    k_log = status[ST_NLOG]
+    if step == 0:
+        plant_truth(fric, q, qd, z, truth)
+        for i in range(n):
+            tf[i] = truth[4, i]
+    code = 0
+    for kc in range(n_ctl):
+        t = t0 + step * dt
+        # sample the plant, then one control update: every block once, in Fig. 2's order
+        plant_truth(fric, q, qd, z, truth)
+        blk, bc = control_update(t, steps, params, states, bus)
+        if blk >= 0:
+            status[ST_CODE] = STATUS_BLOCK_ERROR
+            status[ST_STEP] = step
+            status[ST_BLOCK] = blk
+            status[ST_BCODE] = bc
+            code = 2
+            break
+        for j in range(n_sub):
+            # solve the step first, so the friction over it is known when logging
+            sing = plant_solve(arm, fric, pw, q, qd, z, tau, dt, tf)
+            if step % log_every == 0 and k_log < n_log_max:
+                # the state at the start of this plant step with the torques acting over it
+                _log_sample(k_log, t0 + step * dt, q, qd, z, bus, log)
+                k_log += 1
+            plant_commit(pw, q, qd, z)
+            step += 1
+            bad = _check_state(q, qd, z, limit)
+            if bad >= 0 or sing != 0:
+                status[ST_CODE] = STATUS_DIVERGED if bad >= 0 else STATUS_SINGULAR
+                status[ST_JOINT] = bad if bad >= 0 else 0
+                code = 1
+                break
+        if code != 0:
+            break
+    status[ST_STEP] = step
+    # final sample (state after the last step) when it falls on the log grid
+    if code == 0 and iconf[4] != 0 and step % log_every == 0 and k_log < n_log_max:
+        plant_solve(arm, fric, pw, q, qd, z, tau, dt, tf)
+        _log_sample(k_log, t0 + step * dt, q, qd, z, bus, log)
+        k_log += 1
+    status[ST_NLOG] = k_log
+    return code

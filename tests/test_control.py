@@ -1,0 +1,174 @@
+"""fitsmc.control: the one control update shared by the simulation loop and deployment.
+
+Checks: the wiring and order of Fig. 2 with stub blocks whose outputs depend on their inputs;
+a failing block stops the update and names itself; the jitted update equals its plain-Python
+twin (``tests/reference/control_ref.py``) on the paper's blocks; the loop and the deployment
+step both call it.
+"""
+
+from __future__ import annotations
+
+import inspect
+
+import numpy as np
+import pytest
+
+import fitsmc
+from fitsmc import control, deploy, loop
+from fitsmc._jit import kernel
+from fitsmc.control import Bus, control_update, make_bus
+
+try:
+    from reference.control_ref import control_update_ref
+except ImportError:  # tests/ importable as a package
+    from tests.reference.control_ref import control_update_ref
+
+N = 3
+
+
+# stub blocks: each output is a distinct function of the inputs it must read, so a wrong order or
+# a wrong wire changes the numbers
+@kernel
+def _ref(p, t, ref):
+    for i in range(ref.shape[1]):
+        ref[0, i] = t + i
+        ref[1, i] = 0.0
+        ref[2, i] = 0.0
+    return 0
+
+
+@kernel
+def _sen(p, s, t, truth, q_meas):
+    for i in range(q_meas.shape[0]):
+        q_meas[i] = truth[0, i] + 0.5
+    return 0
+
+
+@kernel
+def _obs(p, s, t, q_meas, truth, obs):
+    for i in range(q_meas.shape[0]):
+        obs[0, i] = 2.0 * q_meas[i]
+        obs[1, i] = -q_meas[i]
+    return 0
+
+
+@kernel
+def _est(p, s, t, q_meas, obs, fb, truth, tf_hat):
+    for i in range(q_meas.shape[0]):
+        tf_hat[i] = obs[0, i] + 10.0 * fb[i]
+    if p[0] > 0.0 and t >= p[0]:
+        return 5
+    return 0
+
+
+@kernel
+def _ctl(p, s, t, q_meas, obs, ref, tf_hat, tau, fb_new, sig):
+    for i in range(q_meas.shape[0]):
+        tau[i] = ref[0, i] - obs[0, i] + tf_hat[i]
+        fb_new[i] = obs[1, i]
+        sig[0, i] = tau[i]
+    return 0
+
+
+@kernel
+def _act(p, s, t, tau_cmd, tau):
+    for i in range(tau.shape[0]):
+        tau[i] = 3.0 * tau_cmd[i]
+    return 0
+
+
+STEPS = (_ref, _sen, _obs, _est, _ctl, _act)
+
+
+def _args(fail_at=0.0):
+    params = tuple(np.zeros(1) for _ in range(6))
+    params[3][0] = fail_at
+    states = tuple(np.zeros(1) for _ in range(6))
+    return params, states
+
+
+def _expected(t, q, fb):
+    q_meas = q + 0.5
+    obs0, obs1 = 2.0 * q_meas, -q_meas
+    tf_hat = obs0 + 10.0 * fb
+    tau_cmd = (t + np.arange(N)) - obs0 + tf_hat
+    return q_meas, obs0, tf_hat, tau_cmd, 3.0 * tau_cmd, obs1
+
+
+def test_blocks_run_in_fig2_order_and_feedback_lags_one_update():
+    bus = make_bus(N, 1)
+    params, states = _args()
+    fb = np.zeros(N)
+    for t, q in ((0.0, np.array([0.1, 0.2, 0.3])), (1e-3, np.array([-1.0, 0.0, 2.0]))):
+        bus.truth[0] = q
+        assert control_update(t, STEPS, params, states, bus) == (-1, 0)
+        q_meas, obs0, tf_hat, tau_cmd, tau, fb_next = _expected(t, q, fb)
+        np.testing.assert_array_equal(bus.q_meas, q_meas)
+        np.testing.assert_array_equal(bus.obs[0], obs0)
+        np.testing.assert_array_equal(bus.tf_hat, tf_hat)     # read the *previous* update's feedback
+        np.testing.assert_array_equal(bus.tau_cmd, tau_cmd)
+        np.testing.assert_array_equal(bus.tau, tau)
+        np.testing.assert_array_equal(bus.sig[0], tau_cmd)
+        np.testing.assert_array_equal(bus.fb, fb_next)        # advanced after the actuator
+        fb = fb_next
+
+
+def test_a_failing_block_stops_the_update_and_names_itself():
+    bus = make_bus(N, 1)
+    params, states = _args(fail_at=1.0)
+    bus.truth[0] = 1.0
+    assert control_update(0.0, STEPS, params, states, bus) == (-1, 0)
+    tau, fb = bus.tau.copy(), bus.fb.copy()
+    bus.tau_cmd[:] = -7.0
+    assert control_update(2.0, STEPS, params, states, bus) == (3, 5)   # estimator, its code
+    np.testing.assert_array_equal(bus.tau_cmd, -7.0)                  # the controller did not run
+    np.testing.assert_array_equal(bus.tau, tau)                       # nor the actuator
+    np.testing.assert_array_equal(bus.fb, fb)                         # feedback not advanced
+
+
+def test_jitted_update_equals_plain_python_twin_on_the_paper_blocks():
+    from fitsmc.controller import FITSMC
+    from fitsmc.estimator import LuGreObserver
+    from fitsmc.friction import LuGre
+    from fitsmc.observer import RED
+    from fitsmc.reference import Quintic
+    from fitsmc.sensors import IdealActuator, IdealEncoder, ideal_actuator, ideal_encoder
+
+    arm = fitsmc.ed7220c(joints=4)
+    blocks = (Quintic(4, 0.0, [1.0, -1.0, 0.5, 1.0], duration=0.05), IdealEncoder(4), RED(4), LuGreObserver(LuGre(4)),
+              FITSMC(arm), IdealActuator(4))
+    # the jitted update through the blocks' cfuncs (as the loop calls them); the twin through
+    # their njit kernels (as deployment does) or plain functions under NUMBA_DISABLE_JIT
+    cfuncs = tuple(b.step for b in blocks)
+    kernels = (blocks[0].kernel, ideal_encoder, blocks[2].kernel, blocks[3].kernel, blocks[4].kernel, ideal_actuator)
+    rng = np.random.default_rng(0)
+    q0 = rng.uniform(-0.5, 0.5, 4)
+    truths = [rng.uniform(-1.0, 1.0, (5, 4)) for _ in range(20)]
+    runs = []
+    for fn, steps in ((control_update, cfuncs), (control_update_ref, kernels)):
+        params = tuple(np.ascontiguousarray(b.params(), dtype=float) for b in blocks)
+        states = tuple(np.ascontiguousarray(b.initial_state(q0.copy(), 0.0), dtype=float) for b in blocks)
+        bus = make_bus(4, len(blocks[4].signal_names))
+        out = []
+        for k, truth in enumerate(truths):
+            bus.truth[:] = truth
+            assert tuple(fn(k * 1e-3, steps, params, states, bus)) == (-1, 0)
+            out.append(np.concatenate([np.ravel(a) for a in bus] + list(states)))
+        runs.append(np.array(out))
+    assert np.all(np.isfinite(runs[0]))
+    np.testing.assert_array_equal(runs[0], runs[1])
+
+
+def test_the_loop_and_the_deployment_step_call_the_one_update():
+    # the chain is written once: neither caller calls a block step itself
+    assert loop.control_update is control.control_update and deploy.control_update is control.control_update
+    for src in (inspect.getsource(loop.run_loop), inspect.getsource(deploy._make_step)):
+        assert "control_update(" in src
+        assert not any(f"{x}(" in src for x in ("ref_f", "obs_f", "ctl_f", "ref_k", "obs_k", "ctl_k"))
+
+
+def test_bus_fields_name_their_writer():
+    assert Bus._fields == ("ref", "truth", "q_meas", "obs", "tf_hat", "tau_cmd", "fb_new", "sig", "tau", "fb",
+                           "friction")
+    bus = make_bus(5, 0)
+    assert bus.obs.shape == (2, 5) and bus.sig.shape == (1, 5) and bus.truth.shape == (5, 5)
