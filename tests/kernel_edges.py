@@ -378,8 +378,25 @@ def controller_finish_update():
             s = np.zeros(2)
             tau = np.full(3, x)
             fb = np.ones(3)
-            code = cbase.finish_update(s, t, tau, np.full(3, TINY), fb)
+            code = cbase.finish_update(s, ctcm.STATE, t, tau, np.full(3, TINY), fb)
             out += flat(code, tau if code == 0 else 0.0, fb, s if code == 0 else 0.0)
+    return out
+
+
+@case("layout.row", "layout.blob", "layout.part")
+def layout_accessors():
+    # empty rows (n = 0), empty blobs and parts past the end of a blob (empty views)
+    from fitsmc import layout as lay
+
+    L = lay.Layout("edge params", scalars=("a",), rows=("r", "q"), blobs=("b", "c"))
+    out = []
+    for n in (0, 1, 3):
+        for bsize in (0, 1, 6):
+            p = L.pack(n, a=-HUGE, r=np.full(n, HUGE), q=np.full(n, -TINY), b=np.full(bsize, SUB),
+                       c=np.arange(float(bsize)))
+            out += flat(lay.row(p, L.r, n), lay.row(p, L.q, n), lay.blob(p, L.b), lay.blob(p, L.c))
+            for i in range(3):
+                out += flat(lay.part(lay.blob(p, L.c), i, 2))
     return out
 
 
@@ -487,7 +504,7 @@ def estimator_none_ideal():
 
 
 @case("compensation.lugre_observer_step", "compensation.lugre_observer_block_step", "compensation._advance_zhat",
-      "compensation._unpack_lugre")
+      "compensation._lugre_rows")
 def estimator_lugre_observer_edges():
     out = []
     for f in (LuGre(2, exponent=[1.0, 1.5]), LuGre(2, enabled=[True, False])):

@@ -192,7 +192,8 @@ def test_nominal_model_differs_from_the_plant_when_asked():
     assert not np.allclose(nom.gravity(q), plant.gravity(q))
     assert not np.allclose(nom.mass_matrix(q), plant.mass_matrix(q))
     # the controller carries the nominal model, not the plant's
-    packed = run.blocks["controller"].params()[:dyn.packed_model_size(N)]
+    ctl = run.blocks["controller"]
+    packed = ctl.PARAMS.view(ctl.params(), "model", N)
     np.testing.assert_array_equal(packed, dyn.pack_model(nom.model))
     assert not np.array_equal(packed, dyn.pack_model(plant.model))
     # the estimators' friction model is scaled, the plant's is Table 2

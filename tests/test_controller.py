@@ -277,7 +277,7 @@ def test_controller_signature_has_no_truth():
     for fn in (fitsmc_step, ctc_step):
         py = getattr(fn, "py_func", fn)           # NUMBA_DISABLE_JIT=1 gives the plain function
         names = list(inspect.signature(py).parameters)
-        assert names == ["p", "s", "t", "q_meas", "est", "ref", "tf_hat", "tau", "fb", "sig"]
+        assert names == ["p", "st", "t", "q_meas", "est", "ref", "tf_hat", "tau", "fb", "sig"]
         assert "truth" not in inspect.getsource(py)
 
 
@@ -353,12 +353,12 @@ def test_fitsmc_step_matches_reference(case):
         np.testing.assert_allclose(tau, want_tau, rtol=1e-10, atol=1e-10)
         np.testing.assert_allclose(fb, want_fb, rtol=1e-10, atol=1e-12)
         np.testing.assert_allclose(sig, want_sig, rtol=1e-10, atol=1e-12)
-        # state: [t_prev, started, I (n), g_prev (n), ...]
-        assert kstate[0] == t and kstate[1] == 1.0
-        np.testing.assert_allclose(kstate[2:2 + N], rstate["integral"], rtol=1e-12, atol=1e-15)
-        np.testing.assert_allclose(kstate[2 + N:2 + 2 * N], rstate["g_prev"], rtol=1e-12, atol=1e-15)
+        S = FITSMC.STATE
+        assert S.view(kstate, "t_prev", N) == t and S.view(kstate, "started", N) == 1.0
+        np.testing.assert_allclose(S.view(kstate, "integral", N), rstate["integral"], rtol=1e-12, atol=1e-15)
+        np.testing.assert_allclose(S.view(kstate, "integrand_prev", N), rstate["g_prev"], rtol=1e-12, atol=1e-15)
         if call == 0:
-            assert np.all(kstate[2:2 + N] == 0.0)
+            assert np.all(S.view(kstate, "integral", N) == 0.0)
         t += dt
 
 

@@ -194,7 +194,7 @@ def test_negative_adapt_rate_is_rejected_and_inert(arm):
     class RawNegative(NNCompensation):
         def params(self):
             a = super().params()
-            a[2] = -ZETA
+            a[self.PARAMS.adapt_rate] = -ZETA
             return a
 
     ra = run(arm, RawNegative([perturbed] * N, LuGre(N), adapt_rate=ZETA), t_final=0.2)

@@ -6,7 +6,9 @@ a cached ``cfunc`` with the signature below.  The simulation kernel calls them t
 pointers, so a new controller is a new step function with ``CONTROLLER_SIG``; the kernel is
 never edited.  ``params`` is immutable for a run, ``state`` is the block's own preallocated
 memory (its layout is private to the block), outputs are written into preallocated rows.  A
-non-zero return value stops the run and is reported with the block's name.
+non-zero return value stops the run and is reported with the block's name.  Each block
+declares its ``params`` and ``state`` arrays once as a :func:`fitsmc.layout.Layout` (class
+attributes ``PARAMS`` and ``STATE``; :meth:`Block.layout` prints them).
 
 Signal layouts (n = number of joints)
 -------------------------------------
@@ -27,14 +29,19 @@ from __future__ import annotations
 import numpy as np
 from numba import types
 
+from .layout import Layout
+
 f8 = types.float64
 A1 = types.Array(f8, 1, "C")
 A2 = types.Array(f8, 2, "C")
 i8 = types.int64
 
+#: rows of ``truth`` (read by kernels as ``truth[TRUTH_Z, i]``)
 TRUTH_Q, TRUTH_QD, TRUTH_Z, TRUTH_ZDOT, TRUTH_TF = range(5)
 N_TRUTH = 5
+#: rows of ``ref``
 REF_Q, REF_QD, REF_QDD = range(3)
+#: rows of ``est``
 EST_Q, EST_QD = range(2)
 
 #: reference(params, t, ref_out) -> status
@@ -57,8 +64,9 @@ class Block:
     """Python side of a block: validated parameters, a state allocator and the compiled step.
 
     Subclasses set ``kind`` (block kind, one of :data:`BLOCK_ORDER`), ``name`` (implementation
-    name used in configs and reports), ``step`` (the cfunc), and implement :meth:`params` and
-    :meth:`initial_state`.  ``reads_truth`` says whether the implementation reads plant
+    name used in configs and reports), ``step`` (the cfunc), ``PARAMS`` and ``STATE`` (the
+    :func:`~fitsmc.layout.Layout` of each array, read by the kernel) and implement
+    :meth:`params` and :meth:`initial_state` with ``PARAMS.pack`` / ``STATE.pack``.  ``reads_truth`` says whether the implementation reads plant
     internals; reports list every block for which it is True.
     """
 
@@ -69,6 +77,8 @@ class Block:
     kernel = None
     reads_truth: bool = False
     signal_names: tuple = ()
+    PARAMS = Layout("block params")
+    STATE = Layout("block state")
 
     def prepare(self, n_updates: int, control_period: float) -> None:
         """Get ready for a run of ``n_updates`` control updates every ``control_period`` [s].
@@ -85,6 +95,13 @@ class Block:
 
     def initial_state(self, q0, t0: float = 0.0):  # pragma: no cover - interface
         raise NotImplementedError
+
+    def layout(self, q0=None) -> str:
+        """The declared params and state layouts, with the packed slots for this block's ``n``."""
+        n = getattr(self, "n", None)
+        p = self.params()
+        st = self.initial_state(np.zeros(n) if q0 is None else q0)
+        return self.PARAMS.describe(n, p) + "\n" + self.STATE.describe(n, st)
 
     def describe(self) -> dict:
         """A JSON-ready description for results and reports."""

@@ -42,7 +42,8 @@ import math
 import numpy as np
 
 from ._jit import component, kernel
-from .blocks import OBSERVER_SIG, Block, per_joint
+from .blocks import EST_Q, EST_QD, OBSERVER_SIG, TRUTH_Q, TRUTH_QD, Block, per_joint
+from .layout import Layout, row
 
 METHODS = {"euler": 0, "implicit": 1}
 
@@ -108,123 +109,144 @@ def sta_update(x1, x2, q, k1, k2, h, method):
     return q + psi, x2 - h * k2 * sw
 
 
-# state layout shared by the STA-type observers: [t_prev, started, q_prev (n), x1 (n), x2 (n)]
-@kernel(refcount=False)
-def _sta_observer(p, s, t, q_meas, est, levant):
-    """Common step of RED (levant = 0) and Levant (levant = 1) differentiators.
+RED_PARAMS = Layout("observer 'red' params", scalars=("method",),
+                    rows=("offset", "eps", "beta", "accel_bound", "accel_bound_velocity"))
+LEVANT_PARAMS = Layout("observer 'levant' params", scalars=("method",), rows=("lipschitz",))
+#: state of both super-twisting observers: q_prev (the previous measurement), x1 = q_hat, x2 = qd_hat
+STA_STATE = Layout("observer (super-twisting) state", scalars=("t_prev", "started"), rows=("q_prev", "x1", "x2"))
 
-    Params: ``[n, method, then per-joint rows a (n), b (n), c (n), d (n), e (n)]`` where for
-    the RED ``(a, b, c, d, e) = (chi, eps, beta, V0, V1)`` with V = V0 + V1 |x2| and for Levant
-    ``a = L`` (Lipschitz constant of the derivative).
+
+@kernel(refcount=False)
+def _sta_observer(p, st, t, q_meas, est, levant):
+    """Common step of RED (levant = 0, params :data:`RED_PARAMS`) and Levant (levant = 1,
+    :data:`LEVANT_PARAMS`) differentiators; state :data:`STA_STATE`.
+
+    RED: V = accel_bound + accel_bound_velocity |x2| in Eqs. 17-18; Levant: k1 = 1.5 L^1/2,
+    k2 = 1.1 L with L = lipschitz.
     """
-    n = int(p[0])
-    method = int(p[1])
-    o = 2
-    started = s[1] != 0.0
-    h = t - s[0] if started else 0.0
+    n = est.shape[1]
+    method = int(p[LEVANT_PARAMS.method]) if levant == 1 else int(p[RED_PARAMS.method])
+    started = st[STA_STATE.started] != 0.0
+    h = t - st[STA_STATE.t_prev] if started else 0.0
+    q_prev = row(st, STA_STATE.q_prev, n)
+    x1s = row(st, STA_STATE.x1, n)
+    x2s = row(st, STA_STATE.x2, n)
+    # views of both layouts: only those of the running observer (levant) are read
+    lipschitz = row(p, LEVANT_PARAMS.lipschitz, n)
+    chi = row(p, RED_PARAMS.offset, n)
+    eps = row(p, RED_PARAMS.eps, n)
+    beta = row(p, RED_PARAMS.beta, n)
+    v0 = row(p, RED_PARAMS.accel_bound, n)
+    v1 = row(p, RED_PARAMS.accel_bound_velocity, n)
     for i in range(n):
-        x1 = s[2 + n + i]
-        x2 = s[2 + 2 * n + i]
+        x1 = x1s[i]
+        x2 = x2s[i]
         if levant == 1:
-            L = p[o + i]
+            L = lipschitz[i]
             k1 = 1.5 * math.sqrt(L)
             k2 = 1.1 * L
         else:
-            V = p[o + 3 * n + i] + p[o + 4 * n + i] * abs(x2)
-            g1, g2 = _red_gain_scalar(p[o + i], p[o + n + i], p[o + 2 * n + i], V)
+            V = v0[i] + v1[i] * abs(x2)
+            g1, g2 = _red_gain_scalar(chi[i], eps[i], beta[i], V)
             k1 = g1
             k2 = 0.5 * g2
         if not started:
             x1 = q_meas[i]
             x2 = 0.0
         else:
-            qin = s[2 + i] if method == 0 else q_meas[i]
+            qin = q_prev[i] if method == 0 else q_meas[i]
             x1, x2 = sta_update(x1, x2, qin, k1, k2, h, method)
-        s[2 + i] = q_meas[i]
-        s[2 + n + i] = x1
-        s[2 + 2 * n + i] = x2
-        est[0, i] = x1
-        est[1, i] = x2
+        q_prev[i] = q_meas[i]
+        x1s[i] = x1
+        x2s[i] = x2
+        est[EST_Q, i] = x1
+        est[EST_QD, i] = x2
         if not (abs(x2) < 1e12):
             return 1
-    s[0] = t
-    s[1] = 1.0
+    st[STA_STATE.t_prev] = t
+    st[STA_STATE.started] = 1.0
     return 0
 
 
 @kernel(refcount=False)
-def red_step(p, s, t, q_meas, truth, est):
+def red_step(p, st, t, q_meas, truth, est):
     """RED block step (``OBSERVER_SIG``)."""
-    return _sta_observer(p, s, t, q_meas, est, 0)
+    return _sta_observer(p, st, t, q_meas, est, 0)
 
 
 @kernel(refcount=False)
-def levant_step(p, s, t, q_meas, truth, est):
+def levant_step(p, st, t, q_meas, truth, est):
     """Levant block step (``OBSERVER_SIG``)."""
-    return _sta_observer(p, s, t, q_meas, est, 1)
+    return _sta_observer(p, st, t, q_meas, est, 1)
 
 
 @component(OBSERVER_SIG)
-def _red_c(p, s, t, q_meas, truth, est):
-    return red_step(p, s, t, q_meas, truth, est)
+def _red_c(p, st, t, q_meas, truth, est):
+    return red_step(p, st, t, q_meas, truth, est)
 
 
 @component(OBSERVER_SIG)
-def _levant_c(p, s, t, q_meas, truth, est):
-    return levant_step(p, s, t, q_meas, truth, est)
+def _levant_c(p, st, t, q_meas, truth, est):
+    return levant_step(p, st, t, q_meas, truth, est)
+
+
+BD_PARAMS = Layout("observer 'backward_difference' params", scalars=("filter_time_constant",))
+BD_STATE = Layout("observer 'backward_difference' state", scalars=("t_prev", "started"), rows=("q_prev", "y"))
 
 
 @kernel(refcount=False)
-def backward_difference(p, s, t, q_meas, est):
+def backward_difference(p, st, t, q_meas, est):
     """``v_k = (q_k - q_{k-1}) / Ts``, then ``y_k = y_{k-1} + Ts/(tau + Ts) (v_k - y_{k-1})``.
 
-    Params ``[n, tau_filter]`` (tau = 0: no filter).  State ``[t_prev, started, q_prev (n),
-    y (n)]``.  The first sample gives velocity 0.
+    Layouts :data:`BD_PARAMS` (tau = filter_time_constant, 0: no filter) and :data:`BD_STATE`.
+    The first sample gives velocity 0.
     """
-    n = int(p[0])
-    tau = p[1]
-    started = s[1] != 0.0
-    h = t - s[0] if started else 0.0
+    n = est.shape[1]
+    tau = p[BD_PARAMS.filter_time_constant]
+    started = st[BD_STATE.started] != 0.0
+    h = t - st[BD_STATE.t_prev] if started else 0.0
+    q_prev = row(st, BD_STATE.q_prev, n)
+    ys = row(st, BD_STATE.y, n)
     for i in range(n):
         if started and h > 0.0:
-            v = (q_meas[i] - s[2 + i]) / h
-            y = s[2 + n + i]
+            v = (q_meas[i] - q_prev[i]) / h
+            y = ys[i]
             y = y + h / (tau + h) * (v - y)
         else:
-            y = s[2 + n + i] if started else 0.0
-        s[2 + i] = q_meas[i]
-        s[2 + n + i] = y
-        est[0, i] = q_meas[i]
-        est[1, i] = y
-    s[0] = t
-    s[1] = 1.0
+            y = ys[i] if started else 0.0
+        q_prev[i] = q_meas[i]
+        ys[i] = y
+        est[EST_Q, i] = q_meas[i]
+        est[EST_QD, i] = y
+    st[BD_STATE.t_prev] = t
+    st[BD_STATE.started] = 1.0
     return 0
 
 
 @kernel(refcount=False)
-def backward_difference_step(p, s, t, q_meas, truth, est):
+def backward_difference_step(p, st, t, q_meas, truth, est):
     """Backward-difference block step (``OBSERVER_SIG``)."""
-    return backward_difference(p, s, t, q_meas, est)
+    return backward_difference(p, st, t, q_meas, est)
 
 
 @component(OBSERVER_SIG)
-def _bd_c(p, s, t, q_meas, truth, est):
-    return backward_difference_step(p, s, t, q_meas, truth, est)
+def _bd_c(p, st, t, q_meas, truth, est):
+    return backward_difference_step(p, st, t, q_meas, truth, est)
 
 
 @kernel(refcount=False)
-def true_state_step(p, s, t, q_meas, truth, est):
+def true_state_step(p, st, t, q_meas, truth, est):
     """True-state block step (``OBSERVER_SIG``): copies the plant's q, qd."""
     n = est.shape[1]
     for i in range(n):
-        est[0, i] = truth[0, i]
-        est[1, i] = truth[1, i]
+        est[EST_Q, i] = truth[TRUTH_Q, i]
+        est[EST_QD, i] = truth[TRUTH_QD, i]
     return 0
 
 
 @component(OBSERVER_SIG)
-def _true_c(p, s, t, q_meas, truth, est):
-    return true_state_step(p, s, t, q_meas, truth, est)
+def _true_c(p, st, t, q_meas, truth, est):
+    return true_state_step(p, st, t, q_meas, truth, est)
 
 
 # ============================================================================ Python blocks
@@ -263,6 +285,8 @@ class RED(Block):
     name = "red"
     step = _red_c
     kernel = staticmethod(red_step)
+    PARAMS = RED_PARAMS
+    STATE = STA_STATE
 
     def __init__(self, n, offset=1.0, eps=10.0, beta=1000.0, accel_bound=100.0,
                  accel_bound_velocity=0.0, method="implicit"):
@@ -287,11 +311,11 @@ class RED(Block):
         return red_gains(self.offset, self.eps, self.beta, self.accel_bound)
 
     def params(self):
-        return np.concatenate([[self.n, self._m], self.offset, self.eps, self.beta,
-                               self.accel_bound, self.accel_bound_velocity])
+        return RED_PARAMS.pack(self.n, method=self._m, offset=self.offset, eps=self.eps, beta=self.beta,
+                               accel_bound=self.accel_bound, accel_bound_velocity=self.accel_bound_velocity)
 
     def initial_state(self, q0, t0=0.0):
-        return np.zeros(2 + 3 * self.n)
+        return STA_STATE.pack(self.n, fill=0.0)
 
     def describe(self):
         g1, g2 = self.gains
@@ -313,6 +337,8 @@ class Levant(Block):
     name = "levant"
     step = _levant_c
     kernel = staticmethod(levant_step)
+    PARAMS = LEVANT_PARAMS
+    STATE = STA_STATE
 
     def __init__(self, n, lipschitz=500.0, method="implicit"):
         self.n = _joint_count(n)
@@ -321,11 +347,10 @@ class Levant(Block):
         self._m = _method(method)
 
     def params(self):
-        z = np.zeros(self.n)
-        return np.concatenate([[self.n, self._m], self.lipschitz, z, z, z, z])
+        return LEVANT_PARAMS.pack(self.n, method=self._m, lipschitz=self.lipschitz)
 
     def initial_state(self, q0, t0=0.0):
-        return np.zeros(2 + 3 * self.n)
+        return STA_STATE.pack(self.n, fill=0.0)
 
     def describe(self):
         d = super().describe()
@@ -343,6 +368,8 @@ class BackwardDifference(Block):
     name = "backward_difference"
     step = _bd_c
     kernel = staticmethod(backward_difference_step)
+    PARAMS = BD_PARAMS
+    STATE = BD_STATE
 
     def __init__(self, n, filter_time_constant=0.0):
         self.n = _joint_count(n)
@@ -353,10 +380,10 @@ class BackwardDifference(Block):
         self.filter_time_constant = float(tau)
 
     def params(self):
-        return np.array([self.n, self.filter_time_constant], dtype=float)
+        return BD_PARAMS.pack(self.n, filter_time_constant=self.filter_time_constant)
 
     def initial_state(self, q0, t0=0.0):
-        return np.zeros(2 + 2 * self.n)
+        return BD_STATE.pack(self.n, fill=0.0)
 
     def describe(self):
         d = super().describe()
@@ -372,12 +399,14 @@ class TrueState(Block):
     step = _true_c
     kernel = staticmethod(true_state_step)
     reads_truth = True
+    PARAMS = Layout("observer 'true_state' params")
+    STATE = Layout("observer 'true_state' state")
 
     def __init__(self, n):
         self.n = _joint_count(n)
 
     def params(self):
-        return np.zeros(1)
+        return self.PARAMS.pack(self.n)
 
     def initial_state(self, q0, t0=0.0):
-        return np.zeros(1)
+        return self.STATE.pack(self.n)

@@ -2,8 +2,8 @@
 
 Implementations: :class:`Step` (the paper's scenario, Section IV), :class:`Quintic`
 (point-to-point move with zero boundary velocity and acceleration) and :class:`Sine`.  Each is
-a block with ``REFERENCE_SIG``; parameters are flat arrays whose layout is private to the
-block.  Smooth references feed their exact derivatives forward (the controllers' qd_d, qdd_d).
+a block with ``REFERENCE_SIG``; its parameters are a flat array of the block's declared
+layout (``PARAMS``); references have no state.  Smooth references feed their exact derivatives forward (the controllers' qd_d, qdd_d).
 """
 
 from __future__ import annotations
@@ -13,7 +13,13 @@ import math
 import numpy as np
 
 from ._jit import component, kernel
-from .blocks import REFERENCE_SIG, Block
+from .blocks import REF_Q, REF_QD, REF_QDD, REFERENCE_SIG, Block
+from .layout import Layout, row
+
+NO_STATE = Layout("reference state (none)")
+STEP_PARAMS = Layout("reference 'step' params", scalars=("t_step",), rows=("initial", "final"))
+QUINTIC_PARAMS = Layout("reference 'quintic' params", scalars=("t_start", "duration"), rows=("initial", "final"))
+SINE_PARAMS = Layout("reference 'sine' params", rows=("offset", "amplitude", "frequency", "phase"))
 
 
 def _vec(name, v, n):
@@ -36,16 +42,18 @@ def _n(n):
 def step_reference(p, t, out):
     """Step from ``initial`` to ``final`` at ``t_step`` per joint; derivatives are zero.
 
-    Layout: ``[n, t_step, initial (n), final (n)]``.  A step is the paper's input (Section IV);
-    its infinite derivatives are not fed forward (qd_d = qdd_d = 0), as a Simulink Step block
-    driving Eq. 37 would do.
+    Layout :data:`STEP_PARAMS`.  A step is the paper's input (Section IV); its infinite
+    derivatives are not fed forward (qd_d = qdd_d = 0), as a Simulink Step block driving Eq. 37
+    would do.
     """
-    n = int(p[0])
-    ts = p[1]
+    n = out.shape[1]
+    ts = p[STEP_PARAMS.t_step]
+    initial = row(p, STEP_PARAMS.initial, n)
+    final = row(p, STEP_PARAMS.final, n)
     for i in range(n):
-        out[0, i] = p[2 + n + i] if t >= ts else p[2 + i]
-        out[1, i] = 0.0
-        out[2, i] = 0.0
+        out[REF_Q, i] = final[i] if t >= ts else initial[i]
+        out[REF_QD, i] = 0.0
+        out[REF_QDD, i] = 0.0
     return 0
 
 
@@ -67,6 +75,8 @@ class Step(Block):
 
     kind = "reference"
     name = "step"
+    PARAMS = STEP_PARAMS
+    STATE = NO_STATE
     step = _step_c
     kernel = staticmethod(step_reference)
 
@@ -77,10 +87,10 @@ class Step(Block):
         self.t_step = _time("reference.t_step", t_step)
 
     def params(self):
-        return np.concatenate([[self.n, self.t_step], self.initial, self.final])
+        return STEP_PARAMS.pack(self.n, t_step=self.t_step, initial=self.initial, final=self.final)
 
     def initial_state(self, q0, t0=0.0):
-        return np.zeros(1)
+        return NO_STATE.pack(self.n)
 
     def evaluate(self, t) -> np.ndarray:
         """(3, n) reference at time ``t`` (Python convenience, same kernel)."""
@@ -105,8 +115,8 @@ def _time(name, v, *, positive=False):
 def quintic_reference(p, t, out):
     """Quintic point-to-point move per joint with zero velocity and acceleration at both ends.
 
-    Layout ``[n, t_start, duration T, initial (n), final (n)]``.  With ``u = (t - t_start)/T``
-    clipped to [0, 1] and ``D = final - initial``::
+    Layout :data:`QUINTIC_PARAMS` (T = duration).  With ``u = (t - t_start)/T`` clipped to
+    [0, 1] and ``D = final - initial``::
 
         q_d   = initial + D (10 u^3 - 15 u^4 + 6 u^5)
         qd_d  = D (30 u^2 - 60 u^3 + 30 u^4) / T
@@ -115,9 +125,11 @@ def quintic_reference(p, t, out):
     (the minimum-jerk profile; peak speed 1.875 |D|/T at u = 1/2, peak acceleration
     5.7735 |D|/T^2 at u = 1/2 -+ sqrt(3)/6).
     """
-    n = int(p[0])
-    ts = p[1]
-    T = p[2]
+    n = out.shape[1]
+    ts = p[QUINTIC_PARAMS.t_start]
+    T = p[QUINTIC_PARAMS.duration]
+    initial = row(p, QUINTIC_PARAMS.initial, n)
+    final = row(p, QUINTIC_PARAMS.final, n)
     u = (t - ts) / T
     if u < 0.0:
         u = 0.0
@@ -130,11 +142,11 @@ def quintic_reference(p, t, out):
     # divided by T twice: T * T underflows to 0 for T < 1e-154 s (then an overflow gives inf, not a ZeroDivisionError)
     acc = u * (60.0 - 180.0 * u + 120.0 * u2) / T / T
     for i in range(n):
-        a = p[3 + i]
-        d = p[3 + n + i] - a
-        out[0, i] = a + d * pos
-        out[1, i] = d * vel
-        out[2, i] = d * acc
+        a = initial[i]
+        d = final[i] - a
+        out[REF_Q, i] = a + d * pos
+        out[REF_QD, i] = d * vel
+        out[REF_QDD, i] = d * acc
     return 0
 
 
@@ -158,6 +170,8 @@ class Quintic(Block):
 
     kind = "reference"
     name = "quintic"
+    PARAMS = QUINTIC_PARAMS
+    STATE = NO_STATE
     step = _quintic_c
     kernel = staticmethod(quintic_reference)
 
@@ -169,10 +183,11 @@ class Quintic(Block):
         self.duration = _time("reference.duration", duration, positive=True)
 
     def params(self):
-        return np.concatenate([[self.n, self.t_start, self.duration], self.initial, self.final])
+        return QUINTIC_PARAMS.pack(self.n, t_start=self.t_start, duration=self.duration, initial=self.initial,
+                                   final=self.final)
 
     def initial_state(self, q0, t0=0.0):
-        return np.zeros(1)
+        return NO_STATE.pack(self.n)
 
     def evaluate(self, t) -> np.ndarray:
         """(3, n) reference at time ``t`` (Python convenience, same kernel)."""
@@ -192,18 +207,22 @@ class Quintic(Block):
 def sine_reference(p, t, out):
     """``q_d = offset + A sin(2 pi f t + phase)`` per joint, with its exact derivatives.
 
-    Layout ``[n, offset (n), amplitude (n), frequency f [Hz] (n), phase [rad] (n)]``.
+    Layout :data:`SINE_PARAMS` (frequency f [Hz], phase [rad]).
     """
-    n = int(p[0])
+    n = out.shape[1]
+    offset = row(p, SINE_PARAMS.offset, n)
+    amplitude = row(p, SINE_PARAMS.amplitude, n)
+    frequency = row(p, SINE_PARAMS.frequency, n)
+    phase = row(p, SINE_PARAMS.phase, n)
     for i in range(n):
-        off = p[1 + i]
-        a = p[1 + n + i]
-        w = 2.0 * math.pi * p[1 + 2 * n + i]
-        x = w * t + p[1 + 3 * n + i]
+        off = offset[i]
+        a = amplitude[i]
+        w = 2.0 * math.pi * frequency[i]
+        x = w * t + phase[i]
         sx = math.sin(x)
-        out[0, i] = off + a * sx
-        out[1, i] = a * w * math.cos(x)
-        out[2, i] = -a * w * w * sx
+        out[REF_Q, i] = off + a * sx
+        out[REF_QD, i] = a * w * math.cos(x)
+        out[REF_QDD, i] = -a * w * w * sx
     return 0
 
 
@@ -227,6 +246,8 @@ class Sine(Block):
 
     kind = "reference"
     name = "sine"
+    PARAMS = SINE_PARAMS
+    STATE = NO_STATE
     step = _sine_c
     kernel = staticmethod(sine_reference)
 
@@ -240,10 +261,11 @@ class Sine(Block):
             raise ValueError(f"reference.frequency must be >= 0 Hz, got {self.frequency.tolist()}")
 
     def params(self):
-        return np.concatenate([[self.n], self.offset, self.amplitude, self.frequency, self.phase])
+        return SINE_PARAMS.pack(self.n, offset=self.offset, amplitude=self.amplitude, frequency=self.frequency,
+                                phase=self.phase)
 
     def initial_state(self, q0, t0=0.0):
-        return np.zeros(1)
+        return NO_STATE.pack(self.n)
 
     def evaluate(self, t) -> np.ndarray:
         """(3, n) reference at time ``t`` (Python convenience, same kernel)."""

@@ -41,26 +41,27 @@ import math
 import numpy as np
 
 from ._jit import component, kernel
-from .blocks import ACTUATOR_SIG, SENSOR_SIG, Block
+from .blocks import ACTUATOR_SIG, SENSOR_SIG, TRUTH_Q, Block
+from .layout import Layout, blob, row
 
 TWO_PI = 2.0 * math.pi
 
 
 @kernel
-def ideal_encoder(p, s, t, truth, q_meas):
+def ideal_encoder(p, st, t, truth, q_meas):
     """q_meas = q (exact encoder)."""
     for i in range(q_meas.shape[0]):
-        q_meas[i] = truth[0, i]
+        q_meas[i] = truth[TRUTH_Q, i]
     return 0
 
 
 @component(SENSOR_SIG)
-def _ideal_encoder_c(p, s, t, truth, q_meas):
-    return ideal_encoder(p, s, t, truth, q_meas)
+def _ideal_encoder_c(p, st, t, truth, q_meas):
+    return ideal_encoder(p, st, t, truth, q_meas)
 
 
 @kernel
-def ideal_actuator(p, s, t, tau_cmd, tau):
+def ideal_actuator(p, st, t, tau_cmd, tau):
     """tau = tau_cmd (no limits, no dynamics)."""
     for i in range(tau.shape[0]):
         tau[i] = tau_cmd[i]
@@ -68,8 +69,8 @@ def ideal_actuator(p, s, t, tau_cmd, tau):
 
 
 @component(ACTUATOR_SIG)
-def _ideal_actuator_c(p, s, t, tau_cmd, tau):
-    return ideal_actuator(p, s, t, tau_cmd, tau)
+def _ideal_actuator_c(p, st, t, tau_cmd, tau):
+    return ideal_actuator(p, st, t, tau_cmd, tau)
 
 
 class IdealEncoder(Block):
@@ -81,15 +82,17 @@ class IdealEncoder(Block):
     kind = "sensor"
     name = "ideal"
     step = _ideal_encoder_c
+    PARAMS = Layout("sensor 'ideal' params")
+    STATE = Layout("sensor 'ideal' state")
 
     def __init__(self, n: int):
         self.n = int(n)
 
     def params(self):
-        return np.zeros(1)
+        return self.PARAMS.pack(self.n)
 
     def initial_state(self, q0, t0=0.0):
-        return np.zeros(1)
+        return self.STATE.pack(self.n)
 
 
 class IdealActuator(Block):
@@ -98,15 +101,17 @@ class IdealActuator(Block):
     kind = "actuator"
     name = "ideal"
     step = _ideal_actuator_c
+    PARAMS = Layout("actuator 'ideal' params")
+    STATE = Layout("actuator 'ideal' state")
 
     def __init__(self, n: int):
         self.n = int(n)
 
     def params(self):
-        return np.zeros(1)
+        return self.PARAMS.pack(self.n)
 
     def initial_state(self, q0, t0=0.0):
-        return np.zeros(1)
+        return self.STATE.pack(self.n)
 
 
 # ============================================================================ realistic encoder
@@ -122,26 +127,32 @@ def quantise(x, counts_per_rev):
     return x
 
 
+#: ``noise`` holds ``noise_rows`` x n values (row k: the update k; 0 rows = no noise)
+ENCODER_PARAMS = Layout("sensor 'encoder' params", scalars=("delay", "noise_rows"), rows=("counts_per_rev",),
+                        blobs=("noise",))
+#: ``k`` counts the updates so far; ``ring`` holds the last ``delay`` measurements (delay x n)
+ENCODER_STATE = Layout("sensor 'encoder' state", scalars=("k",), blobs=("ring",))
+
+
 @kernel(refcount=False)
-def encoder_step(p, s, t, truth, q_meas):
+def encoder_step(p, st, t, truth, q_meas):
     """Noisy, quantised, delayed encoder (``SENSOR_SIG``; see the module docstring).
 
-    Params ``[n, delay d, rows, counts_per_rev (n), noise table (rows * n)]`` (``rows = 0``:
-    no noise); state ``[k (updates so far), ring buffer (d * n)]``.  Returns 1 when the noise
-    table has fewer rows than updates (``prepare`` was called for a shorter run).
+    Layouts :data:`ENCODER_PARAMS`, :data:`ENCODER_STATE`.  Returns 1 when the noise table has
+    fewer rows than updates (``prepare`` was called for a shorter run).
     """
-    n = int(p[0])
-    d = int(p[1])
-    rows = int(p[2])
-    cpr = p[3:3 + n]
-    noise = p[3 + n:3 + n + rows * n]
-    k = int(s[0])
+    n = q_meas.shape[0]
+    d = int(p[ENCODER_PARAMS.delay])
+    rows = int(p[ENCODER_PARAMS.noise_rows])
+    cpr = row(p, ENCODER_PARAMS.counts_per_rev, n)
+    noise = blob(p, ENCODER_PARAMS.noise)
+    k = int(st[ENCODER_STATE.k])
     if rows > 0 and k >= rows:
         return 1
-    buf = s[1:1 + d * n]
+    buf = blob(st, ENCODER_STATE.ring)
     slot = k % d if d > 0 else 0
     for i in range(n):
-        x = truth[0, i]
+        x = truth[TRUTH_Q, i]
         if rows > 0:
             x += noise[k * n + i]
         y = quantise(x, cpr[i])
@@ -155,13 +166,13 @@ def encoder_step(p, s, t, truth, q_meas):
             # slot k mod d holds y_(k-d): read it, then overwrite it with y_k
             q_meas[i] = buf[slot * n + i]
             buf[slot * n + i] = y
-    s[0] = k + 1.0
+    st[ENCODER_STATE.k] = k + 1.0
     return 0
 
 
 @component(SENSOR_SIG)
-def _encoder_c(p, s, t, truth, q_meas):
-    return encoder_step(p, s, t, truth, q_meas)
+def _encoder_c(p, st, t, truth, q_meas):
+    return encoder_step(p, st, t, truth, q_meas)
 
 
 def _per_joint(name, v, n, *, lo, lo_open, unit):
@@ -200,6 +211,8 @@ class Encoder(Block):
     name = "encoder"
     step = _encoder_c
     kernel = staticmethod(encoder_step)
+    PARAMS = ENCODER_PARAMS
+    STATE = ENCODER_STATE
 
     def __init__(self, n: int, counts_per_rev=0.0, noise_std=0.0, delay: int = 0, seed: int = 0):
         self.n = int(n)
@@ -247,10 +260,11 @@ class Encoder(Block):
                              "before params() (fitsmc.simulation.simulate calls it)")
         rows = 0 if self._noise is None else self._noise.shape[0]
         table = np.zeros(0) if self._noise is None else self._noise.ravel()
-        return np.concatenate([[self.n, self.delay, rows], self.counts_per_rev, table])
+        return ENCODER_PARAMS.pack(self.n, delay=self.delay, noise_rows=rows, counts_per_rev=self.counts_per_rev,
+                                   noise=table)
 
     def initial_state(self, q0, t0=0.0):
-        return np.zeros(1 + self.delay * self.n)
+        return ENCODER_STATE.pack(self.n, k=0.0, ring=np.zeros(self.delay * self.n))
 
     def error_message(self, code):
         return ("the noise table is shorter than the run (call prepare with the run's number of updates)"
@@ -283,25 +297,29 @@ def disturbance_torque(kind, t, t_start, amplitude, frequency, phase):
     return amplitude * math.sin(TWO_PI * frequency * (t - t_start) + phase)
 
 
+#: ``disturbance``: 0 none, 1 constant, 2 step, 3 sine (:data:`DISTURBANCES`); ``inf`` limits = none
+ACTUATOR_PARAMS = Layout("actuator 'limited' params", scalars=("disturbance", "t_start"),
+                         rows=("torque_limit", "rate_limit", "amplitude", "frequency", "phase"))
+ACTUATOR_STATE = Layout("actuator 'limited' state", scalars=("t_prev", "started"), rows=("u_prev",))
+
+
 @kernel(refcount=False)
-def limited_actuator_step(p, s, t, tau_cmd, tau):
+def limited_actuator_step(p, st, t, tau_cmd, tau):
     """Saturation, rate limit and disturbance (``ACTUATOR_SIG``; see the module docstring).
 
-    Params ``[n, disturbance kind, t_start, limit (n), rate (n), amplitude (n), frequency (n),
-    phase (n)]`` (``inf`` = no limit); state ``[t_prev, started, u_prev (n)]``.  Returns 1 for a
-    non-finite command.
+    Layouts :data:`ACTUATOR_PARAMS`, :data:`ACTUATOR_STATE`.  Returns 1 for a non-finite command.
     """
-    n = int(p[0])
-    kind = int(p[1])
-    t_start = p[2]
-    lim = p[3:3 + n]
-    rate = p[3 + n:3 + 2 * n]
-    amp = p[3 + 2 * n:3 + 3 * n]
-    freq = p[3 + 3 * n:3 + 4 * n]
-    phase = p[3 + 4 * n:3 + 5 * n]
-    started = s[1] != 0.0
-    h = t - s[0] if started else 0.0
-    prev = s[2:2 + n]
+    n = tau.shape[0]
+    kind = int(p[ACTUATOR_PARAMS.disturbance])
+    t_start = p[ACTUATOR_PARAMS.t_start]
+    lim = row(p, ACTUATOR_PARAMS.torque_limit, n)
+    rate = row(p, ACTUATOR_PARAMS.rate_limit, n)
+    amp = row(p, ACTUATOR_PARAMS.amplitude, n)
+    freq = row(p, ACTUATOR_PARAMS.frequency, n)
+    phase = row(p, ACTUATOR_PARAMS.phase, n)
+    started = st[ACTUATOR_STATE.started] != 0.0
+    h = t - st[ACTUATOR_STATE.t_prev] if started else 0.0
+    prev = row(st, ACTUATOR_STATE.u_prev, n)
     for i in range(n):
         u = tau_cmd[i]
         if not (abs(u) < 1e15):
@@ -318,24 +336,24 @@ def limited_actuator_step(p, s, t, tau_cmd, tau):
                 u = prev[i] - du
         prev[i] = u
         tau[i] = u + disturbance_torque(kind, t, t_start, amp[i], freq[i], phase[i])
-    s[0] = t
-    s[1] = 1.0
+    st[ACTUATOR_STATE.t_prev] = t
+    st[ACTUATOR_STATE.started] = 1.0
     return 0
 
 
 @component(ACTUATOR_SIG)
-def _limited_actuator_c(p, s, t, tau_cmd, tau):
-    return limited_actuator_step(p, s, t, tau_cmd, tau)
+def _limited_actuator_c(p, st, t, tau_cmd, tau):
+    return limited_actuator_step(p, st, t, tau_cmd, tau)
 
 
 @kernel
 def _disturbance_series(p, times, out):
-    n = int(p[0])
-    kind = int(p[1])
-    t_start = p[2]
-    amp = p[3 + 2 * n:3 + 3 * n]
-    freq = p[3 + 3 * n:3 + 4 * n]
-    phase = p[3 + 4 * n:3 + 5 * n]
+    n = out.shape[1]
+    kind = int(p[ACTUATOR_PARAMS.disturbance])
+    t_start = p[ACTUATOR_PARAMS.t_start]
+    amp = row(p, ACTUATOR_PARAMS.amplitude, n)
+    freq = row(p, ACTUATOR_PARAMS.frequency, n)
+    phase = row(p, ACTUATOR_PARAMS.phase, n)
     for k in range(times.shape[0]):
         for i in range(n):
             out[k, i] = disturbance_torque(kind, times[k], t_start, amp[i], freq[i], phase[i])
@@ -365,6 +383,8 @@ class LimitedActuator(Block):
     name = "limited"
     step = _limited_actuator_c
     kernel = staticmethod(limited_actuator_step)
+    PARAMS = ACTUATOR_PARAMS
+    STATE = ACTUATOR_STATE
 
     def __init__(self, n: int, torque_limit=math.inf, rate_limit=math.inf, disturbance: str = "none",
                  amplitude=0.0, t_start: float = 0.0, frequency=0.0, phase=0.0):
@@ -396,11 +416,12 @@ class LimitedActuator(Block):
         return a
 
     def params(self):
-        return np.concatenate([[self.n, DISTURBANCES[self.disturbance], self.t_start], self.torque_limit,
-                               self.rate_limit, self.amplitude, self.frequency, self.phase])
+        return ACTUATOR_PARAMS.pack(self.n, disturbance=DISTURBANCES[self.disturbance], t_start=self.t_start,
+                                    torque_limit=self.torque_limit, rate_limit=self.rate_limit,
+                                    amplitude=self.amplitude, frequency=self.frequency, phase=self.phase)
 
     def initial_state(self, q0, t0=0.0):
-        return np.zeros(2 + self.n)
+        return ACTUATOR_STATE.pack(self.n, fill=0.0)
 
     @property
     def has_disturbance(self) -> bool:

@@ -1,7 +1,9 @@
 """What every model-based controller shares: the nominal model inside its parameters.
 
-Parameter layout: ``[n, <controller header (H values)>, packed nominal model, per-joint rows]``;
-state layout: ``[t_prev, started, <controller state>, arm scratch (work_size(n))]``.
+Each controller declares its layouts (``PARAMS``, ``STATE``; :meth:`Block.layout` prints them);
+all of them carry the packed nominal model as the params blob ``model``
+(:func:`fitsmc.arm.dynamics.pack_model`), the state scalars ``t_prev`` and ``started`` and the
+arm scratch memory as the state blob ``scratch`` (:func:`fitsmc.arm.dynamics.work_size`).
 """
 
 from __future__ import annotations
@@ -17,20 +19,20 @@ TORQUE_LIMIT = 1e15
 
 
 @kernel(inline="always", refcount=False)
-def finish_update(s, t, tau, tf_hat, fb):
+def finish_update(st, layout, t, tau, tf_hat, fb):
     """Common end of a controller update without adaptation feedback.
 
-    Adds the friction estimate to ``tau``, zeroes the feedback, stamps the state's time
-    (``s[0] = t``, ``s[1] = started``) and returns 1 if a torque is not finite (or beyond
-    :data:`TORQUE_LIMIT`), else 0.
+    Adds the friction estimate to ``tau``, zeroes the feedback, stamps the state ``st`` (of
+    the state ``layout``: fields ``t_prev`` and ``started``) with ``t`` and returns 1 if a
+    torque is not finite (or beyond :data:`TORQUE_LIMIT`), else 0.
     """
     for i in range(tau.shape[0]):
         tau[i] += tf_hat[i]
         fb[i] = 0.0
         if not (abs(tau[i]) < TORQUE_LIMIT):
             return 1
-    s[0] = t
-    s[1] = 1.0
+    st[layout.t_prev] = t
+    st[layout.started] = 1.0
     return 0
 
 

@@ -11,32 +11,36 @@ import numpy as np
 
 from .._jit import component, kernel
 from ..arm import dynamics as dyn
-from ..blocks import CONTROLLER_SIG
+from ..blocks import CONTROLLER_SIG, EST_QD, REF_Q, REF_QD, REF_QDD
+from ..layout import Layout, blob, row
 from .base import ModelBasedController, finish_update, per_joint
+
+PARAMS = Layout("controller 'ctc' params", rows=("kp", "kd"), blobs=("model",))
+STATE = Layout("controller 'ctc' state", scalars=("t_prev", "started"), blobs=("scratch",))
 
 
 @kernel(refcount=False)
-def ctc_step(p, s, t, q_meas, est, ref, tf_hat, tau, fb, sig):
-    """Params ``[n, model..., kp (n), kd (n)]``; state ``[t_prev, started, scratch...]``."""
-    n = int(p[0])
-    arm, o = dyn.unpack_model(p, 0)
-    kp = p[o:o + n]
-    kd = p[o + n:o + 2 * n]
-    work, _ = dyn.work_from_buffer(s, 2, n)
+def ctc_step(p, st, t, q_meas, est, ref, tf_hat, tau, fb, sig):
+    """One computed-torque update (layouts :data:`PARAMS`, :data:`STATE`); signal rows ``e, accel_cmd``."""
+    n = tau.shape[0]
+    arm, _ = dyn.unpack_model(blob(p, PARAMS.model), 0)
+    kp = row(p, PARAMS.kp, n)
+    kd = row(p, PARAMS.kd, n)
+    work, _ = dyn.work_from_buffer(blob(st, STATE.scratch), 0, n)
     a = sig[1]           # commanded acceleration, logged as a signal
     for i in range(n):
-        e = q_meas[i] - ref[0, i]
-        ed = est[1, i] - ref[1, i]
-        a[i] = ref[2, i] - kd[i] * ed - kp[i] * e
+        e = q_meas[i] - ref[REF_Q, i]
+        ed = est[EST_QD, i] - ref[REF_QD, i]
+        a[i] = ref[REF_QDD, i] - kd[i] * ed - kp[i] * e
         sig[0, i] = e
     dyn.forward_kinematics(arm, work, q_meas)
-    dyn.rnea(arm, work, est[1], a, 1.0, tau, True)
-    return finish_update(s, t, tau, tf_hat, fb)
+    dyn.rnea(arm, work, est[EST_QD], a, 1.0, tau, True)
+    return finish_update(st, STATE, t, tau, tf_hat, fb)
 
 
 @component(CONTROLLER_SIG)
-def _ctc_c(p, s, t, q_meas, est, ref, tf_hat, tau, fb, sig):
-    return ctc_step(p, s, t, q_meas, est, ref, tf_hat, tau, fb, sig)
+def _ctc_c(p, st, t, q_meas, est, ref, tf_hat, tau, fb, sig):
+    return ctc_step(p, st, t, q_meas, est, ref, tf_hat, tau, fb, sig)
 
 
 class ComputedTorque(ModelBasedController):
@@ -56,6 +60,8 @@ class ComputedTorque(ModelBasedController):
     step = _ctc_c
     kernel = staticmethod(ctc_step)
     signal_names = ("e", "accel_cmd")
+    PARAMS = PARAMS
+    STATE = STATE
 
     def __init__(self, nominal_arm, omega=20.0, zeta=1.0):
         super().__init__(nominal_arm)
@@ -66,10 +72,10 @@ class ComputedTorque(ModelBasedController):
     def params(self):
         kp = self.omega ** 2
         kd = 2.0 * self.zeta * self.omega
-        return np.concatenate([self._packed_model(), kp, kd])
+        return PARAMS.pack(self.n, kp=kp, kd=kd, model=self._packed_model())
 
     def initial_state(self, q0, t0=0.0):
-        return np.concatenate([[0.0, 0.0], self._scratch()])
+        return STATE.pack(self.n, fill=0.0, scratch=self._scratch())
 
     def error_message(self, code):
         return "commanded torque is not finite" if code == 1 else f"code {code}"

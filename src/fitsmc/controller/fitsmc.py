@@ -1,9 +1,10 @@
 """Fast integral terminal sliding-mode control, FIT-SMC (Section III-C, Eqs. 27-38, corrected).
 
 Paper symbols -> names: e_eta -> ``e`` = q - q_d (Eq. 27, q from the encoder), e_dot ->
-``e_dot`` = qd_hat - qd_d (RED estimate), delta_eta -> ``s`` (sliding variable, Eq. 28),
-alpha_eta -> ``alpha`` [1/s], beta_eta -> ``beta`` [rad^(1-gamma)/s^2], gamma_eta ->
-``exponent`` (0 < gamma < 1), Upsilon_1 -> ``reaching_linear`` [1/s], Upsilon_2 ->
+``e_dot`` = qd_hat - qd_d (RED estimate), delta_eta -> ``s`` (sliding variable, Eq. 28; the
+signal ``s``, ``sv`` in the kernel, whose block state is ``st``), alpha_eta -> ``alpha``
+[1/s], beta_eta -> ``beta`` [rad^(1-gamma)/s^2], gamma_eta -> ``exponent`` (0 < gamma < 1),
+Upsilon_1 -> ``reaching_linear`` [1/s], Upsilon_2 ->
 ``reaching_switch`` [rad/s^2] (in N m when the reaching terms are outside M), T_F_hat ->
 ``tf_hat`` (estimator output).
 
@@ -35,7 +36,8 @@ import numpy as np
 
 from .._jit import component, kernel
 from ..arm import dynamics as dyn
-from ..blocks import CONTROLLER_SIG
+from ..blocks import CONTROLLER_SIG, EST_QD, REF_Q, REF_QD, REF_QDD
+from ..layout import Layout, blob, row
 from .base import ModelBasedController, per_joint
 
 SWITCHES = {"sign": 0, "sat": 1, "tanh": 2}
@@ -53,36 +55,41 @@ def switch_fn(x, phi, kind):
     return math.tanh(x / phi)
 
 
-@kernel(refcount=False)
-def fitsmc_step(p, s, t, q_meas, est, ref, tf_hat, tau, fb, sig):
-    """One FIT-SMC update (see the module docstring).
+PARAMS = Layout("controller 'fitsmc' params", scalars=("switch", "reaching_inside_mass", "feedback"),
+                rows=("alpha", "beta", "exponent", "reaching_linear", "reaching_switch", "boundary_layer"),
+                blobs=("model",))
+STATE = Layout("controller 'fitsmc' state", scalars=("t_prev", "started"),
+               rows=("integral", "integrand_prev"), blobs=("scratch",))
 
-    Params ``[model..., switch, inside_M, feedback, alpha, beta, exponent, U1, U2, phi]`` (six
-    (n,) rows); state ``[t_prev, started, I (n), g_prev (n), scratch...]``; signals rows
-    ``s, e, e_dot, integral``.
+
+@kernel(refcount=False)
+def fitsmc_step(p, st, t, q_meas, est, ref, tf_hat, tau, fb, sig):
+    """One FIT-SMC update (see the module docstring; layouts :data:`PARAMS`, :data:`STATE`).
+
+    ``st`` is the block's state, ``sv`` the sliding variable of Eq. 28 (one joint) and
+    ``sliding`` its row of signals; signal rows ``s, e, e_dot, integral``.
     """
-    arm, o = dyn.unpack_model(p, 0)
-    n = arm.dh.shape[0]
-    sw_kind = int(p[o])
-    inside = p[o + 1] != 0.0
-    fb_mode = int(p[o + 2])
-    o += 3
-    alpha = p[o:o + n]
-    beta = p[o + n:o + 2 * n]
-    gam = p[o + 2 * n:o + 3 * n]
-    u1 = p[o + 3 * n:o + 4 * n]
-    u2 = p[o + 4 * n:o + 5 * n]
-    phi = p[o + 5 * n:o + 6 * n]
-    started = s[1] != 0.0
-    h = t - s[0] if started else 0.0
-    integ = s[2:2 + n]
-    gprev = s[2 + n:2 + 2 * n]
-    work, _ = dyn.work_from_buffer(s, 2 + 2 * n, n)
-    ss = sig[0]
+    n = tau.shape[0]
+    arm, _ = dyn.unpack_model(blob(p, PARAMS.model), 0)
+    sw_kind = int(p[PARAMS.switch])
+    inside = p[PARAMS.reaching_inside_mass] != 0.0
+    fb_mode = int(p[PARAMS.feedback])
+    alpha = row(p, PARAMS.alpha, n)
+    beta = row(p, PARAMS.beta, n)
+    gam = row(p, PARAMS.exponent, n)
+    u1 = row(p, PARAMS.reaching_linear, n)
+    u2 = row(p, PARAMS.reaching_switch, n)
+    phi = row(p, PARAMS.boundary_layer, n)
+    started = st[STATE.started] != 0.0
+    h = t - st[STATE.t_prev] if started else 0.0
+    integ = row(st, STATE.integral, n)
+    gprev = row(st, STATE.integrand_prev, n)
+    work, _ = dyn.work_from_buffer(blob(st, STATE.scratch), 0, n)
+    sliding = sig[0]
     acc = work.h
     for i in range(n):
-        e = q_meas[i] - ref[0, i]
-        ed = est[1, i] - ref[1, i]
+        e = q_meas[i] - ref[REF_Q, i]
+        ed = est[EST_QD, i] - ref[REF_QD, i]
         ae = abs(e)
         # sqrt is exact-rounded and ~5x cheaper than pow for the common gamma = 1/2
         pe = math.sqrt(ae) if gam[i] == 0.5 else ae ** gam[i]
@@ -91,42 +98,42 @@ def fitsmc_step(p, s, t, q_meas, est, ref, tf_hat, tau, fb, sig):
         if started:
             integ[i] += h * gprev[i]
         gprev[i] = ge
-        si = ed + alpha[i] * e + beta[i] * integ[i]
-        ss[i] = si
+        sv = ed + alpha[i] * e + beta[i] * integ[i]
+        sliding[i] = sv
         sig[1, i] = e
         sig[2, i] = ed
         sig[3, i] = integ[i]
-        a = ref[2, i] - alpha[i] * ed - beta[i] * ge
+        a = ref[REF_QDD, i] - alpha[i] * ed - beta[i] * ge
         if inside:
-            a += -u1[i] * si - u2[i] * switch_fn(si, phi[i], sw_kind)
+            a += -u1[i] * sv - u2[i] * switch_fn(sv, phi[i], sw_kind)
         acc[i] = a
     dyn.forward_kinematics(arm, work, q_meas)
     # tau = M a + C qd_hat qd_hat + G (one nominal RNEA call); rnea writes tau before acc is reused
-    dyn.rnea(arm, work, est[1], acc, 1.0, tau, True)
+    dyn.rnea(arm, work, est[EST_QD], acc, 1.0, tau, True)
     for i in range(n):
         tau[i] += tf_hat[i]
         if not inside:
-            tau[i] += -u1[i] * ss[i] - u2[i] * switch_fn(ss[i], phi[i], sw_kind)
+            tau[i] += -u1[i] * sliding[i] - u2[i] * switch_fn(sliding[i], phi[i], sw_kind)
         if not (abs(tau[i]) < 1e15):
             return 1
     if fb_mode == 2:
         dyn.crba(arm, work, work.M, True)
-        if dyn.cholesky_solve(work.M, ss, work.L, fb) != 0:
+        if dyn.cholesky_solve(work.M, sliding, work.L, fb) != 0:
             return 2
     elif fb_mode == 1:
         for i in range(n):
-            fb[i] = ss[i]
+            fb[i] = sliding[i]
     else:
         for i in range(n):
             fb[i] = 0.0
-    s[0] = t
-    s[1] = 1.0
+    st[STATE.t_prev] = t
+    st[STATE.started] = 1.0
     return 0
 
 
 @component(CONTROLLER_SIG)
-def _fitsmc_c(p, s, t, q_meas, est, ref, tf_hat, tau, fb, sig):
-    return fitsmc_step(p, s, t, q_meas, est, ref, tf_hat, tau, fb, sig)
+def _fitsmc_c(p, st, t, q_meas, est, ref, tf_hat, tau, fb, sig):
+    return fitsmc_step(p, st, t, q_meas, est, ref, tf_hat, tau, fb, sig)
 
 
 def reaching_time_bound(s0, reaching_linear, reaching_switch):
@@ -176,6 +183,8 @@ class FITSMC(ModelBasedController):
     step = _fitsmc_c
     kernel = staticmethod(fitsmc_step)
     signal_names = ("s", "e", "e_dot", "integral")
+    PARAMS = PARAMS
+    STATE = STATE
 
     def __init__(self, nominal_arm, alpha=25.0, beta=2.0, exponent=0.5, reaching_linear=25.0,
                  reaching_switch=1.0, switch="sat", boundary_layer=0.05, reaching_inside_mass=True,
@@ -200,12 +209,14 @@ class FITSMC(ModelBasedController):
         self.feedback = feedback
 
     def params(self):
-        head = [SWITCHES[self.switch], 1.0 if self.reaching_inside_mass else 0.0, FEEDBACK[self.feedback]]
-        return np.concatenate([self._packed_model(), head, self.alpha, self.beta, self.exponent,
-                               self.reaching_linear, self.reaching_switch, self.boundary_layer])
+        return PARAMS.pack(self.n, switch=SWITCHES[self.switch], reaching_inside_mass=float(self.reaching_inside_mass),
+                           feedback=FEEDBACK[self.feedback], alpha=self.alpha, beta=self.beta,
+                           exponent=self.exponent, reaching_linear=self.reaching_linear,
+                           reaching_switch=self.reaching_switch, boundary_layer=self.boundary_layer,
+                           model=self._packed_model())
 
     def initial_state(self, q0, t0=0.0):
-        return np.concatenate([np.zeros(2 + 2 * self.n), self._scratch()])
+        return STATE.pack(self.n, fill=0.0, scratch=self._scratch())
 
     def sliding_variable(self, e, e_dot, integral):
         """s = e_dot + alpha e + beta I (Eq. 28)."""

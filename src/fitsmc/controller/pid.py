@@ -28,32 +28,37 @@ import numpy as np
 
 from .._jit import component, kernel
 from ..arm import dynamics as dyn
-from ..blocks import CONTROLLER_SIG
+from ..blocks import CONTROLLER_SIG, EST_QD, REF_Q, REF_QD
+from ..layout import Layout, blob, row
 from .base import ModelBasedController, finish_update, per_joint
 
 
-@kernel(refcount=False)
-def pid_step(p, s, t, q_meas, est, ref, tf_hat, tau, fb, sig):
-    """One PID update.
+PARAMS = Layout("controller 'pid' params", rows=("kp", "ki", "kd", "integral_limit"), blobs=("model",))
+STATE = Layout("controller 'pid' state", scalars=("t_prev", "started"), rows=("integral", "e_prev", "zero"),
+               blobs=("scratch",))
 
-    Params ``[model..., kp (n), ki (n), kd (n), integral_limit (n)]``; state ``[t_prev,
-    started, I (n), e_prev (n), zeros (n), scratch...]``; signal rows ``e, e_dot, integral``.
+
+@kernel(refcount=False)
+def pid_step(p, st, t, q_meas, est, ref, tf_hat, tau, fb, sig):
+    """One PID update (layouts :data:`PARAMS`, :data:`STATE`); signal rows ``e, e_dot, integral``.
+
+    The state row ``zero`` stays zero: the velocity and acceleration of the G_hat RNEA call.
     """
-    arm, o = dyn.unpack_model(p, 0)
-    n = arm.dh.shape[0]
-    kp = p[o:o + n]
-    ki = p[o + n:o + 2 * n]
-    kd = p[o + 2 * n:o + 3 * n]
-    ilim = p[o + 3 * n:o + 4 * n]
-    started = s[1] != 0.0
-    h = t - s[0] if started else 0.0
-    integ = s[2:2 + n]
-    eprev = s[2 + n:2 + 2 * n]
-    zero = s[2 + 2 * n:2 + 3 * n]
-    work, _ = dyn.work_from_buffer(s, 2 + 3 * n, n)
+    n = tau.shape[0]
+    arm, _ = dyn.unpack_model(blob(p, PARAMS.model), 0)
+    kp = row(p, PARAMS.kp, n)
+    ki = row(p, PARAMS.ki, n)
+    kd = row(p, PARAMS.kd, n)
+    ilim = row(p, PARAMS.integral_limit, n)
+    started = st[STATE.started] != 0.0
+    h = t - st[STATE.t_prev] if started else 0.0
+    integ = row(st, STATE.integral, n)
+    eprev = row(st, STATE.e_prev, n)
+    zero = row(st, STATE.zero, n)
+    work, _ = dyn.work_from_buffer(blob(st, STATE.scratch), 0, n)
     for i in range(n):
-        e = q_meas[i] - ref[0, i]
-        ed = est[1, i] - ref[1, i]
+        e = q_meas[i] - ref[REF_Q, i]
+        ed = est[EST_QD, i] - ref[REF_QD, i]
         if started:
             integ[i] += h * eprev[i]
         # anti-windup by clamping: |ki I| <= integral_limit
@@ -72,12 +77,12 @@ def pid_step(p, s, t, q_meas, est, ref, tf_hat, tau, fb, sig):
     dyn.rnea(arm, work, zero, zero, 1.0, tau, True)
     for i in range(n):
         tau[i] -= kp[i] * sig[0, i] + ki[i] * sig[2, i] + kd[i] * sig[1, i]
-    return finish_update(s, t, tau, tf_hat, fb)
+    return finish_update(st, STATE, t, tau, tf_hat, fb)
 
 
 @component(CONTROLLER_SIG)
-def _pid_c(p, s, t, q_meas, est, ref, tf_hat, tau, fb, sig):
-    return pid_step(p, s, t, q_meas, est, ref, tf_hat, tau, fb, sig)
+def _pid_c(p, st, t, q_meas, est, ref, tf_hat, tau, fb, sig):
+    return pid_step(p, st, t, q_meas, est, ref, tf_hat, tau, fb, sig)
 
 
 class PID(ModelBasedController):
@@ -101,6 +106,8 @@ class PID(ModelBasedController):
     step = _pid_c
     kernel = staticmethod(pid_step)
     signal_names = ("e", "e_dot", "integral")
+    PARAMS = PARAMS
+    STATE = STATE
 
     def __init__(self, nominal_arm, kp, ki, kd, integral_limit=15.0):
         super().__init__(nominal_arm)
@@ -125,10 +132,11 @@ class PID(ModelBasedController):
         return cls(nominal_arm, kp=kp, ki=ki, kd=kd, integral_limit=integral_limit)
 
     def params(self):
-        return np.concatenate([self._packed_model(), self.kp, self.ki, self.kd, self.integral_limit])
+        return PARAMS.pack(self.n, kp=self.kp, ki=self.ki, kd=self.kd, integral_limit=self.integral_limit,
+                           model=self._packed_model())
 
     def initial_state(self, q0, t0=0.0):
-        return np.concatenate([np.zeros(2 + 3 * self.n), self._scratch()])
+        return STATE.pack(self.n, fill=0.0, scratch=self._scratch())
 
     def error_message(self, code):
         return "commanded torque is not finite" if code == 1 else f"code {code}"

@@ -32,44 +32,48 @@ import numpy as np
 
 from .._jit import component, kernel
 from ..arm import dynamics as dyn
-from ..blocks import CONTROLLER_SIG
+from ..blocks import CONTROLLER_SIG, EST_QD, REF_Q, REF_QD, REF_QDD
+from ..layout import Layout, blob, row
 from .base import ModelBasedController, finish_update, per_joint
 from .fitsmc import SWITCHES, switch_fn
 
 
-@kernel(refcount=False)
-def smc_step(p, s, t, q_meas, est, ref, tf_hat, tau, fb, sig):
-    """One classical SMC update.
+PARAMS = Layout("controller 'smc' params", scalars=("switch",), rows=("alpha", "switch_gain", "boundary_layer"),
+                blobs=("model",))
+STATE = Layout("controller 'smc' state", scalars=("t_prev", "started"), blobs=("scratch",))
 
-    Params ``[model..., switch, alpha (n), K (n), phi (n)]``; state ``[t_prev, started,
-    scratch...]``; signal rows ``s, e, e_dot``.
+
+@kernel(refcount=False)
+def smc_step(p, st, t, q_meas, est, ref, tf_hat, tau, fb, sig):
+    """One classical SMC update (layouts :data:`PARAMS`, :data:`STATE`); signal rows ``s, e, e_dot``.
+
+    ``st`` is the block's state, ``sv`` the sliding variable of one joint.
     """
-    arm, o = dyn.unpack_model(p, 0)
-    n = arm.dh.shape[0]
-    sw_kind = int(p[o])
-    o += 1
-    alpha = p[o:o + n]
-    gain = p[o + n:o + 2 * n]
-    phi = p[o + 2 * n:o + 3 * n]
-    work, _ = dyn.work_from_buffer(s, 2, n)
+    n = tau.shape[0]
+    arm, _ = dyn.unpack_model(blob(p, PARAMS.model), 0)
+    sw_kind = int(p[PARAMS.switch])
+    alpha = row(p, PARAMS.alpha, n)
+    gain = row(p, PARAMS.switch_gain, n)
+    phi = row(p, PARAMS.boundary_layer, n)
+    work, _ = dyn.work_from_buffer(blob(st, STATE.scratch), 0, n)
     acc = work.h
     for i in range(n):
-        e = q_meas[i] - ref[0, i]
-        ed = est[1, i] - ref[1, i]
-        si = ed + alpha[i] * e
-        sig[0, i] = si
+        e = q_meas[i] - ref[REF_Q, i]
+        ed = est[EST_QD, i] - ref[REF_QD, i]
+        sv = ed + alpha[i] * e
+        sig[0, i] = sv
         sig[1, i] = e
         sig[2, i] = ed
-        acc[i] = ref[2, i] - alpha[i] * ed - gain[i] * switch_fn(si, phi[i], sw_kind)
+        acc[i] = ref[REF_QDD, i] - alpha[i] * ed - gain[i] * switch_fn(sv, phi[i], sw_kind)
     dyn.forward_kinematics(arm, work, q_meas)
     # tau = M a + C qd_hat qd_hat + G (rnea does not use work.h)
-    dyn.rnea(arm, work, est[1], acc, 1.0, tau, True)
-    return finish_update(s, t, tau, tf_hat, fb)
+    dyn.rnea(arm, work, est[EST_QD], acc, 1.0, tau, True)
+    return finish_update(st, STATE, t, tau, tf_hat, fb)
 
 
 @component(CONTROLLER_SIG)
-def _smc_c(p, s, t, q_meas, est, ref, tf_hat, tau, fb, sig):
-    return smc_step(p, s, t, q_meas, est, ref, tf_hat, tau, fb, sig)
+def _smc_c(p, st, t, q_meas, est, ref, tf_hat, tau, fb, sig):
+    return smc_step(p, st, t, q_meas, est, ref, tf_hat, tau, fb, sig)
 
 
 class SMC(ModelBasedController):
@@ -91,6 +95,8 @@ class SMC(ModelBasedController):
     step = _smc_c
     kernel = staticmethod(smc_step)
     signal_names = ("s", "e", "e_dot")
+    PARAMS = PARAMS
+    STATE = STATE
 
     def __init__(self, nominal_arm, alpha=30.0, switch_gain=150.0, boundary_layer=0.5, switch="sat"):
         super().__init__(nominal_arm)
@@ -104,11 +110,11 @@ class SMC(ModelBasedController):
         self.switch = switch
 
     def params(self):
-        return np.concatenate([self._packed_model(), [SWITCHES[self.switch]], self.alpha, self.switch_gain,
-                               self.boundary_layer])
+        return PARAMS.pack(self.n, switch=SWITCHES[self.switch], alpha=self.alpha, switch_gain=self.switch_gain,
+                           boundary_layer=self.boundary_layer, model=self._packed_model())
 
     def initial_state(self, q0, t0=0.0):
-        return np.concatenate([[0.0, 0.0], self._scratch()])
+        return STATE.pack(self.n, fill=0.0, scratch=self._scratch())
 
     def error_message(self, code):
         return "commanded torque is not finite" if code == 1 else f"code {code}"

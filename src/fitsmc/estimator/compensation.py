@@ -23,7 +23,8 @@ import math
 import numpy as np
 
 from .._jit import component, kernel
-from ..blocks import ESTIMATOR_SIG, Block
+from ..blocks import ESTIMATOR_SIG, EST_QD, TRUTH_TF, TRUTH_Z, TRUTH_ZDOT, Block
+from ..layout import Layout, blob, part, row
 from ..friction import LuGre, LuGreModel, _phi12, stribeck
 from . import nn as _nn
 
@@ -31,7 +32,7 @@ MODES = {"paper": 0, "observer": 1}
 
 
 @kernel(refcount=False)
-def none_step(p, s, t, q_meas, est, fb, truth, tf_hat):
+def none_step(p, st, t, q_meas, est, fb, truth, tf_hat):
     """No compensation (``ESTIMATOR_SIG``)."""
     for i in range(tf_hat.shape[0]):
         tf_hat[i] = 0.0
@@ -39,35 +40,48 @@ def none_step(p, s, t, q_meas, est, fb, truth, tf_hat):
 
 
 @component(ESTIMATOR_SIG)
-def _none_c(p, s, t, q_meas, est, fb, truth, tf_hat):
-    return none_step(p, s, t, q_meas, est, fb, truth, tf_hat)
+def _none_c(p, st, t, q_meas, est, fb, truth, tf_hat):
+    return none_step(p, st, t, q_meas, est, fb, truth, tf_hat)
 
 
 @kernel(refcount=False)
-def ideal_step(p, s, t, q_meas, est, fb, truth, tf_hat):
+def ideal_step(p, st, t, q_meas, est, fb, truth, tf_hat):
     """Ideal compensation (``ESTIMATOR_SIG``): the plant's friction torque."""
     for i in range(tf_hat.shape[0]):
-        tf_hat[i] = truth[4, i]
+        tf_hat[i] = truth[TRUTH_TF, i]
     return 0
 
 
 @component(ESTIMATOR_SIG)
-def _ideal_c(p, s, t, q_meas, est, fb, truth, tf_hat):
-    return ideal_step(p, s, t, q_meas, est, fb, truth, tf_hat)
+def _ideal_c(p, st, t, q_meas, est, fb, truth, tf_hat):
+    return ideal_step(p, st, t, q_meas, est, fb, truth, tf_hat)
+
+
+#: the nominal LuGre copy's per-joint rows (fields of :class:`fitsmc.friction.LuGreModel`)
+LUGRE_ROWS = ("sigma0", "sigma1", "sigma2", "tau_coulomb", "tau_static", "omega_stribeck", "exponent", "enabled")
+
+LUGRE_PARAMS = Layout("estimator 'lugre_observer' params", rows=LUGRE_ROWS)
+LUGRE_STATE = Layout("estimator 'lugre_observer' state", scalars=("t_prev", "started"), rows=("z_hat", "v_prev"))
+#: ``inputs`` 0 = paper (z, dz from the plant), 1 = observer; ``nets`` holds one packed net
+#: (:meth:`FrictionNN.pack`, ``net_size`` values) per joint
+NN_PARAMS = Layout("estimator 'nn' params", scalars=("inputs", "adapt_rate", "leakage", "net_size", "hidden_units"),
+                   rows=LUGRE_ROWS, blobs=("nets",))
+#: ``c`` and ``Q`` (hidden_units per joint) are the adapted output layer, ``c0`` and ``Q0`` the
+#: offline one, ``P`` the previous hidden-layer output, ``features`` the net input (3)
+NN_STATE = Layout("estimator 'nn' state", scalars=("t_prev", "started"), rows=("z_hat", "v_prev", "c", "c0"),
+                  blobs=("features", "Q", "Q0", "P"))
 
 
 @kernel(inline="always")
-def _unpack_lugre(p, off, n):
-    """LuGreModel views of ``7 n`` values from ``p[off]`` (enabled rows = the 7th block)."""
-    m = LuGreModel(p[off:off + n], p[off + n:off + 2 * n], p[off + 2 * n:off + 3 * n],
-                   p[off + 3 * n:off + 4 * n], p[off + 4 * n:off + 5 * n], p[off + 5 * n:off + 6 * n],
-                   p[off + 6 * n:off + 7 * n], p[off + 7 * n:off + 8 * n])
-    return m, off + 8 * n
+def _lugre_rows(p, layout, n):
+    """The :class:`LuGreModel` of views of the :data:`LUGRE_ROWS` of ``p`` (in ``layout``)."""
+    return LuGreModel(row(p, layout.sigma0, n), row(p, layout.sigma1, n), row(p, layout.sigma2, n),
+                      row(p, layout.tau_coulomb, n), row(p, layout.tau_static, n),
+                      row(p, layout.omega_stribeck, n), row(p, layout.exponent, n), row(p, layout.enabled, n))
 
 
-def _pack_lugre(f: LuGre) -> np.ndarray:
-    return np.concatenate([f.sigma0, f.sigma1, f.sigma2, f.tau_coulomb, f.tau_static,
-                           f.omega_stribeck, f.exponent, f.enabled])
+def _lugre_values(f: LuGre) -> dict:
+    return {name: getattr(f, name) for name in LUGRE_ROWS}
 
 
 @kernel(refcount=False)
@@ -84,108 +98,108 @@ def _advance_zhat(m, i, z, v, h):
 
 
 @kernel(refcount=False)
-def lugre_observer_step(p, s, t, est, tf_hat):
-    """Params ``[n, lugre (8n)]``; state ``[t_prev, started, z_hat (n), v_prev (n)]``."""
-    n = int(p[0])
-    m, _ = _unpack_lugre(p, 1, n)
-    started = s[1] != 0.0
-    h = t - s[0] if started else 0.0
+def lugre_observer_step(p, st, t, est, tf_hat):
+    """LuGre-observer update (layouts :data:`LUGRE_PARAMS`, :data:`LUGRE_STATE`)."""
+    n = tf_hat.shape[0]
+    m = _lugre_rows(p, LUGRE_PARAMS, n)
+    started = st[LUGRE_STATE.started] != 0.0
+    h = t - st[LUGRE_STATE.t_prev] if started else 0.0
+    z_hat = row(st, LUGRE_STATE.z_hat, n)
+    v_prev = row(st, LUGRE_STATE.v_prev, n)
     for i in range(n):
-        v = est[1, i]
-        zp = s[2 + i]
-        vp = s[2 + n + i] if started else v
+        v = est[EST_QD, i]
+        zp = z_hat[i]
+        vp = v_prev[i] if started else v
         z, _ = _advance_zhat(m, i, zp, vp, h)
         g = stribeck(m, i, v)
         zd = v - m.sigma0[i] * abs(v) * z / g
-        s[2 + i] = z
-        s[2 + n + i] = v
+        z_hat[i] = z
+        v_prev[i] = v
         tf_hat[i] = (m.sigma0[i] * z + m.sigma1[i] * zd + m.sigma2[i] * v) * m.enabled[i]
-    s[0] = t
-    s[1] = 1.0
+    st[LUGRE_STATE.t_prev] = t
+    st[LUGRE_STATE.started] = 1.0
     return 0
 
 
 @kernel(refcount=False)
-def lugre_observer_block_step(p, s, t, q_meas, est, fb, truth, tf_hat):
+def lugre_observer_block_step(p, st, t, q_meas, est, fb, truth, tf_hat):
     """LuGre-observer block step (``ESTIMATOR_SIG``)."""
-    return lugre_observer_step(p, s, t, est, tf_hat)
+    return lugre_observer_step(p, st, t, est, tf_hat)
 
 
 @component(ESTIMATOR_SIG)
-def _lugre_obs_c(p, s, t, q_meas, est, fb, truth, tf_hat):
-    return lugre_observer_block_step(p, s, t, q_meas, est, fb, truth, tf_hat)
+def _lugre_obs_c(p, st, t, q_meas, est, fb, truth, tf_hat):
+    return lugre_observer_block_step(p, st, t, q_meas, est, fb, truth, tf_hat)
 
 
 @kernel(refcount=False)
-def nn_step(p, s, t, est, fb, truth, tf_hat):
+def nn_step(p, st, t, est, fb, truth, tf_hat):
     """FFNN friction estimate with online output-layer adaptation.
 
-    Params ``[n, mode, zeta, leakage, L, lugre (8n), nets (n * L)]`` (L = packed net length);
-    state ``[t_prev, started, z_hat (n), v_prev (n), c (n), x (3), Q (n H), Q0 (n H), c0 (n),
-    P_prev (n H)]``.
+    Layouts :data:`NN_PARAMS`, :data:`NN_STATE`.
     """
-    n = int(p[0])
-    mode = int(p[1])
-    zeta = p[2]
-    leak = p[3]
-    L = int(p[4])
-    m, o = _unpack_lugre(p, 5, n)
-    H = int(p[o])
-    started = s[1] != 0.0
-    h = t - s[0] if started else 0.0
-    oz = 2
-    ov = oz + n
-    oc = ov + n
-    ox = oc + n
-    oQ = ox + 3
-    oQ0 = oQ + n * H
-    oc0 = oQ0 + n * H
-    oP = oc0 + n
-    x = s[ox:ox + 3]
+    n = tf_hat.shape[0]
+    mode = int(p[NN_PARAMS.inputs])
+    zeta = p[NN_PARAMS.adapt_rate]
+    leak = p[NN_PARAMS.leakage]
+    L = int(p[NN_PARAMS.net_size])
+    H = int(p[NN_PARAMS.hidden_units])
+    m = _lugre_rows(p, NN_PARAMS, n)
+    nets = blob(p, NN_PARAMS.nets)
+    started = st[NN_STATE.started] != 0.0
+    h = t - st[NN_STATE.t_prev] if started else 0.0
+    z_hat = row(st, NN_STATE.z_hat, n)
+    v_prev = row(st, NN_STATE.v_prev, n)
+    c = row(st, NN_STATE.c, n)
+    c0 = row(st, NN_STATE.c0, n)
+    x = blob(st, NN_STATE.features)
+    Qs = blob(st, NN_STATE.Q)
+    Q0s = blob(st, NN_STATE.Q0)
+    Ps = blob(st, NN_STATE.P)
     for i in range(n):
-        net = p[o + i * L:o + (i + 1) * L]
-        Q = s[oQ + i * H:oQ + (i + 1) * H]
-        Q0 = s[oQ0 + i * H:oQ0 + (i + 1) * H]
-        P = s[oP + i * H:oP + (i + 1) * H]
+        net = part(nets, i, L)
+        Q = part(Qs, i, H)
+        Q0 = part(Q0s, i, H)
+        P = part(Ps, i, H)
         # Eq. 56 (sign corrected) by forward Euler with the previous P and feedback w
         if started and zeta > 0.0 and h > 0.0:
             w = fb[i]
             for j in range(H):
                 Q[j] -= h * zeta * (P[j] * w + leak * (Q[j] - Q0[j]))
-            s[oc + i] -= h * zeta * (w + leak * (s[oc + i] - s[oc0 + i]))
-        v = est[1, i]
+            c[i] -= h * zeta * (w + leak * (c[i] - c0[i]))
+        v = est[EST_QD, i]
         if mode == 0:
-            z = truth[2, i]
-            zd = truth[3, i]
+            z = truth[TRUTH_Z, i]
+            zd = truth[TRUTH_ZDOT, i]
         else:
-            zp = s[oz + i]
-            vp = s[ov + i] if started else v
+            zp = z_hat[i]
+            vp = v_prev[i] if started else v
             z, _ = _advance_zhat(m, i, zp, vp, h)
             g = stribeck(m, i, v)
             zd = v - m.sigma0[i] * abs(v) * z / g
-            s[oz + i] = z
-        s[ov + i] = v
+            z_hat[i] = z
+        v_prev[i] = v
         x[0] = z
         x[1] = zd
         x[2] = v
-        val = _nn.nn_forward_with_weights(net, x, Q, s[oc + i], P)
+        val = _nn.nn_forward_with_weights(net, x, Q, c[i], P)
         tf_hat[i] = val * m.enabled[i]
         if not (abs(val) < 1e12):
             return 1
-    s[0] = t
-    s[1] = 1.0
+    st[NN_STATE.t_prev] = t
+    st[NN_STATE.started] = 1.0
     return 0
 
 
 @kernel(refcount=False)
-def nn_block_step(p, s, t, q_meas, est, fb, truth, tf_hat):
+def nn_block_step(p, st, t, q_meas, est, fb, truth, tf_hat):
     """FFNN block step (``ESTIMATOR_SIG``)."""
-    return nn_step(p, s, t, est, fb, truth, tf_hat)
+    return nn_step(p, st, t, est, fb, truth, tf_hat)
 
 
 @component(ESTIMATOR_SIG)
-def _nn_c(p, s, t, q_meas, est, fb, truth, tf_hat):
-    return nn_block_step(p, s, t, q_meas, est, fb, truth, tf_hat)
+def _nn_c(p, st, t, q_meas, est, fb, truth, tf_hat):
+    return nn_block_step(p, st, t, q_meas, est, fb, truth, tf_hat)
 
 
 # ============================================================================ Python blocks
@@ -197,11 +211,14 @@ class _Simple(Block):
             raise ValueError(f"estimator n (number of joints) must be an integer >= 1, got {n!r}")
         self.n = int(n)
 
+    PARAMS = Layout("estimator params (none)")
+    STATE = Layout("estimator state (none)")
+
     def params(self):
-        return np.zeros(1)
+        return self.PARAMS.pack(self.n)
 
     def initial_state(self, q0, t0=0.0):
-        return np.zeros(1)
+        return self.STATE.pack(self.n)
 
 
 class NoCompensation(_Simple):
@@ -228,6 +245,8 @@ class LuGreObserver(Block):
     name = "lugre_observer"
     step = _lugre_obs_c
     kernel = staticmethod(lugre_observer_block_step)
+    PARAMS = LUGRE_PARAMS
+    STATE = LUGRE_STATE
 
     def __init__(self, nominal_friction: LuGre):
         if not isinstance(nominal_friction, LuGre):
@@ -236,10 +255,10 @@ class LuGreObserver(Block):
         self.n = nominal_friction.n
 
     def params(self):
-        return np.concatenate([[self.n], _pack_lugre(self.friction)])
+        return LUGRE_PARAMS.pack(self.n, **_lugre_values(self.friction))
 
     def initial_state(self, q0, t0=0.0):
-        return np.zeros(2 + 2 * self.n)
+        return LUGRE_STATE.pack(self.n, fill=0.0)
 
 
 class NNCompensation(Block):
@@ -262,6 +281,8 @@ class NNCompensation(Block):
     name = "nn"
     step = _nn_c
     kernel = staticmethod(nn_block_step)
+    PARAMS = NN_PARAMS
+    STATE = NN_STATE
 
     def __init__(self, nets, nominal_friction: LuGre, inputs="observer", adapt_rate=0.0, leakage=0.0):
         if not isinstance(nominal_friction, LuGre):
@@ -295,15 +316,15 @@ class NNCompensation(Block):
         self.H = int(packed[0][0])
 
     def params(self):
-        L = self.packed[0].size
-        return np.concatenate([[self.n, MODES[self.inputs], self.adapt_rate, self.leakage, L],
-                               _pack_lugre(self.friction), *self.packed])
+        return NN_PARAMS.pack(self.n, inputs=MODES[self.inputs], adapt_rate=self.adapt_rate, leakage=self.leakage,
+                              net_size=self.packed[0].size, hidden_units=self.H, **_lugre_values(self.friction),
+                              nets=np.concatenate(self.packed))
 
     def initial_state(self, q0, t0=0.0):
-        n, H = self.n, self.H
         Q0 = np.concatenate([_nn.packed_output_layer(p)[0] for p in self.packed])
         c0 = np.array([_nn.packed_output_layer(p)[1] for p in self.packed])
-        return np.concatenate([np.zeros(2 + 2 * n), c0, np.zeros(3), Q0, Q0, c0, np.zeros(n * H)])
+        return NN_STATE.pack(self.n, fill=0.0, c=c0, c0=c0, features=np.zeros(3), Q=Q0, Q0=Q0,
+                             P=np.zeros(self.n * self.H))
 
     def describe(self):
         d = super().describe()
