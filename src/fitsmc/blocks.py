@@ -5,7 +5,7 @@ Every block (reference, sensor, observer, estimator, controller, actuator) is a 
 a cached ``cfunc`` with the signature below.  The simulation kernel calls them through function
 pointers, so a new controller is a new step function with ``CONTROLLER_SIG``; the kernel is
 never edited.  ``params`` is immutable for a run, ``state`` is the block's own preallocated
-memory (its layout is private to the block), outputs are written into preallocated rows.  A
+memory (its layout is the block's own), outputs are written into preallocated rows.  A
 non-zero return value stops the run and is reported with the block's name.  Each block
 declares its ``params`` and ``state`` arrays once as a :func:`fitsmc.layout.Layout` (class
 attributes ``PARAMS`` and ``STATE``; :meth:`Block.layout` prints them).

@@ -143,17 +143,17 @@ def encoder_step(p, st, t, truth, q_meas):
     """
     n = q_meas.shape[0]
     d = int(p[ENCODER_PARAMS.delay])
-    rows = int(p[ENCODER_PARAMS.noise_rows])
+    noise_rows = int(p[ENCODER_PARAMS.noise_rows])
     cpr = row(p, ENCODER_PARAMS.counts_per_rev, n)
     noise = blob(p, ENCODER_PARAMS.noise)
     k = int(st[ENCODER_STATE.k])
-    if rows > 0 and k >= rows:
+    if noise_rows > 0 and k >= noise_rows:
         return 1
     buf = blob(st, ENCODER_STATE.ring)
     slot = k % d if d > 0 else 0
     for i in range(n):
         x = truth[TRUTH_Q, i]
-        if rows > 0:
+        if noise_rows > 0:
             x += noise[k * n + i]
         y = quantise(x, cpr[i])
         if d == 0:

@@ -67,9 +67,10 @@ LUGRE_STATE = Layout("estimator 'lugre_observer' state", scalars=("t_prev", "sta
 NN_PARAMS = Layout("estimator 'nn' params", scalars=("inputs", "adapt_rate", "leakage", "net_size", "hidden_units"),
                    rows=LUGRE_ROWS, blobs=("nets",))
 #: ``c`` and ``Q`` (hidden_units per joint) are the adapted output layer, ``c0`` and ``Q0`` the
-#: offline one, ``P`` the previous hidden-layer output, ``features`` the net input (3)
+#: offline one, ``hidden_prev`` the previous hidden-layer output P (Eq. 23), ``features`` the
+#: net input (3)
 NN_STATE = Layout("estimator 'nn' state", scalars=("t_prev", "started"), rows=("z_hat", "v_prev", "c", "c0"),
-                  blobs=("features", "Q", "Q0", "P"))
+                  blobs=("features", "Q", "Q0", "hidden_prev"))
 
 
 @kernel(inline="always")
@@ -142,7 +143,7 @@ def nn_step(p, st, t, est, fb, truth, tf_hat):
     mode = int(p[NN_PARAMS.inputs])
     zeta = p[NN_PARAMS.adapt_rate]
     leak = p[NN_PARAMS.leakage]
-    L = int(p[NN_PARAMS.net_size])
+    net_len = int(p[NN_PARAMS.net_size])
     H = int(p[NN_PARAMS.hidden_units])
     m = _lugre_rows(p, NN_PARAMS, n)
     nets = blob(p, NN_PARAMS.nets)
@@ -155,17 +156,17 @@ def nn_step(p, st, t, est, fb, truth, tf_hat):
     x = blob(st, NN_STATE.features)
     Qs = blob(st, NN_STATE.Q)
     Q0s = blob(st, NN_STATE.Q0)
-    Ps = blob(st, NN_STATE.P)
+    hidden_prev = blob(st, NN_STATE.hidden_prev)
     for i in range(n):
-        net = part(nets, i, L)
+        net = part(nets, i, net_len)
         Q = part(Qs, i, H)
         Q0 = part(Q0s, i, H)
-        P = part(Ps, i, H)
+        hid = part(hidden_prev, i, H)     # P of Eq. 23 (hidden-layer output) of the previous update
         # Eq. 56 (sign corrected) by forward Euler with the previous P and feedback w
         if started and zeta > 0.0 and h > 0.0:
             w = fb[i]
             for j in range(H):
-                Q[j] -= h * zeta * (P[j] * w + leak * (Q[j] - Q0[j]))
+                Q[j] -= h * zeta * (hid[j] * w + leak * (Q[j] - Q0[j]))
             c[i] -= h * zeta * (w + leak * (c[i] - c0[i]))
         v = est[EST_QD, i]
         if mode == 0:
@@ -182,7 +183,7 @@ def nn_step(p, st, t, est, fb, truth, tf_hat):
         x[0] = z
         x[1] = zd
         x[2] = v
-        val = _nn.nn_forward_with_weights(net, x, Q, c[i], P)
+        val = _nn.nn_forward_with_weights(net, x, Q, c[i], hid)
         tf_hat[i] = val * m.enabled[i]
         if not (abs(val) < 1e12):
             return 1
@@ -324,7 +325,7 @@ class NNCompensation(Block):
         Q0 = np.concatenate([_nn.packed_output_layer(p)[0] for p in self.packed])
         c0 = np.array([_nn.packed_output_layer(p)[1] for p in self.packed])
         return NN_STATE.pack(self.n, fill=0.0, c=c0, c0=c0, features=np.zeros(3), Q=Q0, Q0=Q0,
-                             P=np.zeros(self.n * self.H))
+                             hidden_prev=np.zeros(self.n * self.H))
 
     def describe(self):
         d = super().describe()
