@@ -81,7 +81,8 @@ def test_kernel_reads_the_same_fields_as_the_packer():
     def read(p, n):
         return p[L.gain] + lay.row(p, L.beta, n)[n - 1] + lay.blob(p, L.model)[1] + lay.part(lay.blob(p, L.w), 1, 1)[0]
 
-    p = L.pack(N, mode=0, gain=0.5, alpha=1.0, beta=[0.0, 0.0, 2.0], model=np.array([0.0, 30.0]), w=np.array([1.0, 400.0]))
+    p = L.pack(N, mode=0, gain=0.5, alpha=1.0, beta=[0.0, 0.0, 2.0], model=np.array([0.0, 30.0]),
+               w=np.array([1.0, 400.0]))
     assert read(p, N) == 0.5 + 2.0 + 30.0 + 400.0
 
 
@@ -125,7 +126,8 @@ def test_check_refuses_an_array_of_another_size():
     with pytest.raises(ValueError, match=r"^controller 'demo' params: .*n = 4"):
         L.check(p, 4)
     R = lay.Layout("reference 'step' params", scalars=("t_step",), rows=("initial", "final"))
-    with pytest.raises(ValueError, match=r"^reference 'step' params: packed array has 8 values, the layout for n = 3 has 7$"):
+    msg = r"^reference 'step' params: packed array has 8 values, the layout for n = 3 has 7$"
+    with pytest.raises(ValueError, match=msg):
         R.check(np.zeros(8), N)
 
 
@@ -195,3 +197,21 @@ def test_row_names_of_the_ports_are_used():
     for name in ("TRUTH_Q", "TRUTH_QD", "TRUTH_Z", "TRUTH_ZDOT", "TRUTH_TF", "REF_Q", "REF_QD", "REF_QDD",
                  "EST_Q", "EST_QD"):
         assert hasattr(blocks, name) and re.search(rf"\[{name}\b", src), name
+
+
+def test_a_hand_packed_array_is_checked_against_the_declaration():
+    class Sloppy(refm.Step):
+        def params(self):
+            return np.append(super().params(), 0.0)     # one value too many
+
+    blk = Sloppy(N, 0.0, 1.0)
+    with pytest.raises(ValueError, match=r"^reference 'step' params: packed array has 8 values, the layout for n = 3"):
+        blk.params()
+
+    class Undeclared(fitsmc.blocks.Block):               # no PARAMS/STATE: nothing to check against
+        kind, name, n = "reference", "free", N
+
+        def params(self):
+            return np.zeros(5)
+
+    assert Undeclared().params().size == 5

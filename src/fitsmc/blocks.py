@@ -26,6 +26,8 @@ Signal layouts (n = number of joints)
 
 from __future__ import annotations
 
+import functools
+
 import numpy as np
 from numba import types
 
@@ -66,8 +68,9 @@ class Block:
     Subclasses set ``kind`` (block kind, one of :data:`BLOCK_ORDER`), ``name`` (implementation
     name used in configs and reports), ``step`` (the cfunc), ``PARAMS`` and ``STATE`` (the
     :func:`~fitsmc.layout.Layout` of each array, read by the kernel) and implement
-    :meth:`params` and :meth:`initial_state` with ``PARAMS.pack`` / ``STATE.pack``.  ``reads_truth`` says whether the implementation reads plant
-    internals; reports list every block for which it is True.
+    :meth:`params` and :meth:`initial_state` with ``PARAMS.pack`` / ``STATE.pack``.
+    ``reads_truth`` says whether the implementation reads plant internals; reports list every
+    block for which it is True.
     """
 
     kind: str = ""
@@ -77,8 +80,18 @@ class Block:
     kernel = None
     reads_truth: bool = False
     signal_names: tuple = ()
+    #: undeclared (the default): :meth:`params` and :meth:`initial_state` are not checked
     PARAMS = Layout("block params")
     STATE = Layout("block state")
+
+    def __init_subclass__(cls, **kw):
+        # the size check of a declared layout runs on whatever a subclass's params() or
+        # initial_state() returns, packed by the layout or by hand
+        super().__init_subclass__(**kw)
+        for meth, attr in (("params", "PARAMS"), ("initial_state", "STATE")):
+            fn = cls.__dict__.get(meth)
+            if fn is not None and not getattr(fn, "_layout_checked", False):
+                setattr(cls, meth, _checked(fn, attr))
 
     def prepare(self, n_updates: int, control_period: float) -> None:
         """Get ready for a run of ``n_updates`` control updates every ``control_period`` [s].
@@ -106,6 +119,22 @@ class Block:
     def describe(self) -> dict:
         """A JSON-ready description for results and reports."""
         return {"kind": self.kind, "name": self.name, "reads_truth": self.reads_truth}
+
+
+def _checked(fn, attr):
+    """``fn`` (a block's params or initial_state) followed by its declared layout's size check."""
+    default = getattr(Block, attr, None)
+
+    @functools.wraps(fn)
+    def wrapper(self, *args, **kwargs):
+        out = fn(self, *args, **kwargs)
+        layout = getattr(type(self), attr)
+        if layout is not default:
+            layout.check(out, self.n)
+        return out
+
+    wrapper._layout_checked = True
+    return wrapper
 
 
 def per_joint(name, v, n, *, lo=None, lo_open=True, hi=None, hi_open=False):

@@ -3,7 +3,8 @@
 Implementations: :class:`Step` (the paper's scenario, Section IV), :class:`Quintic`
 (point-to-point move with zero boundary velocity and acceleration) and :class:`Sine`.  Each is
 a block with ``REFERENCE_SIG``; its parameters are a flat array of the block's declared
-layout (``PARAMS``); references have no state.  Smooth references feed their exact derivatives forward (the controllers' qd_d, qdd_d).
+layout (``PARAMS``); references have no state.  Smooth references feed their exact
+derivatives forward (the controllers' qd_d, qdd_d).
 """
 
 from __future__ import annotations
