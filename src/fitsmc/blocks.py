@@ -24,6 +24,11 @@ Signal layouts (n = number of joints)
 
 from __future__ import annotations
 
+import importlib
+import inspect
+from dataclasses import dataclass
+from typing import get_args
+
 import numpy as np
 from numba import types
 
@@ -86,9 +91,23 @@ class Block:
     def initial_state(self, q0, t0: float = 0.0):  # pragma: no cover - interface
         raise NotImplementedError
 
+    @classmethod
+    def from_config(cls, cfg, context: "BuildContext"):
+        """The block of a validated config table ``cfg`` (a model of :mod:`fitsmc.config`).
+
+        The config model owns the defaults and knows how its fields map onto the constructor
+        (``cfg.build(cls, context)``); an implementation overrides this only when it builds
+        itself differently."""
+        return cfg.build(cls, context)
+
     def describe(self) -> dict:
-        """A JSON-ready description for results and reports."""
-        return {"kind": self.kind, "name": self.name, "reads_truth": self.reads_truth}
+        """A JSON-ready description for results and reports (``notes``: how the builder
+        interpreted the config, e.g. a setting the run does not use)."""
+        d = {"kind": self.kind, "name": self.name, "reads_truth": self.reads_truth}
+        notes = getattr(self, "build_notes", None)
+        if notes:
+            d["notes"] = list(notes)
+        return d
 
 
 def per_joint(name, v, n, *, lo=None, lo_open=True, hi=None, hi_open=False):
@@ -106,3 +125,160 @@ def per_joint(name, v, n, *, lo=None, lo_open=True, hi=None, hi_open=False):
         rng = (f"{'>' if lo_open else '>='} {lo} and " if lo is not None else "") + f"{'<' if hi_open else '<='} {hi}"
         raise ValueError(f"{name} must be {rng}, got {a.tolist()}")
     return a
+
+
+# ============================================================================ registry
+@dataclass(frozen=True)
+class BuildContext:
+    """What a block's builder may know besides its own table: the joint count, the nominal
+    models (controllers and estimators get the nominal arm and friction, never the plant), the
+    run's seed and initial pose, and whether the run's estimator adapts (the FIT-SMC builder
+    sends its adaptation feedback only to one that does)."""
+
+    n: int
+    nominal_arm: object = None
+    nominal_friction: object = None
+    sim_seed: int = 0
+    q0: object = None
+    estimator_adapts: bool = False
+
+
+@dataclass(frozen=True)
+class Registration:
+    """One implementation of a block kind: its config ``name``, its pydantic ``config`` model
+    (which owns every default) and its ``cls`` (a :class:`Block`)."""
+
+    kind: str
+    name: str
+    config: type
+    cls: type
+
+    def from_config(self, cfg, context: BuildContext):
+        return self.cls.from_config(cfg, context)
+
+
+_REGISTRY: dict = {k: {} for k in BLOCK_ORDER}
+_GENERATION = [0]
+#: the package modules that register the built-in blocks (imported by :func:`load_builtin`)
+BUILTIN_MODULES = ("fitsmc.reference", "fitsmc.sensors", "fitsmc.observer", "fitsmc.estimator", "fitsmc.controller")
+
+
+def _literal_name(config) -> str | None:
+    field = getattr(config, "model_fields", {}).get("kind")
+    args = get_args(field.annotation) if field is not None else ()
+    return args[0] if len(args) == 1 else None
+
+
+def _defaults_from_config(cls, config) -> None:
+    # the config model owns the defaults: a constructor keyword that is also a field of the
+    # model takes the model's default (plain values only: None means "derived" in a table)
+    init = cls.__dict__.get("__init__")
+    if init is None:
+        return
+    fields = config.model_fields
+    params = list(inspect.signature(init).parameters.values())
+    positional = [p for p in params if p.kind in (p.POSITIONAL_ONLY, p.POSITIONAL_OR_KEYWORD)]
+    defaults = list(init.__defaults__ or ())
+    first = len(positional) - len(defaults)
+    for i, p in enumerate(positional[first:]):
+        f = fields.get(p.name)
+        if f is not None and f.default is not None and isinstance(f.default, (int, float, str)):
+            defaults[i] = f.default
+    if defaults:
+        init.__defaults__ = tuple(defaults)
+
+
+def register(kind: str, name: str, config):
+    """Class decorator: register a :class:`Block` implementation of ``kind`` under ``name``.
+
+    ``config`` is its pydantic table (``kind: Literal[name]``).  The config schema, the build
+    dispatch, the compare variants (controllers), ``fitsmc warmup`` and the docs table all
+    iterate the registry, so a new block is one module with this decorator.  The class's
+    constructor defaults are taken from the model (defaults live once)."""
+    if kind not in _REGISTRY:
+        raise ValueError(f"block kind must be one of {', '.join(BLOCK_ORDER)}, got {kind!r}")
+    if _literal_name(config) != name:
+        raise ValueError(f"{kind} {name!r}: its config model {config.__name__} must declare kind: Literal[{name!r}]")
+
+    def deco(cls):
+        if not (isinstance(cls, type) and issubclass(cls, Block)):
+            raise TypeError(f"{kind} {name!r}: {cls!r} is not a fitsmc.blocks.Block")
+        if cls.kind != kind or cls.name != name:
+            raise ValueError(f"{cls.__name__} declares kind {cls.kind!r}, name {cls.name!r}; registered as {kind!r}, {name!r}")
+        old = _REGISTRY[kind].get(name)
+        if old is not None and (old.cls.__module__, old.cls.__qualname__) != (cls.__module__, cls.__qualname__):
+            raise ValueError(f"{kind} {name!r} is already registered by {old.cls.__module__}.{old.cls.__qualname__}")
+        _defaults_from_config(cls, config)
+        _REGISTRY[kind][name] = Registration(kind, name, config, cls)
+        _GENERATION[0] += 1
+        return cls
+
+    return deco
+
+
+def load_builtin() -> None:
+    """Import the modules that register the built-in blocks (idempotent)."""
+    for mod in BUILTIN_MODULES:
+        importlib.import_module(mod)
+
+
+def generation() -> int:
+    """A counter that changes on every registration (the config schema is rebuilt on change)."""
+    return _GENERATION[0]
+
+
+def registrations(kind: str | None = None) -> list:
+    """Every :class:`Registration` of ``kind`` (all kinds, in :data:`BLOCK_ORDER`, when None),
+    in registration order."""
+    load_builtin()
+    kinds = BLOCK_ORDER if kind is None else (kind,)
+    return [r for k in kinds for r in _REGISTRY[k].values()]
+
+
+def available() -> dict:
+    """``{kind: [names]}`` of every registered block, kinds in :data:`BLOCK_ORDER`."""
+    load_builtin()
+    return {k: list(_REGISTRY[k]) for k in BLOCK_ORDER}
+
+
+def lookup(kind: str, name: str) -> Registration:
+    """The registration of ``kind`` ``name``; a ValueError lists the registered names."""
+    load_builtin()
+    reg = _REGISTRY.get(kind, {}).get(name)
+    if reg is None:
+        names = ", ".join(repr(k) for k in _REGISTRY.get(kind, {}))
+        raise ValueError(f"{kind}.kind = {name!r} is not a registered {kind} (registered: {names})")
+    return reg
+
+
+def build_block(kind: str, cfg, context: BuildContext):
+    """The block of config table ``cfg`` (its ``kind`` field names the implementation)."""
+    return lookup(kind, cfg.kind).from_config(cfg, context)
+
+
+def _unregister(kind: str, name: str) -> None:
+    """Remove a registration (tests of plugins registered at run time)."""
+    if _REGISTRY[kind].pop(name, None) is not None:
+        _GENERATION[0] += 1
+
+
+def markdown_table() -> str:
+    """The registered blocks as the Markdown table of README's layout section
+    (``python -m fitsmc.blocks`` prints it)."""
+    rows = ["| block kind | `kind =` in its config table | modules |", "|---|---|---|"]
+    for kind, names in available().items():
+        regs = [lookup(kind, nm) for nm in names]
+        mods = []
+        for r in regs:
+            m = "`" + r.cls.__module__.replace(".", "/") + ".py`"
+            if m not in mods:
+                mods.append(m)
+        rows.append(f"| {kind} | " + ", ".join(f"`{nm}`" for nm in names) + " | " + ", ".join(mods) + " |")
+    return "\n".join(rows)
+
+
+if __name__ == "__main__":  # pragma: no cover
+    # the registry is fitsmc.blocks', not this __main__ copy's
+    from fitsmc.blocks import markdown_table as _table
+
+    print(_table())

@@ -1,7 +1,10 @@
 """Assemble a run from a validated :class:`~fitsmc.config.Config`: plant, blocks, timing.
 
-This is the only place that turns config tables into block objects, so the CLI, the paper
-experiment and the Python API build identical runs from identical configs.
+This is the only place that turns a config into a run, so the CLI, the paper experiment and
+the Python API build identical runs from identical configs.  Blocks are built through the block
+registry (:func:`fitsmc.blocks.build_block`: the table's ``kind`` names the registered
+implementation, whose config model maps its fields onto the constructor); an unregistered kind
+is an error, never a fallback to a default class.
 
 The plant is the configured ``[arm]`` and ``[friction]``; the controller and the estimators get
 the *nominal* model of ``[nominal]`` (:func:`build_nominal`).  Without a ``[nominal]`` table (or
@@ -11,8 +14,7 @@ the paper.
 
 from __future__ import annotations
 
-import functools
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
@@ -20,12 +22,9 @@ import numpy as np
 from . import config as C
 from .arm import Arm, load_preset
 from .arm.model import combine_bodies
-from .controller import FITSMC, PID, SMC, ComputedTorque
-from .estimator import IdealCompensation, LuGreObserver, NNCompensation, NoCompensation
+from .blocks import BLOCK_ORDER, BuildContext, build_block, lookup
 from .friction import LuGre
-from .observer import RED, BackwardDifference, Levant, TrueState
-from .reference import Quintic, Sine, Step
-from .sensors import Encoder, IdealActuator, IdealEncoder, LimitedActuator
+from .sensors import LimitedActuator
 from .simulation import SimResult, check_memory, estimate_memory, simulate
 
 
@@ -69,14 +68,7 @@ def _vec(v, n):
 
 
 def _existing_file(key: str, path: str) -> str:
-    # a missing file is an input error naming its key and the path it resolved to
-    # (FileNotFoundError is no ValueError); load_config has made relative paths absolute
-    # against the config's folder, a config built from a dict resolves against the cwd
-    resolved = Path(path).absolute()
-    if not resolved.is_file():
-        how = "" if Path(path).is_absolute() else " (relative to the working directory)"
-        raise ValueError(f"{key} = {path!r}: no such file {resolved}{how}")
-    return str(resolved)
+    return C.existing_file(key, path)
 
 
 def build_arm(cfg: C.ArmConfig, *, payload: float | None = None) -> Arm:
@@ -172,106 +164,37 @@ def build_friction(cfg: C.FrictionConfig, n: int) -> LuGre:
     return f
 
 
-def _friction_key(f: LuGre, j: int):
-    return tuple(float(getattr(f, k)[j]) for k in ("sigma0", "sigma1", "sigma2", "tau_coulomb", "tau_static", "omega_stribeck", "exponent"))
-
-
-@functools.lru_cache(maxsize=32)
-def _trained_net(key, hidden_units, seed, duration, v_max):
-    from .estimator.nn import train_default
-
-    f = LuGre(1, sigma0=key[0], sigma1=key[1], sigma2=key[2], tau_coulomb=key[3], tau_static=key[4],
-              omega_stribeck=key[5], exponent=key[6])
-    return train_default(f, joint=0, seed=seed, duration=duration, v_max=v_max, hidden_units=hidden_units)
-
-
 def build_estimator(cfg, nominal_friction: LuGre):
-    n = nominal_friction.n
-    if cfg.kind == "none":
-        return NoCompensation(n)
-    if cfg.kind == "ideal":
-        return IdealCompensation(n)
-    if cfg.kind == "lugre_observer":
-        return LuGreObserver(nominal_friction)
-    # nn: one net per joint; joints with identical nominal friction share one offline fit
-    if cfg.file is not None:
-        from .estimator.nn import FrictionNN
-
-        net = FrictionNN.load(_existing_file("estimator.file", cfg.file))
-        nets = [net] * n
-    else:
-        nets = [_trained_net(_friction_key(nominal_friction, j), cfg.hidden_units, cfg.train_seed,
-                             cfg.train_duration, cfg.train_v_max) for j in range(n)]
-    return NNCompensation(nets, nominal_friction, inputs=cfg.inputs, adapt_rate=cfg.adapt_rate,
-                          leakage=cfg.leakage)
+    """The estimator of an ``[estimator]`` table on the nominal friction model."""
+    return build_block("estimator", cfg, BuildContext(n=nominal_friction.n, nominal_friction=nominal_friction))
 
 
 def build_observer(cfg, n: int):
-    if cfg.kind == "true_state":
-        return TrueState(n)
-    if cfg.kind == "red":
-        return RED(n, offset=cfg.offset, eps=cfg.eps, beta=cfg.beta, accel_bound=cfg.accel_bound,
-                   accel_bound_velocity=cfg.accel_bound_velocity, method=cfg.method)
-    if cfg.kind == "levant":
-        return Levant(n, lipschitz=cfg.lipschitz, method=cfg.method)
-    return BackwardDifference(n, filter_time_constant=cfg.filter_time_constant)
+    return build_block("observer", cfg, BuildContext(n=n))
 
 
 def build_controller(cfg, nominal: Arm, estimator_adapts: bool, q0=None):
-    """The controller of a ``[controller]``-like table on the nominal arm; ``q0`` [rad] is the
-    pose at which a PID without explicit gains reads the nominal inertia (default zeros)."""
-    if cfg.kind == "ctc":
-        return ComputedTorque(nominal, omega=cfg.omega, zeta=cfg.zeta)
-    if cfg.kind == "pid":
-        if cfg.kp is not None:
-            return PID(nominal, kp=cfg.kp, ki=cfg.ki, kd=cfg.kd, integral_limit=cfg.integral_limit)
-        q0 = np.zeros(nominal.n) if q0 is None else _vec(q0, nominal.n)
-        return PID.from_bandwidth(nominal, q0, omega=cfg.omega, integral_limit=cfg.integral_limit)
-    if cfg.kind == "smc":
-        return SMC(nominal, alpha=cfg.alpha, switch_gain=cfg.switch_gain, boundary_layer=cfg.boundary_layer,
-                   switch=cfg.switch)
-    fb = cfg.feedback if estimator_adapts else "none"
-    return FITSMC(nominal, alpha=cfg.alpha, beta=cfg.beta, exponent=cfg.exponent,
-                  reaching_linear=cfg.reaching_linear, reaching_switch=cfg.reaching_switch,
-                  switch=cfg.switch, boundary_layer=cfg.boundary_layer,
-                  reaching_inside_mass=cfg.reaching_inside_mass, feedback=fb)
+    """The controller of a ``[controller]``-like table on the nominal arm.
+
+    ``estimator_adapts``: whether the run's estimator adapts (FIT-SMC sends its adaptation
+    feedback only then; see :class:`fitsmc.config.FITSMCConfig`); ``q0`` [rad] is the pose at
+    which a PID without explicit gains reads the nominal inertia (default zeros)."""
+    return build_block("controller", cfg, BuildContext(n=nominal.n, nominal_arm=nominal, q0=q0,
+                                                       estimator_adapts=estimator_adapts))
 
 
 def build_reference(cfg, n: int):
-    if cfg.kind == "quintic":
-        return Quintic(n, _vec(cfg.initial, n), _vec(cfg.final, n), t_start=cfg.t_start, duration=cfg.duration)
-    if cfg.kind == "sine":
-        return Sine(n, offset=_vec(cfg.offset, n), amplitude=_vec(cfg.amplitude, n),
-                    frequency=_vec(cfg.frequency, n), phase=_vec(cfg.phase, n))
-    return Step(n, _vec(cfg.initial, n), _vec(cfg.final, n), cfg.t_step)
+    return build_block("reference", cfg, BuildContext(n=n))
 
 
 def build_sensor(cfg, n: int, sim_seed: int = 0):
-    if cfg.kind == "encoder":
-        return Encoder(n, counts_per_rev=_vec(cfg.counts_per_rev, n), noise_std=_vec(cfg.noise_std, n),
-                       delay=cfg.delay, seed=sim_seed if cfg.seed is None else cfg.seed)
-    return IdealEncoder(n)
+    return build_block("sensor", cfg, BuildContext(n=n, sim_seed=sim_seed))
 
 
 def build_actuator(cfg, n: int):
-    if cfg.kind == "limited":
-        d = cfg.disturbance
-        kw = {}
-        if d.kind != "none":
-            kw["amplitude"] = _vec(d.amplitude, n)
-        if d.kind in ("step", "sine"):
-            kw["t_start"] = d.t_start
-        if d.kind == "sine":
-            kw["frequency"] = _vec(d.frequency, n)
-            kw["phase"] = _vec(d.phase, n)
-        inf = float("inf")
-        return LimitedActuator(n, torque_limit=inf if cfg.torque_limit is None else _vec(cfg.torque_limit, n),
-                               rate_limit=inf if cfg.rate_limit is None else _vec(cfg.rate_limit, n),
-                               disturbance=d.kind, **kw)
-    return IdealActuator(n)
+    return build_block("actuator", cfg, BuildContext(n=n))
 
 
-_CONTROLLER_CLASSES = {"ctc": ComputedTorque, "fitsmc": FITSMC, "pid": PID, "smc": SMC}
 #: the NN estimator's offline training record is sampled at this step (fitsmc.estimator.nn.train_default)
 _TRAIN_DT = 1e-4
 
@@ -290,7 +213,7 @@ def estimate_config_memory(cfg: C.Config, n: int | None = None) -> dict:
         train = int(round(cfg.estimator.train_duration / _TRAIN_DT))
     return estimate_memory(n, t_final=s.t_final, dt_plant=s.dt_plant, control_period=s.control_period,
                            log_period=s.log_period,
-                           n_signals=len(_CONTROLLER_CLASSES[cfg.controller.kind].signal_names),
+                           n_signals=len(lookup("controller", cfg.controller.kind).cls.signal_names),
                            noise_joints=noise_joints, training_samples=train)
 
 
@@ -312,16 +235,13 @@ def build(cfg: C.Config) -> Run:
     friction = build_friction(cfg.friction, n)
     # the paper's controller knows the plant exactly; [nominal] makes it differ
     nominal_arm, nominal_friction = build_nominal(cfg, arm, friction)
-    estimator = build_estimator(cfg.estimator, nominal_friction)
-    adapts = getattr(estimator, "adapt_rate", 0.0) > 0
-    blocks = dict(
-        reference=build_reference(cfg.reference, n),
-        sensor=build_sensor(cfg.sensor, n, cfg.sim.seed),
-        observer=build_observer(cfg.observer, n),
-        estimator=estimator,
-        controller=build_controller(cfg.controller, nominal_arm, adapts, q0=cfg.sim.q0),
-        actuator=build_actuator(cfg.actuator, n),
-    )
+    ctx = BuildContext(n=n, nominal_arm=nominal_arm, nominal_friction=nominal_friction, sim_seed=cfg.sim.seed,
+                       q0=cfg.sim.q0)
+    estimator = build_block("estimator", cfg.estimator, ctx)
+    # the controller is built knowing whether the estimator adapts (FIT-SMC's feedback)
+    ctx = replace(ctx, estimator_adapts=getattr(estimator, "adapt_rate", 0.0) > 0)
+    blocks = {kind: estimator if kind == "estimator" else build_block(kind, getattr(cfg, kind), ctx)
+              for kind in BLOCK_ORDER}
     return Run(cfg, arm, friction, nominal_arm, nominal_friction, blocks)
 
 

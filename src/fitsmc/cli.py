@@ -206,8 +206,20 @@ def cmd_bench(args) -> int:
     return run_bench(json_out=args.json, markdown=args.markdown, quick=args.quick, repeats=args.repeats)
 
 
+def warmup_modules() -> list:
+    """The modules whose compiled components ``fitsmc warmup`` compiles: every registered
+    block's module (:func:`fitsmc.blocks.registrations`), in block order, each once."""
+    from .blocks import registrations
+
+    out = []
+    for reg in registrations():
+        if reg.cls.__module__ not in out:
+            out.append(reg.cls.__module__)
+    return out
+
+
 def cmd_warmup(args) -> int:
-    """Compile every block and the simulation loop into numba's on-disk cache."""
+    """Compile every registered block and the simulation loop into numba's on-disk cache."""
     import importlib
 
     from ._jit import LazyComponent
@@ -216,15 +228,14 @@ def cmd_warmup(args) -> int:
 
     t0 = time.perf_counter()
     count = 0
-    for modname in ("reference", "sensors", "observer", "estimator.compensation", "controller.ctc",
-                    "controller.fitsmc", "controller.pid", "controller.smc"):
-        mod = importlib.import_module(f"fitsmc.{modname}")
+    for modname in warmup_modules():
+        mod = importlib.import_module(modname)
         for obj in list(vars(mod).values()):
             if isinstance(obj, LazyComponent):
                 obj.compile()
                 count += 1
         if not args.quiet:
-            print(f"warm: fitsmc.{modname} ({time.perf_counter() - t0:.1f} s)")
+            print(f"warm: {modname} ({time.perf_counter() - t0:.1f} s)")
     arm, fr, kw = kernel_scenario(t_final=1e-4)
     simulate(arm, fr, **kw)              # the loop (one compiled version serves every block set)
     print(f"numba cache warm: {count} blocks and the simulation loop in {time.perf_counter() - t0:.1f} s")

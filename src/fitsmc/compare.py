@@ -1,6 +1,10 @@
 """``fitsmc compare``: every controller on one scenario, with the same sensors, limits and plant.
 
-Variants (names of :data:`fitsmc.config.COMPARE_CONTROLLERS`):
+Variants: every registered controller declares its own in its config model
+(:meth:`fitsmc.config.types.ControllerConfig.compare_variants`: a name, a description and the
+estimator it runs with; by default one variant named as the controller, without friction
+compensation), so a new controller is in ``fitsmc compare --controllers <name>`` without an edit
+here.  The built-in ones (default ``compare.controllers``):
 
 ==================  ==========================================================================
 ``pid``             PID + nominal gravity compensation (:class:`fitsmc.controller.PID`), no
@@ -56,35 +60,26 @@ METRIC_LABELS = {
     "peak_torque_Nm": "peak |tau| [N m]", "chattering_Nm_s": "chattering [N m/s]",
     "peak_speed_rad_s": "peak |qd| [rad/s]",
 }
-DESCRIPTIONS = {
-    "pid": "PID + nominal gravity compensation, no friction compensation",
-    "ctc": "computed-torque PD, no friction compensation",
-    "smc": "classical SMC (linear surface, boundary layer), no friction compensation",
-    "fitsmc": "FIT-SMC with the config's friction estimator",
-    "fitsmc_nocomp": "FIT-SMC without friction compensation",
-    "fitsmc_ideal": "FIT-SMC with the plant's true friction (upper bound; reads plant truth)",
-}
-
-
-def _controller_kind(name: str) -> str:
-    return "fitsmc" if name.startswith("fitsmc") else name
+def variants() -> dict:
+    """``{variant name: (controller kind, Variant)}`` of every registered controller, in the
+    table's order (:func:`fitsmc.config.compare_variants`)."""
+    return C.compare_variants()
 
 
 def variant_config(cfg: C.Config, name: str) -> C.Config:
     """The validated config of variant ``name`` of ``cfg`` (see the module docstring)."""
-    if name not in C.COMPARE_CONTROLLERS:
-        raise ValueError(f"controller {name!r} is not one of {', '.join(C.COMPARE_CONTROLLERS)}")
+    table_of = variants()
+    if name not in table_of:
+        raise ValueError(f"controller {name!r} is not one of {', '.join(table_of)}")
+    kind, variant = table_of[name]
     d = C.config_to_dict(cfg)
-    kind = _controller_kind(name)
     table = getattr(cfg.compare, kind)
     if table is not None:
         d["controller"] = table.model_dump(mode="json")
     elif cfg.controller.kind != kind:
         d["controller"] = {"kind": kind}
-    if name == "fitsmc_ideal":
-        d["estimator"] = {"kind": "ideal"}
-    elif name != "fitsmc":
-        d["estimator"] = {"kind": "none"}
+    if variant.estimator is not None:
+        d["estimator"] = {"kind": variant.estimator}
     d["name"] = f"{cfg.name}:{name}"
     return C.parse_config(d, source=f"compare variant {name}")
 
@@ -111,7 +106,7 @@ def evaluate(cfg: C.Config, name: str) -> dict:
     wall = time.perf_counter() - t0
     ev = run_metrics(res, run.arm, run.drive_torque(res))
     rec = {
-        "controller": name, "description": DESCRIPTIONS[name], "status": res.status, "message": res.message,
+        "controller": name, "description": variants()[name][1].description, "status": res.status, "message": res.message,
         "metrics": ev["aggregate"], "metric_reasons": ev["aggregate_reasons"], "joints": ev["joints"],
         "joint_reasons": ev["joint_reasons"], "step_joints": ev["step_joints"], "convention": ev["convention"],
         "reads_truth": res.meta["reads_truth"],
@@ -151,9 +146,10 @@ def compare(cfg: C.Config, *, controllers=None, out=None, plots: bool = True, pr
     from tqdm.auto import tqdm
 
     names = list(controllers) if controllers is not None else list(cfg.compare.controllers)
+    known = variants()
     for nm in names:
-        if nm not in C.COMPARE_CONTROLLERS:
-            raise ValueError(f"--controllers: {nm!r} is not one of {', '.join(C.COMPARE_CONTROLLERS)}")
+        if nm not in known:
+            raise ValueError(f"--controllers: {nm!r} is not one of {', '.join(known)}")
     if len(set(names)) != len(names) or not names:
         raise ValueError(f"--controllers must name each controller once, got {','.join(names) or '(none)'}")
     t_start = time.perf_counter()

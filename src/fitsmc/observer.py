@@ -42,7 +42,8 @@ import math
 import numpy as np
 
 from ._jit import component, kernel
-from .blocks import OBSERVER_SIG, Block, per_joint
+from .blocks import OBSERVER_SIG, Block, per_joint, register
+from .config.observer import BackwardDifferenceConfig, LevantConfig, REDConfig, TrueStateConfig
 
 METHODS = {"euler": 0, "implicit": 1}
 
@@ -244,6 +245,7 @@ def _method(m):
     return METHODS[m]
 
 
+@register("observer", "red", REDConfig)
 class RED(Block):
     """Variable-gain robust exact differentiator (Eqs. 15-18, Eq. 19 slip fixed).
 
@@ -303,6 +305,7 @@ class RED(Block):
         return d
 
 
+@register("observer", "levant", LevantConfig)
 class Levant(Block):
     """Fixed-gain Levant differentiator, k1 = 1.5 L^1/2, k2 = 1.1 L (Levant 2003).
 
@@ -333,6 +336,7 @@ class Levant(Block):
         return d
 
 
+@register("observer", "backward_difference", BackwardDifferenceConfig)
 class BackwardDifference(Block):
     """Differenced encoder position, optionally low-pass filtered (the "without RED" reading).
 
@@ -364,6 +368,7 @@ class BackwardDifference(Block):
         return d
 
 
+@register("observer", "true_state", TrueStateConfig)
 class TrueState(Block):
     """Passes the plant's true q and qd (an oracle: the controller then has exact velocity)."""
 

@@ -13,7 +13,8 @@ import math
 import numpy as np
 
 from ._jit import component, kernel
-from .blocks import REFERENCE_SIG, Block
+from .blocks import REFERENCE_SIG, Block, register
+from .config.reference import QuinticReferenceConfig, SineReferenceConfig, StepReferenceConfig
 
 
 def _vec(name, v, n):
@@ -54,6 +55,7 @@ def _step_c(p, t, out):
     return step_reference(p, t, out)
 
 
+@register("reference", "step", StepReferenceConfig)
 class Step(Block):
     """Joint-space step reference.
 
@@ -143,6 +145,7 @@ def _quintic_c(p, t, out):
     return quintic_reference(p, t, out)
 
 
+@register("reference", "quintic", QuinticReferenceConfig)
 class Quintic(Block):
     """Quintic (minimum-jerk) point-to-point reference.
 
@@ -212,6 +215,7 @@ def _sine_c(p, t, out):
     return sine_reference(p, t, out)
 
 
+@register("reference", "sine", SineReferenceConfig)
 class Sine(Block):
     """Sinusoidal reference ``offset + amplitude sin(2 pi frequency t + phase)``.
 

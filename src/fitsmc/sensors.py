@@ -41,7 +41,9 @@ import math
 import numpy as np
 
 from ._jit import component, kernel
-from .blocks import ACTUATOR_SIG, SENSOR_SIG, Block
+from .blocks import ACTUATOR_SIG, SENSOR_SIG, Block, register
+from .config.actuator import IdealActuatorConfig, LimitedActuatorConfig
+from .config.sensor import EncoderConfig, IdealSensorConfig
 
 TWO_PI = 2.0 * math.pi
 
@@ -72,6 +74,7 @@ def _ideal_actuator_c(p, s, t, tau_cmd, tau):
     return ideal_actuator(p, s, t, tau_cmd, tau)
 
 
+@register("sensor", "ideal", IdealSensorConfig)
 class IdealEncoder(Block):
     """Exact joint-angle measurement (the paper's assumption).
 
@@ -92,6 +95,7 @@ class IdealEncoder(Block):
         return np.zeros(1)
 
 
+@register("actuator", "ideal", IdealActuatorConfig)
 class IdealActuator(Block):
     """Applies the commanded torque exactly (no saturation, as in the paper)."""
 
@@ -172,6 +176,7 @@ def _per_joint(name, v, n, *, lo, lo_open, unit):
     return a
 
 
+@register("sensor", "encoder", EncoderConfig)
 class Encoder(Block):
     """Joint encoders with quantisation, additive noise and a measurement delay.
 
@@ -341,6 +346,7 @@ def _disturbance_series(p, times, out):
             out[k, i] = disturbance_torque(kind, times[k], t_start, amp[i], freq[i], phase[i])
 
 
+@register("actuator", "limited", LimitedActuatorConfig)
 class LimitedActuator(Block):
     """Joint drives with torque saturation, a slew-rate limit and an external disturbance.
 

@@ -21,6 +21,8 @@ import math
 
 import numpy as np
 
+from .twins import twin
+
 
 def switch_ref(x, phi, kind):
     if kind == "sign":
@@ -32,6 +34,7 @@ def switch_ref(x, phi, kind):
     raise ValueError(kind)
 
 
+@twin("controller", "fitsmc")
 def fitsmc_ref(arm, gains, state, t, q, qd_hat, ref, tf_hat):
     """One FIT-SMC update.
 
@@ -72,6 +75,7 @@ def fitsmc_ref(arm, gains, state, t, q, qd_hat, ref, tf_hat):
     return tau, fb, sig, new_state
 
 
+@twin("controller", "ctc")
 def ctc_ref(arm, omega, zeta, q, qd_hat, ref, tf_hat):
     """Computed torque: M (qdd_d - Kd e_dot - Kp e) + C qd_hat + G + T_F_hat."""
     e = np.asarray(q) - ref[0]

@@ -21,6 +21,8 @@ import math
 
 import numpy as np
 
+from .twins import twin
+
 
 def g(v, tau_c, tau_s, omega_s, k=1.0) -> float:
     """Stribeck curve g(v) = tau_c + (tau_s - tau_c) exp(-|v / omega_s|^k) (Eq. 9)."""
@@ -72,6 +74,7 @@ def mean_gap(x: float) -> float:
     return s
 
 
+@twin("estimator", "lugre_observer")
 def step(v, z0, dt, sigma0, tau_c, tau_s, omega_s, k=1.0) -> tuple[float, float, float]:
     """Exact update over dt with v held: (z(dt), mean z, mean dz/dt).
 

@@ -10,6 +10,8 @@ import math
 
 import numpy as np
 
+from .twins import twin
+
 
 def mapminmax_apply(x, x_min, x_max, y_min=-1.0, y_max=1.0):
     """MATLAB mapminmax forward: y = (y_max - y_min) (x - x_min) / (x_max - x_min) + y_min."""
@@ -82,6 +84,7 @@ def unpack_ref(p):
     return W1, b1, Q, c, x_min, x_max
 
 
+@twin("estimator", "nn")
 def packed_forward_ref(p, X, Q=None, c=None):
     """Forward pass from a packed vector, optionally with replacement output weights Q, c."""
     W1, b1, Qp, cp, x_min, x_max = unpack_ref(p)

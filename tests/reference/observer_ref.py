@@ -23,6 +23,8 @@ from __future__ import annotations
 
 import math
 
+from .twins import twin
+
 
 def red_gains_ref(chi, eps, beta, V):
     """(gamma_1, gamma_2) of Eqs. 17-18 for scalars, term by term."""
@@ -82,6 +84,8 @@ def sta_update_ref(x1, x2, q, k1, k2, h, method):
     raise ValueError(method)
 
 
+@twin("observer", "red")
+@twin("observer", "levant")
 def sta_observer_ref(times, q_samples, gains, method, x_init=None):
     """Run one joint of a STA differentiator over samples; returns lists (x1, x2).
 
@@ -104,6 +108,7 @@ def sta_observer_ref(times, q_samples, gains, method, x_init=None):
     return out1, out2
 
 
+@twin("observer", "backward_difference")
 def backward_difference_ref(times, q_samples, tau=0.0):
     """Filtered backward difference of one joint; returns the velocity list."""
     y = [0.0]

@@ -18,6 +18,8 @@ import math
 
 import numpy as np
 
+from .twins import twin
+
 
 def quantise_ref(x, cpr):
     x = np.asarray(x, dtype=float)
@@ -28,6 +30,7 @@ def quantise_ref(x, cpr):
     return out
 
 
+@twin("sensor", "encoder")
 def encoder_ref(q_seq, cpr, noise, delay):
     """Measurements for a sequence of true angles (K, n); ``noise`` (K, n) or None."""
     q_seq = np.asarray(q_seq, dtype=float)
@@ -51,6 +54,7 @@ def disturbance_ref(kind, t, t_start, amp, freq, phase):
     return amp * np.sin(2 * math.pi * np.asarray(freq) * (t - t_start) + np.asarray(phase))
 
 
+@twin("actuator", "limited")
 def actuator_ref(times, cmds, limit, rate, kind="none", t_start=0.0, amp=0.0, freq=0.0, phase=0.0):
     """Applied torques for commands ``cmds`` (K, n) at ``times`` (K,)."""
     cmds = np.asarray(cmds, dtype=float)
@@ -73,6 +77,7 @@ def actuator_ref(times, cmds, limit, rate, kind="none", t_start=0.0, amp=0.0, fr
     return out
 
 
+@twin("reference", "quintic")
 def quintic_ref(t, q0, qf, t_start, T):
     q0 = np.asarray(q0, dtype=float)
     D = np.asarray(qf, dtype=float) - q0
@@ -82,6 +87,7 @@ def quintic_ref(t, q0, qf, t_start, T):
                       D * (60 * u - 180 * u**2 + 120 * u**3) / T**2])
 
 
+@twin("reference", "sine")
 def sine_ref(t, offset, amp, freq, phase):
     w = 2 * math.pi * np.asarray(freq, dtype=float)
     x = w * t + np.asarray(phase, dtype=float)
@@ -89,6 +95,7 @@ def sine_ref(t, offset, amp, freq, phase):
     return np.vstack([np.asarray(offset, dtype=float) + a * np.sin(x), a * w * np.cos(x), -a * w * w * np.sin(x)])
 
 
+@twin("controller", "pid")
 def pid_ref(arm, gains, state, t, q, qd_hat, ref, tf_hat):
     """One PID update; ``state`` dict started, t_prev, integral, e_prev (not modified)."""
     kp, ki, kd, lim = gains["kp"], gains["ki"], gains["kd"], gains["integral_limit"]
@@ -103,6 +110,7 @@ def pid_ref(arm, gains, state, t, q, qd_hat, ref, tf_hat):
     return tau, dict(started=True, t_prev=t, integral=integral, e_prev=e)
 
 
+@twin("controller", "smc")
 def smc_ref(arm, alpha, K, phi, q, qd_hat, ref, tf_hat):
     e = np.asarray(q) - ref[0]
     ed = np.asarray(qd_hat) - ref[1]

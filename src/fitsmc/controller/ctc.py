@@ -11,7 +11,8 @@ import numpy as np
 
 from .._jit import component, kernel
 from ..arm import dynamics as dyn
-from ..blocks import CONTROLLER_SIG
+from ..blocks import CONTROLLER_SIG, register
+from ..config.controller import CTCConfig
 from .base import ModelBasedController, finish_update, per_joint
 
 
@@ -39,6 +40,7 @@ def _ctc_c(p, s, t, q_meas, est, ref, tf_hat, tau, fb, sig):
     return ctc_step(p, s, t, q_meas, est, ref, tf_hat, tau, fb, sig)
 
 
+@register("controller", "ctc", CTCConfig)
 class ComputedTorque(ModelBasedController):
     """Computed-torque PD on a nominal arm.
 

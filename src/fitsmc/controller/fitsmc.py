@@ -35,7 +35,8 @@ import numpy as np
 
 from .._jit import component, kernel
 from ..arm import dynamics as dyn
-from ..blocks import CONTROLLER_SIG
+from ..blocks import CONTROLLER_SIG, register
+from ..config.controller import FITSMCConfig
 from .base import ModelBasedController, per_joint
 
 SWITCHES = {"sign": 0, "sat": 1, "tanh": 2}
@@ -148,6 +149,7 @@ def reaching_time_bound(s0, reaching_linear, reaching_switch):
     return np.log1p(u1 * s0 / u2) / u1
 
 
+@register("controller", "fitsmc", FITSMCConfig)
 class FITSMC(ModelBasedController):
     """The paper's FIT-SMC on a nominal arm (Eqs. 27-38 corrected).
 

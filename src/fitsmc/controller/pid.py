@@ -28,7 +28,8 @@ import numpy as np
 
 from .._jit import component, kernel
 from ..arm import dynamics as dyn
-from ..blocks import CONTROLLER_SIG
+from ..blocks import CONTROLLER_SIG, register
+from ..config.controller import PIDConfig
 from .base import ModelBasedController, finish_update, per_joint
 
 
@@ -80,6 +81,7 @@ def _pid_c(p, s, t, q_meas, est, ref, tf_hat, tau, fb, sig):
     return pid_step(p, s, t, q_meas, est, ref, tf_hat, tau, fb, sig)
 
 
+@register("controller", "pid", PIDConfig)
 class PID(ModelBasedController):
     """PID with nominal gravity compensation (see the module docstring).
 

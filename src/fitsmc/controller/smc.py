@@ -32,7 +32,8 @@ import numpy as np
 
 from .._jit import component, kernel
 from ..arm import dynamics as dyn
-from ..blocks import CONTROLLER_SIG
+from ..blocks import CONTROLLER_SIG, register
+from ..config.controller import SMCConfig
 from .base import ModelBasedController, finish_update, per_joint
 from .fitsmc import SWITCHES, switch_fn
 
@@ -72,6 +73,7 @@ def _smc_c(p, s, t, q_meas, est, ref, tf_hat, tau, fb, sig):
     return smc_step(p, s, t, q_meas, est, ref, tf_hat, tau, fb, sig)
 
 
+@register("controller", "smc", SMCConfig)
 class SMC(ModelBasedController):
     """Classical SMC on a nominal arm (see the module docstring).
 

@@ -23,7 +23,8 @@ import math
 import numpy as np
 
 from .._jit import component, kernel
-from ..blocks import ESTIMATOR_SIG, Block
+from ..blocks import ESTIMATOR_SIG, Block, register
+from ..config.estimator import IdealEstimatorConfig, LuGreObserverConfig, NNEstimatorConfig, NoEstimatorConfig
 from ..friction import LuGre, LuGreModel, _phi12, stribeck
 from . import nn as _nn
 
@@ -204,6 +205,7 @@ class _Simple(Block):
         return np.zeros(1)
 
 
+@register("estimator", "none", NoEstimatorConfig)
 class NoCompensation(_Simple):
     """No friction compensation (T_F_hat = 0)."""
 
@@ -212,6 +214,7 @@ class NoCompensation(_Simple):
     kernel = staticmethod(none_step)
 
 
+@register("estimator", "ideal", IdealEstimatorConfig)
 class IdealCompensation(_Simple):
     """T_F_hat = the plant's true instantaneous friction torque (upper bound; reads truth)."""
 
@@ -221,6 +224,7 @@ class IdealCompensation(_Simple):
     reads_truth = True
 
 
+@register("estimator", "lugre_observer", LuGreObserverConfig)
 class LuGreObserver(Block):
     """Model-based compensation from a nominal LuGre copy driven by the velocity estimate."""
 
@@ -242,6 +246,7 @@ class LuGreObserver(Block):
         return np.zeros(2 + 2 * self.n)
 
 
+@register("estimator", "nn", NNEstimatorConfig)
 class NNCompensation(Block):
     """The paper's FFNN friction estimator (Eq. 23) with online adaptation (Eq. 56 corrected).
 

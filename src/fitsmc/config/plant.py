@@ -1,0 +1,131 @@
+"""The plant and the run: ``[arm]``, ``[friction]``, ``[sim]`` and ``[nominal]``."""
+
+from __future__ import annotations
+
+import math  # noqa: F401
+from typing import Annotated, ClassVar, Literal, Union  # noqa: F401
+
+from pydantic import Field, model_validator  # noqa: F401
+
+from .types import *  # noqa: F401,F403
+from .types import BlockConfig, ControllerConfig, Variant, _J, _Table, _f, _vec, joint_array  # noqa: F401
+
+
+class ArmConfig(_Table):
+    """``[arm]``: the plant arm."""
+
+    preset: Literal["ed7220c"] = "ed7220c"
+    file: str | None = None
+    joints: Annotated[int, Field(ge=1, le=MAX_JOINTS, strict=True)] = 5
+    payload: Annotated[float, Field(ge=0, le=100, allow_inf_nan=False)] = 1.0
+
+
+class FrictionConfig(_Table):
+    """``[friction]``: LuGre (Eqs. 6-9); defaults are Table 2."""
+
+    model: Literal["lugre", "none"] = "lugre"
+    # physical ranges (SI, joint side), wide enough for any servo joint and narrow enough that
+    # products with the [nominal] scales can neither underflow to 0 nor overflow
+    sigma0: _J(_f(ge=1e-3, le=1e9)) = 2750.0
+    sigma1: _J(_f(ge=0, le=1e6)) = 45.2
+    sigma2: _J(_f(ge=0, le=1e6)) = 1.819
+    tau_static: _J(_f(ge=1e-6, le=1e6)) = 8.875
+    tau_coulomb: _J(_f(ge=1e-6, le=1e6)) = 6.975275
+    omega_stribeck: _J(_f(ge=1e-6, le=1e3)) = 6.109e-2
+    stribeck_exponent: Annotated[float, Field(gt=0, le=10, allow_inf_nan=False)] = 1.0
+
+    @model_validator(mode="after")
+    def _order(self):
+        ts = self.tau_static if isinstance(self.tau_static, list) else [self.tau_static]
+        tc = self.tau_coulomb if isinstance(self.tau_coulomb, list) else [self.tau_coulomb]
+        k = max(len(ts), len(tc))
+        ts = ts * k if len(ts) == 1 else ts
+        tc = tc * k if len(tc) == 1 else tc
+        for i, (a, b) in enumerate(zip(ts, tc)):
+            if a < b:
+                raise ValueError(f"friction.tau_static ({a}) must be >= friction.tau_coulomb ({b})" + (f" on joint {i}" if k > 1 else ""))
+        return self
+
+
+def horizon_error(t_final: float, period: float, period_key: str, what: str) -> str | None:
+    """Why ``t_final`` is not a whole number of ``period`` (with the nearest valid horizons), or None.
+
+    The loop runs whole control periods and logs every ``log_period``: any other horizon would be
+    simulated (or logged) to a different end than the one asked for."""
+    r = t_final / period
+    if not math.isfinite(r):
+        return f"sim.t_final / {period_key} = {r} is not finite"
+    k = round(r)
+    if k >= 1 and abs(k * period - t_final) <= 1e-9 * t_final:
+        return None
+    lo, hi = math.floor(r), math.ceil(r)
+    near = [f"{m * period:.12g} s" for m in sorted({max(lo, 1), max(hi, 1)})]
+    return (f"sim.t_final = {t_final:.12g} s is not a whole number of {what} ({period_key} = {period:.12g} s); "
+            f"nearest valid horizons: {' or '.join(near)}")
+
+
+class SimConfig(_Table):
+    """``[sim]``: timing and initial state."""
+
+    t_final: Annotated[float, Field(gt=0, le=3600, allow_inf_nan=False)] = 5.0
+    dt_plant: Annotated[float, Field(gt=0, le=0.1, allow_inf_nan=False)] = 1e-4
+    control_period: Annotated[float, Field(gt=0, le=1.0, allow_inf_nan=False)] | None = None
+    log_period: Annotated[float, Field(gt=0, le=10.0, allow_inf_nan=False)] | None = None
+    q0: AngleJ = 0.0
+    qd0: RateJ = 0.0
+    seed: Annotated[int, Field(ge=0, le=2**63 - 1, strict=True)] = 0
+    #: refuse a run whose memory estimate exceeds this [MiB]; default FITSMC_MEMORY_BUDGET_MB or
+    #: min(4096 MiB, 50 % of the available memory) (fitsmc.simulation.memory_budget_mb)
+    memory_budget_mb: Annotated[float, Field(ge=1, le=1 << 30, allow_inf_nan=False)] | None = None
+
+    @model_validator(mode="after")
+    def _multiples(self):
+        for key in ("control_period", "log_period"):
+            val = getattr(self, key)
+            if val is None:
+                continue
+            r = val / self.dt_plant
+            # a subnormal dt_plant makes the ratio inf, which round() cannot take
+            k = round(r) if math.isfinite(r) else 0
+            if k < 1 or k > 2e9 or abs(k * self.dt_plant - val) > 1e-9 * val:
+                raise ValueError(f"sim.{key} = {val:g} s must be a positive integer multiple of sim.dt_plant = {self.dt_plant:g} s")
+        if self.t_final / self.dt_plant > 2e9:
+            raise ValueError(f"sim.t_final / sim.dt_plant = {self.t_final / self.dt_plant:.3g} steps exceeds 2e9")
+        if self.control_period is None:
+            period, key, what = self.dt_plant, "sim.dt_plant", "plant steps"
+        else:
+            period, key, what = self.control_period, "sim.control_period", "control periods"
+        for p, k, w in ((period, key, what), (self.log_period, "sim.log_period", "log periods")):
+            msg = None if p is None else horizon_error(self.t_final, p, k, w)
+            if msg:
+                raise ValueError(msg)
+        return self
+
+
+
+# ============================================================================ nominal model
+Scale = Annotated[float, Field(ge=1e-3, le=100, allow_inf_nan=False)]
+ScaleJ = _J(Scale)
+
+
+class NominalConfig(_Table):
+    """``[nominal]``: the controller's (and the estimators') model, as factors on the plant.
+
+    Link ``mass``, ``com`` (centre-of-mass vector), ``inertia`` (tensor about the COM) and
+    rotor ``armature`` are scaled per joint (scalar or one value per joint); ``payload`` [kg]
+    is the payload the controller assumes (default: the plant's ``arm.payload``), merged at
+    the tool point after scaling.  The friction factors scale the plant's LuGre parameters
+    for the nominal copy used by the estimators.  All defaults: nominal = plant.
+    """
+
+    mass_scale: ScaleJ = 1.0
+    com_scale: ScaleJ = 1.0
+    inertia_scale: ScaleJ = 1.0
+    armature_scale: ScaleJ = 1.0
+    payload: Annotated[float, Field(ge=0, le=100, allow_inf_nan=False)] | None = None
+    sigma0_scale: ScaleJ = 1.0
+    sigma1_scale: ScaleJ = 1.0
+    sigma2_scale: ScaleJ = 1.0
+    tau_coulomb_scale: ScaleJ = 1.0
+    tau_static_scale: ScaleJ = 1.0
+    omega_stribeck_scale: ScaleJ = 1.0
