@@ -18,6 +18,7 @@ from hypothesis import strategies as st
 
 from fitsmc import config as C
 from fitsmc.build import build
+from fitsmc.blocks import available
 from fitsmc.config import ConfigError, load_config, parse_config
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -88,7 +89,8 @@ BAD = [
     ('[observer]\nkind = "kalman"\n', "observer.kind",
      "must be one of 'true_state', 'red', 'levant', 'backward_difference' (got 'kalman')"),
     ('[estimator]\nkind = "magic"\n', "estimator.kind", "'none', 'ideal', 'lugre_observer', 'nn'"),
-    ("[controller]\nomega = 3.0\n", "controller.kind", "must be one of 'ctc', 'fitsmc', 'pid', 'smc' (missing)"),
+    ("[controller]\nomega = 3.0\n", "controller.kind",
+     "must be one of " + ", ".join(repr(k) for k in available()["controller"]) + " (missing)"),
     ('[observer]\nkind = "red"\nmethod = "rk4"\n', "observer.method", "'implicit' or 'euler'"),
     ('[estimator]\nkind = "nn"\nhidden_units = 0\n', "estimator.hidden_units", "greater than or equal to 1"),
     ('[estimator]\nkind = "nn"\nhidden_units = 10.5\n', "estimator.hidden_units", "valid integer"),

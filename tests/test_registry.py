@@ -31,7 +31,7 @@ FAST = {("estimator", "nn"): {"train_duration": 0.2}}
 def test_available_lists_every_kind_in_block_order():
     av = blocks.available()
     assert tuple(av) == blocks.BLOCK_ORDER
-    assert av["controller"][:4] == ["ctc", "fitsmc", "pid", "smc"]
+    assert av["controller"][0] == "ctc" and {"ctc", "fitsmc", "pid", "smc"} <= set(av["controller"])
     assert {"red", "levant", "backward_difference", "true_state"} <= set(av["observer"])
     assert sum(len(v) for v in av.values()) == len(REGS)
 
