@@ -42,6 +42,14 @@ def _tags(members, disc) -> list:
     return out
 
 
+def _key(part: str) -> str:
+    """A user's key as shown in a message: quoted when it holds a dot, escaped when it holds a
+    character that is not printable (a line break inside a key would split the one-line error)."""
+    if not part.isprintable():
+        return repr(part)
+    return f'"{part}"' if "." in part else part
+
+
 def _walk(loc, root):
     """Clean an error location: drop the union tags pydantic inserts after a discriminated
     table (``controller.fitsmc.alpha`` -> ``controller.alpha``), quote dict keys with dots,
@@ -59,7 +67,7 @@ def _walk(loc, root):
         if fields is None or part not in fields:
             if part.startswith(("float", "list[", "constrained", "function-")):
                 continue
-            out.append(f'"{part}"' if "." in part else part)
+            out.append(_key(part))
             cls, members, disc = None, [], None
             continue
         out.append(part)
@@ -70,7 +78,7 @@ def _walk(loc, root):
             if i < len(loc):
                 key = str(loc[i])
                 i += 1
-                out.append(f'"{key}"' if "." in key else key)
+                out.append(_key(key))
             ann = get_args(dict_ann)[1]
         members = _union_members(ann)
         disc = _tag_field(members) if len(members) > 1 else None
