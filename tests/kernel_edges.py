@@ -443,6 +443,20 @@ def controller_pid_smc_edges():
     return out
 
 
+@case("pd.pd_step", "pd._pd_c", "simulation.run_loop")
+def controller_pd_edges():
+    from fitsmc.controller.pd import PD
+    from fitsmc.reference import Step
+
+    out = []
+    for arm in (arm4(), massless(arm4())):
+        for ctl in (PD(arm), PD(arm, kp=TINY, kd=0.0), PD(arm, kp=[TINY, 1.0, 100.0, 1e12], kd=[0.0, TINY, 10.0, 1e7])):
+            out += _controller_sequence(ctl, CTL_Q, CTL_QD, CTL_T)
+    out += _loop(dict(reference=Step(4, 0.0, [TINY, -1.0, 1.0, 0.0]), controller=PD(arm4(), kp=TINY, kd=TINY)),
+                 np.array([0.0, TINY, -SUB, 0.0]), LuGre(4).z_bound())
+    return out
+
+
 # ============================================================================ estimators
 def _nets(n):
     rng = np.random.default_rng(0)

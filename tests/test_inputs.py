@@ -207,7 +207,7 @@ def test_a_huge_bad_list_is_refused_fast_with_a_short_message(tmp_path):
     ({"controller": {"kind": "fitsmc", "alpha": "x" * 100_000}}, "controller.alpha"),
     ({"controller": {"kind": "f" * 100_000}}, "controller.kind: must be one of"),
     ({"controller": {"kind": "fitsmc", "k" * 100_000: 1}}, "unknown key"),
-    ({"compare": {"controllers": ["pid"] * 50}}, "compare.controllers: must have at most 6 items"),
+    ({"compare": {"controllers": ["pid"] * 50}}, f"compare.controllers: must have at most {len(C.COMPARE_CONTROLLERS)} items"),
     ({"name": "x", "description": {str(i): i for i in range(5000)}}, "description: a table of 5000 items"),
 ])
 def test_bad_values_are_echoed_truncated(data, key):

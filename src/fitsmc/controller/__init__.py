@@ -11,6 +11,7 @@ Every controller knows only a *nominal* arm (its own :class:`~fitsmc.arm.Arm`), 
 
 from .ctc import ComputedTorque
 from .fitsmc import FITSMC, reaching_time_bound
+from .pd import PD  # noqa: F401  (registers [controller] kind = "pd")
 from .pid import PID
 from .smc import SMC
 

@@ -1,0 +1,115 @@
+"""PD control with nominal gravity compensation: the simplest model-based baseline.
+
+``tau = G_hat(q_meas) - Kp e - Kd e_dot + T_F_hat`` with ``e = q_meas - q_d`` and ``e_dot =
+qd_hat - qd_d`` (the sign convention of FIT-SMC, Eq. 27); ``G_hat`` from the controller's
+*nominal* arm (one RNEA call with zero velocity and acceleration).  Without an integral term
+stiction and a gravity-model error leave a steady error ``Kp^-1 (T_F + G - G_hat)`` (Takegaki and
+Arimoto, 1981: with exact G the closed loop is globally asymptotically stable for any Kp, Kd > 0).
+
+This module is the worked example of ``docs/extending.md``: the config table, the kernel and the
+block class are all here, and the registration line puts ``[controller] kind = "pd"`` into the
+config schema, the build, ``fitsmc compare --controllers pd`` and ``fitsmc warmup``.
+"""
+
+from __future__ import annotations
+
+from typing import ClassVar, Literal
+
+import numpy as np
+
+from .._jit import component, kernel
+from ..arm import dynamics as dyn
+from ..blocks import CONTROLLER_SIG, register
+from ..config.types import ControllerConfig, _J, _f
+from .base import ModelBasedController, finish_update, per_joint
+
+
+class PDConfig(ControllerConfig):
+    """``[controller] kind = "pd"``: PD + nominal gravity compensation.
+
+    ``kp`` [N m/rad] and ``kd`` [N m s/rad], a scalar or one per joint.  Defaults: on the
+    ED-7220C's lightest joint (wrist pitch, M_44 ~ 0.083 kg m^2) kp = 100 and kd = 10 give a
+    closed-loop bandwidth sqrt(kp / M) ~ 35 rad/s, damped (zeta = kd / (2 sqrt(kp M)) ~ 1.7),
+    far below a 1 kHz sampling rate; the heavier joints are slower and more damped.  Ranges: as
+    the PID's gains (:data:`fitsmc.config.types.PGainJ`, :data:`~fitsmc.config.types.DGainJ`).
+    """
+
+    description: ClassVar[str] = "PD + nominal gravity compensation, no friction compensation"
+
+    kind: Literal["pd"]
+    kp: _J(_f(gt=0, le=1e12)) = 100.0
+    kd: _J(_f(ge=0, le=1e7)) = 10.0
+
+    def arguments(self, ctx):
+        return dict(nominal_arm=ctx.nominal_arm, kp=self.kp, kd=self.kd)
+
+
+@kernel(refcount=False)
+def pd_step(p, s, t, q_meas, est, ref, tf_hat, tau, fb, sig):
+    """One PD update.
+
+    Params ``[model..., kp (n), kd (n)]``; state ``[t_prev, started, zeros (n), scratch...]``;
+    signal rows ``e, e_dot``.
+    """
+    arm, o = dyn.unpack_model(p, 0)
+    n = arm.dh.shape[0]
+    kp = p[o:o + n]
+    kd = p[o + n:o + 2 * n]
+    zero = s[2:2 + n]
+    work, _ = dyn.work_from_buffer(s, 2 + n, n)
+    for i in range(n):
+        sig[0, i] = q_meas[i] - ref[0, i]
+        sig[1, i] = est[1, i] - ref[1, i]
+    # G_hat(q): nominal RNEA with zero velocity and acceleration
+    dyn.forward_kinematics(arm, work, q_meas)
+    dyn.rnea(arm, work, zero, zero, 1.0, tau, True)
+    for i in range(n):
+        tau[i] -= kp[i] * sig[0, i] + kd[i] * sig[1, i]
+    return finish_update(s, t, tau, tf_hat, fb)
+
+
+@component(CONTROLLER_SIG)
+def _pd_c(p, s, t, q_meas, est, ref, tf_hat, tau, fb, sig):
+    return pd_step(p, s, t, q_meas, est, ref, tf_hat, tau, fb, sig)
+
+
+@register("controller", "pd", PDConfig)
+class PD(ModelBasedController):
+    """PD with nominal gravity compensation (see the module docstring).
+
+    Parameters
+    ----------
+    nominal_arm : Arm
+        The controller's model (for G_hat only).
+    kp : float or (n,)
+        Proportional gain [N m/rad] > 0 (default: :class:`PDConfig`).
+    kd : float or (n,)
+        Derivative gain [N m s/rad] >= 0.
+    """
+
+    name = "pd"
+    step = _pd_c
+    kernel = staticmethod(pd_step)
+    signal_names = ("e", "e_dot")
+
+    def __init__(self, nominal_arm, kp=None, kd=None):
+        super().__init__(nominal_arm)
+        # defaults and ranges of PDConfig
+        kp = PDConfig.model_fields["kp"].default if kp is None else kp
+        kd = PDConfig.model_fields["kd"].default if kd is None else kd
+        self.kp = per_joint("controller.kp", kp, self.n, lo=0.0, hi=1e12)
+        self.kd = per_joint("controller.kd", kd, self.n, lo=0.0, lo_open=False, hi=1e7)
+
+    def params(self):
+        return np.concatenate([self._packed_model(), self.kp, self.kd])
+
+    def initial_state(self, q0, t0=0.0):
+        return np.concatenate([np.zeros(2 + self.n), self._scratch()])
+
+    def error_message(self, code):
+        return "commanded torque is not finite" if code == 1 else f"code {code}"
+
+    def describe(self):
+        d = super().describe()
+        d.update(kp=self.kp.tolist(), kd=self.kd.tolist())
+        return d
