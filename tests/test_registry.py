@@ -161,3 +161,12 @@ def test_readme_block_table_is_the_registry():
 
     text = (Path(__file__).resolve().parents[1] / "README.md").read_text()
     assert blocks.markdown_table() in text, "README's block table is stale: paste python -m fitsmc.blocks"
+
+
+def test_assembled_models_pickle():
+    """Monte Carlo workers receive configs by pickle: the assembled models are found by name."""
+    import pickle
+
+    cfg = C.parse_config({"compare": {"pid": {"omega": 3.0}}, "montecarlo": {"controllers": ["pid"]}})
+    back = pickle.loads(pickle.dumps(cfg))
+    assert back == cfg and type(back.compare) is C.CompareConfig and type(back) is C.Config

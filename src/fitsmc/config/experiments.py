@@ -145,7 +145,7 @@ def make_compare_config(controllers: dict, variants: dict):
            + ", ".join(f"``[compare.{k}]``" for k in controllers) + " (the fields of the ``[controller]`` table "
            "of that kind; ``kind`` may be left out).  A variant without a table uses ``[controller]`` when it is "
            "of that kind, else the defaults (documented in fitsmc.compare).")
-    model = create_model("CompareConfig", __base__=_CompareChecks, __module__=__name__, __doc__=doc, **fields)
+    model = create_model("CompareConfig", __base__=_CompareChecks, __module__="fitsmc.config", __doc__=doc, **fields)
     return model
 
 
@@ -182,6 +182,6 @@ def make_montecarlo_config(variants: dict):
         sample=(dict[str, Distribution], {}),
         targets=(dict[str, Annotated[float, Field(allow_inf_nan=False)]], {"final_tool_error_mm": 0.5}),
     )
-    return create_model("MonteCarloConfig", __base__=_MonteCarloChecks, __module__=__name__,
+    return create_model("MonteCarloConfig", __base__=_MonteCarloChecks, __module__="fitsmc.config",
                         __doc__=make_montecarlo_config.__doc__.replace("The ``[montecarlo]`` model", "``[montecarlo]``"),
                         **fields)
