@@ -182,7 +182,7 @@ def _run_accepted(cfg, net: str, stats: Counter) -> str | None:
                     stats["accepted: dt_plant refused at build time (plant accuracy bound)"] += 1
                     return None
                 return f"simulate raised ValueError for an accepted config: {exc}"
-            if res.status not in ("ok", "diverged", "block error", "singular mass matrix"):
+            if res.status not in ("ok", "suspect", "diverged", "block error", "singular mass matrix"):
                 return f"unknown status {res.status!r}"
             stats[f"accepted: ran one control period ({res.status})"] += 1
     finally:
