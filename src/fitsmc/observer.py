@@ -42,8 +42,9 @@ import math
 import numpy as np
 
 from ._jit import component, kernel
-from .blocks import OBS_Q, OBS_QD, OBSERVER_SIG, TRUTH_Q, TRUTH_QD, Block, per_joint
+from .blocks import OBSERVER_SIG, OBS_Q, OBS_QD, TRUTH_Q, TRUTH_QD, Block, per_joint, register
 from .layout import Layout, row
+from .config.observer import BackwardDifferenceConfig, LevantConfig, REDConfig, TrueStateConfig
 
 METHODS = {"euler": 0, "implicit": 1}
 
@@ -266,6 +267,7 @@ def _method(m):
     return METHODS[m]
 
 
+@register("observer", "red", REDConfig)
 class RED(Block):
     """Variable-gain robust exact differentiator (Eqs. 15-18, Eq. 19 slip fixed).
 
@@ -327,6 +329,7 @@ class RED(Block):
         return d
 
 
+@register("observer", "levant", LevantConfig)
 class Levant(Block):
     """Fixed-gain Levant differentiator, k1 = 1.5 L^1/2, k2 = 1.1 L (Levant 2003).
 
@@ -358,6 +361,7 @@ class Levant(Block):
         return d
 
 
+@register("observer", "backward_difference", BackwardDifferenceConfig)
 class BackwardDifference(Block):
     """Differenced encoder position, optionally low-pass filtered (the "without RED" reading).
 
@@ -391,6 +395,7 @@ class BackwardDifference(Block):
         return d
 
 
+@register("observer", "true_state", TrueStateConfig)
 class TrueState(Block):
     """Passes the plant's true q and qd (an oracle: the controller then has exact velocity)."""
 

@@ -14,7 +14,8 @@ import math
 import numpy as np
 
 from ._jit import component, kernel
-from .blocks import REF_Q, REF_QD, REF_QDD, REFERENCE_SIG, Block
+from .blocks import REFERENCE_SIG, REF_Q, REF_QD, REF_QDD, Block, register
+from .config.reference import QuinticReferenceConfig, SineReferenceConfig, StepReferenceConfig
 from .layout import Layout, row
 
 NO_STATE = Layout("reference state (none)")
@@ -63,6 +64,7 @@ def _step_c(p, t, out):
     return step_reference(p, t, out)
 
 
+@register("reference", "step", StepReferenceConfig)
 class Step(Block):
     """Joint-space step reference.
 
@@ -156,6 +158,7 @@ def _quintic_c(p, t, out):
     return quintic_reference(p, t, out)
 
 
+@register("reference", "quintic", QuinticReferenceConfig)
 class Quintic(Block):
     """Quintic (minimum-jerk) point-to-point reference.
 
@@ -232,6 +235,7 @@ def _sine_c(p, t, out):
     return sine_reference(p, t, out)
 
 
+@register("reference", "sine", SineReferenceConfig)
 class Sine(Block):
     """Sinusoidal reference ``offset + amplitude sin(2 pi frequency t + phase)``.
 

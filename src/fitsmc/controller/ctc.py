@@ -11,8 +11,9 @@ import numpy as np
 
 from .._jit import component, kernel
 from ..arm import dynamics as dyn
-from ..blocks import CONTROLLER_SIG, OBS_QD, REF_Q, REF_QD, REF_QDD
+from ..blocks import CONTROLLER_SIG, OBS_QD, REF_Q, REF_QD, REF_QDD, register
 from ..layout import Layout, blob, row
+from ..config.controller import CTCConfig
 from .base import ModelBasedController, finish_update, per_joint
 
 PARAMS = Layout("controller 'ctc' params", rows=("kp", "kd"), blobs=("model",))
@@ -43,6 +44,7 @@ def _ctc_c(p, st, t, q_meas, est, ref, tf_hat, tau, fb, sig):
     return ctc_step(p, st, t, q_meas, est, ref, tf_hat, tau, fb, sig)
 
 
+@register("controller", "ctc", CTCConfig)
 class ComputedTorque(ModelBasedController):
     """Computed-torque PD on a nominal arm.
 

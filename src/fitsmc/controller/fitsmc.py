@@ -36,8 +36,9 @@ import numpy as np
 
 from .._jit import component, kernel
 from ..arm import dynamics as dyn
-from ..blocks import CONTROLLER_SIG, OBS_QD, REF_Q, REF_QD, REF_QDD
+from ..blocks import CONTROLLER_SIG, OBS_QD, REF_Q, REF_QD, REF_QDD, register
 from ..layout import Layout, blob, row
+from ..config.controller import FITSMCConfig
 from .base import ModelBasedController, per_joint
 
 SWITCHES = {"sign": 0, "sat": 1, "tanh": 2}
@@ -155,6 +156,7 @@ def reaching_time_bound(s0, reaching_linear, reaching_switch):
     return np.log1p(u1 * s0 / u2) / u1
 
 
+@register("controller", "fitsmc", FITSMCConfig)
 class FITSMC(ModelBasedController):
     """The paper's FIT-SMC on a nominal arm (Eqs. 27-38 corrected).
 

@@ -28,8 +28,9 @@ import numpy as np
 
 from .._jit import component, kernel
 from ..arm import dynamics as dyn
-from ..blocks import CONTROLLER_SIG, OBS_QD, REF_Q, REF_QD
+from ..blocks import CONTROLLER_SIG, OBS_QD, REF_Q, REF_QD, register
 from ..layout import Layout, blob, row
+from ..config.controller import PIDConfig
 from .base import ModelBasedController, finish_update, per_joint
 
 
@@ -85,6 +86,7 @@ def _pid_c(p, st, t, q_meas, est, ref, tf_hat, tau, fb, sig):
     return pid_step(p, st, t, q_meas, est, ref, tf_hat, tau, fb, sig)
 
 
+@register("controller", "pid", PIDConfig)
 class PID(ModelBasedController):
     """PID with nominal gravity compensation (see the module docstring).
 

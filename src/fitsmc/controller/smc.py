@@ -32,8 +32,9 @@ import numpy as np
 
 from .._jit import component, kernel
 from ..arm import dynamics as dyn
-from ..blocks import CONTROLLER_SIG, OBS_QD, REF_Q, REF_QD, REF_QDD
+from ..blocks import CONTROLLER_SIG, OBS_QD, REF_Q, REF_QD, REF_QDD, register
 from ..layout import Layout, blob, row
+from ..config.controller import SMCConfig
 from .base import ModelBasedController, finish_update, per_joint
 from .fitsmc import SWITCHES, switch_fn
 
@@ -76,6 +77,7 @@ def _smc_c(p, st, t, q_meas, est, ref, tf_hat, tau, fb, sig):
     return smc_step(p, st, t, q_meas, est, ref, tf_hat, tau, fb, sig)
 
 
+@register("controller", "smc", SMCConfig)
 class SMC(ModelBasedController):
     """Classical SMC on a nominal arm (see the module docstring).
 

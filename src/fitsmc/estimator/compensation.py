@@ -23,9 +23,10 @@ import math
 import numpy as np
 
 from .._jit import component, kernel
-from ..blocks import ESTIMATOR_SIG, OBS_QD, TRUTH_TF, TRUTH_Z, TRUTH_ZDOT, Block
+from ..blocks import ESTIMATOR_SIG, OBS_QD, TRUTH_TF, TRUTH_Z, TRUTH_ZDOT, Block, register
 from ..layout import Layout, blob, part, row
 from ..friction import LuGre, LuGreModel, _phi12, bristle_rate, stribeck
+from ..config.estimator import IdealEstimatorConfig, LuGreObserverConfig, NNEstimatorConfig, NoEstimatorConfig
 from . import nn as _nn
 
 MODES = {"paper": 0, "observer": 1}
@@ -220,6 +221,7 @@ class _Simple(Block):
         return self.STATE.pack(self.n)
 
 
+@register("estimator", "none", NoEstimatorConfig)
 class NoCompensation(_Simple):
     """No friction compensation (T_F_hat = 0)."""
 
@@ -228,6 +230,7 @@ class NoCompensation(_Simple):
     kernel = staticmethod(none_step)
 
 
+@register("estimator", "ideal", IdealEstimatorConfig)
 class IdealCompensation(_Simple):
     """T_F_hat = the plant's true instantaneous friction torque (upper bound; reads truth)."""
 
@@ -237,6 +240,7 @@ class IdealCompensation(_Simple):
     reads_truth = True
 
 
+@register("estimator", "lugre_observer", LuGreObserverConfig)
 class LuGreObserver(Block):
     """Model-based compensation from a nominal LuGre copy driven by the velocity estimate."""
 
@@ -260,6 +264,7 @@ class LuGreObserver(Block):
         return LUGRE_STATE.pack(self.n, fill=0.0)
 
 
+@register("estimator", "nn", NNEstimatorConfig)
 class NNCompensation(Block):
     """The paper's FFNN friction estimator (Eq. 23) with online adaptation (Eq. 56 corrected).
 
