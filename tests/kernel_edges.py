@@ -461,7 +461,7 @@ def controller_pid_smc_edges():
     return out
 
 
-@case("pd.pd_step", "pd._pd_c", "simulation.run_loop")
+@case("pd.pd_step", "pd._pd_c", "loop.run_loop")
 def controller_pd_edges():
     from fitsmc.controller.pd import PD
     from fitsmc.reference import Step

@@ -14,7 +14,7 @@ from fitsmc import observer as obs
 from fitsmc import reference as refm
 from fitsmc import sensors as sen
 from fitsmc._jit import kernel
-from fitsmc.controller import FITSMC, PID, SMC, ComputedTorque
+from fitsmc.controller import FITSMC, PD, PID, SMC, ComputedTorque
 from fitsmc.controller import base as cbase
 from fitsmc.controller import ctc as ctcm
 from fitsmc.controller import fitsmc as fsm
@@ -49,8 +49,17 @@ def all_blocks(n=N):
         obs.RED(n), obs.Levant(n), obs.BackwardDifference(n, 0.01), obs.TrueState(n),
         comp.NoCompensation(n), comp.IdealCompensation(n), comp.LuGreObserver(LuGre(n)),
         comp.NNCompensation([_net()] * n, LuGre(n), adapt_rate=1.0),
-        FITSMC(arm), ComputedTorque(arm), PID(arm, 10.0, 1.0, 1.0), SMC(arm),
+        FITSMC(arm), ComputedTorque(arm), PID(arm, 10.0, 1.0, 1.0), SMC(arm), PD(arm),
     ]
+
+
+def test_every_registered_block_has_a_declared_layout_case():
+    """The cases above cover the block registry (a new block must come with its layout case)."""
+    from fitsmc.blocks import available
+
+    have = {(b.kind, b.name) for b in all_blocks()}
+    registered = {(k, nm) for k, names in available().items() for nm in names}
+    assert registered <= have, sorted(registered - have)
 
 
 # ============================================================================ the declaration
@@ -167,7 +176,9 @@ def test_block_layout_prints_the_slots_for_its_n():
 
 def test_controller_state_shares_the_clock_fields_of_finish_update():
     # finish_update stamps t_prev/started of whichever state layout it is given
-    for mod in (ctcm, fsm, pidm, smcm):
+    from fitsmc.controller import pd as pdm
+
+    for mod in (ctcm, fsm, pidm, smcm, pdm):
         assert {"t_prev", "started"} <= set(mod.STATE.scalars) and "scratch" in mod.STATE.blobs
         assert "model" in mod.PARAMS.blobs
     s = ctcm.STATE.pack(N, fill=0.0, scratch=np.zeros(4))
@@ -177,7 +188,17 @@ def test_controller_state_shares_the_clock_fields_of_finish_update():
 
 
 # ============================================================================ no offsets by hand
-KERNEL_MODULES = (refm, sen, obs, comp, cbase, ctcm, fsm, pidm, smcm)
+def _block_modules():
+    """Every module holding a registered block (from the registry), plus the controllers' base."""
+    import sys
+
+    from fitsmc.blocks import registrations
+
+    mods = {r.cls.__module__: sys.modules[r.cls.__module__] for r in registrations()}
+    return tuple(mods[k] for k in sorted(mods)) + (cbase,)
+
+
+KERNEL_MODULES = _block_modules()
 
 
 @pytest.mark.parametrize("mod", KERNEL_MODULES, ids=lambda m: m.__name__)

@@ -15,13 +15,17 @@ from __future__ import annotations
 
 from typing import ClassVar, Literal
 
-import numpy as np
 
 from .._jit import component, kernel
 from ..arm import dynamics as dyn
-from ..blocks import CONTROLLER_SIG, register
+from ..blocks import CONTROLLER_SIG, OBS_QD, REF_Q, REF_QD, register
 from ..config.types import ControllerConfig, _J, _f
+from ..layout import Layout, blob, row
 from .base import ModelBasedController, finish_update, per_joint
+
+# the block's parameters and state, declared once: packing and the kernel's reads come from here
+PARAMS = Layout("controller 'pd' params", rows=("kp", "kd"), blobs=("model",))
+STATE = Layout("controller 'pd' state", scalars=("t_prev", "started"), rows=("zero",), blobs=("scratch",))
 
 
 class PDConfig(ControllerConfig):
@@ -45,32 +49,28 @@ class PDConfig(ControllerConfig):
 
 
 @kernel(refcount=False)
-def pd_step(p, s, t, q_meas, est, ref, tf_hat, tau, fb, sig):
-    """One PD update.
-
-    Params ``[model..., kp (n), kd (n)]``; state ``[t_prev, started, zeros (n), scratch...]``;
-    signal rows ``e, e_dot``.
-    """
-    arm, o = dyn.unpack_model(p, 0)
-    n = arm.dh.shape[0]
-    kp = p[o:o + n]
-    kd = p[o + n:o + 2 * n]
-    zero = s[2:2 + n]
-    work, _ = dyn.work_from_buffer(s, 2 + n, n)
+def pd_step(p, st, t, q_meas, est, ref, tf_hat, tau, fb, sig):
+    """One PD update (layouts :data:`PARAMS`, :data:`STATE`); signal rows ``e, e_dot``."""
+    n = tau.shape[0]
+    arm, _ = dyn.unpack_model(blob(p, PARAMS.model), 0)
+    kp = row(p, PARAMS.kp, n)
+    kd = row(p, PARAMS.kd, n)
+    zero = row(st, STATE.zero, n)
+    work, _ = dyn.work_from_buffer(blob(st, STATE.scratch), 0, n)
     for i in range(n):
-        sig[0, i] = q_meas[i] - ref[0, i]
-        sig[1, i] = est[1, i] - ref[1, i]
+        sig[0, i] = q_meas[i] - ref[REF_Q, i]
+        sig[1, i] = est[OBS_QD, i] - ref[REF_QD, i]
     # G_hat(q): nominal RNEA with zero velocity and acceleration
     dyn.forward_kinematics(arm, work, q_meas)
     dyn.rnea(arm, work, zero, zero, 1.0, tau, True)
     for i in range(n):
         tau[i] -= kp[i] * sig[0, i] + kd[i] * sig[1, i]
-    return finish_update(s, t, tau, tf_hat, fb)
+    return finish_update(st, STATE, t, tau, tf_hat, fb)
 
 
 @component(CONTROLLER_SIG)
-def _pd_c(p, s, t, q_meas, est, ref, tf_hat, tau, fb, sig):
-    return pd_step(p, s, t, q_meas, est, ref, tf_hat, tau, fb, sig)
+def _pd_c(p, st, t, q_meas, est, ref, tf_hat, tau, fb, sig):
+    return pd_step(p, st, t, q_meas, est, ref, tf_hat, tau, fb, sig)
 
 
 @register("controller", "pd", PDConfig)
@@ -91,6 +91,8 @@ class PD(ModelBasedController):
     step = _pd_c
     kernel = staticmethod(pd_step)
     signal_names = ("e", "e_dot")
+    PARAMS = PARAMS
+    STATE = STATE
 
     def __init__(self, nominal_arm, kp=None, kd=None):
         super().__init__(nominal_arm)
@@ -101,10 +103,10 @@ class PD(ModelBasedController):
         self.kd = per_joint("controller.kd", kd, self.n, lo=0.0, lo_open=False, hi=1e7)
 
     def params(self):
-        return np.concatenate([self._packed_model(), self.kp, self.kd])
+        return PARAMS.pack(self.n, kp=self.kp, kd=self.kd, model=self._packed_model())
 
     def initial_state(self, q0, t0=0.0):
-        return np.concatenate([np.zeros(2 + self.n), self._scratch()])
+        return STATE.pack(self.n, fill=0.0, scratch=self._scratch())
 
     def error_message(self, code):
         return "commanded torque is not finite" if code == 1 else f"code {code}"
