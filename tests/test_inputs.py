@@ -40,7 +40,10 @@ def _refused(data, *needles):
     ({"reference": {"final": 0.01}, "sensor": {"kind": "encoder", "noise_std": 0.05}},
      ["sensor.noise_std = 0.05 rad on joint 0", "smaller than the reference's motion (0.01 rad)"]),
     ({"sim": {"t_final": 0.5, "control_period": 1e-3}, "sensor": {"kind": "encoder", "delay": 1000}},
-     ["sensor.delay = 1000 samples (1 s)", "shorter than the run"]),
+     ["sensor.delay = 1000 samples (1 s)", "at most half the run", "<= 250 samples"]),
+    ({"sim": {"t_final": 0.2, "control_period": 1e-3}, "sensor": {"kind": "encoder", "delay": 199}},
+     ["sensor.delay = 199 samples", "at most half the run", "<= 100 samples"]),
+    ({"estimator": {"kind": "nn", "hidden_units": 200}}, ["estimator.hidden_units", "less than or equal to 32"]),
     # gains that overflow
     ({"controller": {"kind": "fitsmc", "alpha": 1e300}}, ["controller.alpha", "less than or equal to 100000"]),
     ({"controller": {"kind": "fitsmc", "alpha": 2.89e13}}, ["controller.alpha"]),
@@ -223,3 +226,20 @@ def test_errors_are_listed_up_to_a_limit():
     msg = _refused(data)
     lines = msg.splitlines()
     assert len(lines) == C.MAX_ERRORS_SHOWN + 1 and re.match(r"^\.\.\. and \d+ more$", lines[-1]), msg
+
+
+@pytest.mark.parametrize("old,new,needle", [
+    ("a = 0.220", "a = 1e200", "arm.a/d must be within +-100 m"),
+    ("payload_default = 1.0", "payload_default = -1.0", "payload_default must be a mass in [0, 100000] kg"),
+])
+def test_arm_file_values_beyond_physical_magnitudes_name_the_key(tmp_path, old, new, needle):
+    """Hostile test: a = 1e200 gave 'Eigenvalues did not converge' naming no key; a negative
+    payload_default was never checked."""
+    from fitsmc.arm import Arm
+
+    src = (Path(__file__).resolve().parents[1] / "src/fitsmc/arm/presets/ed7220c.toml").read_text()
+    assert old in src
+    p = tmp_path / "arm.toml"
+    p.write_text(src.replace(old, new, 1))
+    with pytest.raises(ValueError, match=re.escape(needle)):
+        Arm.from_file(p)

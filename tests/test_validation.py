@@ -221,7 +221,7 @@ ROWS = [
     ("Arm.from_file [arm] gravity length", lambda c: c.arm_file("gravity = [0.0, 0.0, -9.81]", "gravity = [0.0, -9.81]"),
      ValueError, r": \[arm\]: gravity must be a list of 3 finite numbers \[m/s\^2\], got \[0\.0, -9\.81\]$"),
     ("Arm.from_file payload_default negative", lambda c: c.arm_file("payload_default = 0.0", "payload_default = -1.0"),
-     ValueError, r"^payload must be a finite mass >= 0 kg, got -1\.0$"),
+     ValueError, r": payload_default must be a mass in \[0, 100000\] kg, got -1\.0$"),
     ("Arm.from_file joint missing name", lambda c: c.arm_file('name = "j0"\n', ""), ValueError, r": joint\[0\]: missing key 'name'$"),
     ("Arm.from_file joint name not a string", lambda c: c.arm_file('name = "j0"', "name = 5"), ValueError,
      r": joint\[0\]: name must be a string, got 5$"),

@@ -83,6 +83,11 @@ MAX_ARM_FILE_BYTES = 1 << 20
 #: joints of the largest chain fitsmc supports (the 5-DoF ED-7220C; ``arm.joints`` has the same
 #: bound).  A file with more joints is refused rather than cut: a general chain is future work.
 MAX_JOINTS = 5
+#: physical magnitude bounds of an arm (see Arm.__post_init__)
+MAX_LENGTH_M = 100.0
+MAX_MASS_KG = 1e5
+MAX_INERTIA = 1e5
+MAX_GRAVITY = 1e3
 
 # arm data file schema: key -> (shape or kind, unit); shapes are nested lists of finite numbers
 _ARM_KEYS = {"name": ("string", ""), "description": ("string", ""), "gravity": ((3,), "m/s^2"),
@@ -247,6 +252,19 @@ class Arm:
                 raise ValueError(f"arm.{key} must be finite")
             object.__setattr__(self, key, arr)
         object.__setattr__(self, "joint_names", tuple(str(s) for s in self.joint_names))
+        # physical magnitudes: far beyond any serial arm, and small enough that products in the
+        # dynamics (m l^2, I omega^2) stay finite in float64 (a hostile arm file with a = 1e200
+        # ended in "Eigenvalues did not converge" without naming a key)
+        lengths = np.abs(self.dh[:, [0, 2]])
+        for key, arr, bound, unit in (("a/d", lengths, MAX_LENGTH_M, "m"), ("com", self.com, MAX_LENGTH_M, "m"),
+                                      ("tool_offset", self.tool_offset, MAX_LENGTH_M, "m"),
+                                      ("mass", self.mass, MAX_MASS_KG, "kg"),
+                                      ("inertia", self.inertia, MAX_INERTIA, "kg m^2"),
+                                      ("armature", self.armature, MAX_INERTIA, "kg m^2"),
+                                      ("gravity", self.gravity_vector, MAX_GRAVITY, "m/s^2")):
+            big = np.abs(np.asarray(arr))
+            if np.any(big > bound):
+                raise ValueError(f"arm.{key} must be within +-{bound:g} {unit}, got a value of {float(big.max()):.3g} {unit}")
         if np.any(self.mass < 0):
             raise ValueError(f"arm.mass must be >= 0 kg, got {self.mass.tolist()}")
         if np.any(self.armature < 0):
@@ -299,8 +317,11 @@ class Arm:
             joints = n_all
         if isinstance(joints, bool) or not isinstance(joints, (int, np.integer)) or not (1 <= joints <= n_all):
             raise ValueError(f"joints must be an integer in [1, {n_all}] (the joints of {source}), got {joints!r}")
+        pd_ = meta.get("payload_default", 0.0)
+        if isinstance(pd_, bool) or not isinstance(pd_, (int, float)) or not (0.0 <= pd_ <= MAX_MASS_KG):
+            raise ValueError(f"{source}: payload_default must be a mass in [0, {MAX_MASS_KG:g}] kg, got {repr(pd_)[:80]}")
         if payload is None:
-            payload = float(meta.get("payload_default", 0.0))
+            payload = float(pd_)
         if isinstance(payload, bool) or not isinstance(payload, (int, float, np.floating)) or not math.isfinite(payload) or payload < 0:
             raise ValueError(f"payload must be a finite mass >= 0 kg, got {payload!r}")
         names, dh, mass, com, inertia, arm_, lim, prov = [], [], [], [], [], [], [], {}

@@ -134,9 +134,11 @@ class _ConfigChecks(_Table):
                 if sd > 0 and move[j] > 0 and sd >= move[j]:
                     raise ValueError(f"sensor.noise_std = {sd:g} rad on joint {j} must be smaller than the reference's "
                                      f"motion ({move[j]:.3g} rad)")
-            if sen.delay > 0 and sen.delay * period >= sim.t_final:
-                raise ValueError(f"sensor.delay = {sen.delay} samples ({sen.delay * period:g} s) must be shorter than "
-                                 f"the run (sim.t_final = {sim.t_final:g} s)")
+            # a delay of most of the run leaves the controller blind (hostile test: 199 of 200
+            # samples, the velocity estimate 0 throughout and a runaway joint ending "ok")
+            if sen.delay > 0 and sen.delay * period > 0.5 * sim.t_final:
+                raise ValueError(f"sensor.delay = {sen.delay} samples ({sen.delay * period:g} s) must be at most half "
+                                 f"the run (sim.t_final = {sim.t_final:g} s): <= {int(0.5 * sim.t_final / period)} samples")
         act = self.actuator
         if act.kind == "limited" and act.disturbance.kind == "sine":
             for j, f in enumerate(_vec(act.disturbance.frequency, n)):

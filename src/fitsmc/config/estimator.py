@@ -51,7 +51,10 @@ class NNEstimatorConfig(BlockConfig):
     #: forward-Euler weight update (Eq. 56) at any control period is unstable for unit features
     adapt_rate: _f(ge=0, le=1e3) = 0.0
     leakage: _f(ge=0, le=1e3) = 0.0
-    hidden_units: Annotated[int, Field(ge=1, le=200, strict=True)] = 10
+    #: N (the paper: 10).  Levenberg-Marquardt costs ~ samples x (4N + 1)^2 per iteration:
+    #: measured 4.9 / 10.7 / 23.6 s for N = 10 / 20 / 32 on this 2-core machine under load, and
+    #: N = 200 ran silently past 100 s (hostile test); 32 keeps a build under half a minute
+    hidden_units: Annotated[int, Field(ge=1, le=32, strict=True)] = 10
     train_seed: Annotated[int, Field(ge=0, le=2**32 - 1, strict=True)] = 0
     train_duration: Annotated[float, Field(gt=0, le=600, allow_inf_nan=False)] = 20.0
     train_v_max: Annotated[float, Field(gt=0, le=1000, allow_inf_nan=False)] = 10.0
