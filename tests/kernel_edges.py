@@ -169,7 +169,7 @@ def _dynamics(arm, q, qd, tau):
     return flat(M, tq, C, T, U, st, qdd, st_chol, x if st_chol == 0 else 0.0, c3, d3)
 
 
-@case("dynamics.forward_kinematics", "dynamics.crba", "dynamics.rnea", "dynamics.cholesky_solve",
+@case("dynamics.forward_kinematics", "dynamics.crba", "dynamics.rnea", "dynamics.cholesky_solve", "dynamics.cholesky_substitute",
       "dynamics.coriolis_matrix", "dynamics.energy", "dynamics.forward_dynamics", "dynamics._cross",
       "dynamics._dot3")
 def arm_dynamics_edges():
@@ -240,7 +240,7 @@ def _plant(arm, fric, q, qd, z, tau, dt):
 
 
 @case("plant.plant_truth", "plant.plant_solve", "plant.plant_commit", "plant.plant_step", "plant._accel",
-      "plant._friction_eval", "plant._residual", "plant._factor_solve", "plant._chol_subst", "friction.lugre_held", "friction._phi12_d")
+      "plant._friction_eval", "plant._residual", "plant._factor_solve", "friction.lugre_held", "friction._phi12_d")
 def plant_edges():
     arm = arm4()
     fric = LuGre(4, exponent=[1.0, 2.0, 1.5, 1.0], enabled=[True, True, True, False])

@@ -142,22 +142,6 @@ def check_step(arm, friction, dt: float, q=None) -> None:
 
 
 @kernel(inline="always", refcount=False)
-def _chol_subst(L, b, x):
-    """Solve ``L L^T x = b`` with a Cholesky factor ``L`` (lower triangle used)."""
-    n = b.shape[0]
-    for i in range(n):
-        s = b[i]
-        for k in range(i):
-            s -= L[i, k] * x[k]
-        x[i] = s / L[i, i]
-    for i in range(n - 1, -1, -1):
-        s = x[i]
-        for k in range(i + 1, n):
-            s -= L[k, i] * x[k]
-        x[i] = s / L[i, i]
-
-
-@kernel(inline="always", refcount=False)
 def _accel(arm, work, q, qd, tau, tf, qdd, tmp):
     """qdd for applied torque tau and held friction torque tf."""
     n = q.shape[0]
@@ -249,7 +233,7 @@ def plant_solve(arm, fric, pw, q, qd, z, tau, dt, tf_out):
     qs = b[_QS]
     vs = b[_VS]
     tmp = b[_TMP]
-    _chol_subst(w.L, tp, kv)
+    dyn.cholesky_substitute(w.L, tp, kv)
     for i in range(n):
         kv[i] = b[_AFREE, i] - kv[i]
         qs[i] = q[i]
@@ -286,13 +270,13 @@ def plant_solve(arm, fric, pw, q, qd, z, tau, dt, tf_out):
         for j in range(n):
             s += M0[i, j] * (v[j] - vn[j])
         tmp[i] = -s
-    _chol_subst(LA, tmp, res)
+    dyn.cholesky_substitute(LA, tmp, res)
     for i in range(n):
         v[i] += res[i]
     for it in range(NEWTON_ITERATIONS + 1):
         _friction_eval(fric, pw, z, dt)
         _residual(pw, vn, tp, dt, tmp)
-        _chol_subst(LA, tmp, res)
+        dyn.cholesky_substitute(LA, tmp, res)
         done = True
         for i in range(n):
             if not (abs(res[i]) <= NEWTON_RTOL * abs(v[i]) + NEWTON_ATOL):

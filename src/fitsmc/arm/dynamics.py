@@ -398,7 +398,16 @@ def cholesky_solve(A, b, L, x):
             for k in range(j):
                 s -= L[i, k] * L[j, k]
             L[i, j] = s / d
-    # forward then backward substitution
+    cholesky_substitute(L, b, x)
+    return 0
+
+
+@kernel(inline="always", refcount=False)
+def cholesky_substitute(L, b, x):
+    """Solve ``L L^T x = b`` with a Cholesky factor ``L`` (lower triangle used): forward then
+    backward substitution (the second half of :func:`cholesky_solve`, reused by the plant's
+    Newton corrector with a factor it keeps)."""
+    n = b.shape[0]
     for i in range(n):
         s = b[i]
         for k in range(i):
@@ -409,7 +418,6 @@ def cholesky_solve(A, b, L, x):
         for k in range(i + 1, n):
             s -= L[k, i] * x[k]
         x[i] = s / L[i, i]
-    return 0
 
 
 @kernel(refcount=False)

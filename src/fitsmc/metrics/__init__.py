@@ -18,16 +18,7 @@ One module per reason to change:
 
 Argument checks (shapes, finiteness, ranges) are in :mod:`fitsmc.checks`.
 
-Examples
---------
->>> import numpy as np
->>> t = np.linspace(0.0, 10.0, 10001)
->>> y = 1.0 - np.exp(-t)          # first-order lag, tau = 1 s
->>> info = step_info(t, y, y_final=1.0)
->>> round(info["rise_time"], 4)   # tau * ln 9
-2.1972
->>> info["overshoot"]
-0.0
+Examples: :func:`fitsmc.metrics.step_info` (a first-order lag, rise time tau ln 9).
 """
 
 from __future__ import annotations
