@@ -463,3 +463,14 @@ def test_time_grid_keys_need_a_choice_and_pairs_are_checked_at_opposite_ends(tmp
     with pytest.raises(C.ConfigError, match='"friction.tau_static" = 7 with "friction.tau_coulomb" = 8.5'):
         validate_batch(cfg_with({"friction.tau_static": {"dist": "uniform", "low": 7.0, "high": 9.0},
                                  "friction.tau_coulomb": {"dist": "uniform", "low": 6.0, "high": 8.5}}))
+
+
+def test_scheduler_without_distributed_names_the_extra(monkeypatch):
+    """distributed is the optional [cluster] extra: without it --scheduler is one clear line."""
+    import sys
+
+    from fitsmc.montecarlo.execution import connect_dask
+
+    monkeypatch.setitem(sys.modules, "distributed", None)   # import distributed -> ImportError
+    with pytest.raises(ValueError, match=r"pip install 'fitsmc\[cluster\]'"):
+        connect_dask("tcp://127.0.0.1:1", timeout=1.0)

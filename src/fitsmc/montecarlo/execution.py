@@ -282,8 +282,10 @@ def connect_dask(address: str, timeout: float | None = None):
     timeout = CONNECT_TIMEOUT_S if timeout is None else float(timeout)
     try:
         from distributed import Client
-    except ImportError as exc:  # pragma: no cover - a project dependency
-        raise ValueError(f"--scheduler needs the 'distributed' package ({exc})") from None
+    except ImportError:
+        # distributed (with dask and tornado) is an optional extra, used only here
+        raise ValueError("--scheduler needs Dask's 'distributed' package, which is not installed: "
+                         "pip install 'fitsmc[cluster]' (or run without --scheduler: local worker processes)") from None
     if address.startswith("tcp://") or "://" not in address:
         _probe_dask(address, timeout)
     box = {}
