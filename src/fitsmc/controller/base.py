@@ -55,6 +55,10 @@ class ModelBasedController(Block):
     def _scratch(self) -> np.ndarray:
         return np.zeros(dyn.work_size(self.n))
 
+    def error_message(self, code):
+        """The message of a block error code (1: :func:`finish_update`'s non-finite torque)."""
+        return "commanded torque is not finite" if code == 1 else f"code {code}"
+
     def describe(self):
         d = super().describe()
         d.update(nominal_arm=self.nominal.name, nominal_payload=self.nominal.payload)

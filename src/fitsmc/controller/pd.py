@@ -108,9 +108,6 @@ class PD(ModelBasedController):
     def initial_state(self, q0, t0=0.0):
         return STATE.pack(self.n, fill=0.0, scratch=self._scratch())
 
-    def error_message(self, code):
-        return "commanded torque is not finite" if code == 1 else f"code {code}"
-
     def describe(self):
         d = super().describe()
         d.update(kp=self.kp.tolist(), kd=self.kd.tolist())

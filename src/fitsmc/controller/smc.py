@@ -118,9 +118,6 @@ class SMC(ModelBasedController):
     def initial_state(self, q0, t0=0.0):
         return STATE.pack(self.n, fill=0.0, scratch=self._scratch())
 
-    def error_message(self, code):
-        return "commanded torque is not finite" if code == 1 else f"code {code}"
-
     def describe(self):
         d = super().describe()
         d.update(alpha=self.alpha.tolist(), switch_gain=self.switch_gain.tolist(),
