@@ -210,3 +210,22 @@ def test_warmup_compiles_every_block(capsys):
         for obj in vars(mod).values():
             if isinstance(obj, _jit.LazyComponent):
                 assert obj._cf is not None or _jit.JIT_DISABLED
+
+
+def test_readme_one_liner_works_after_import_fitsmc(tmp_path):
+    """The README's `fitsmc.build.run_config(fitsmc.config.load_config(...))` after a bare
+    `import fitsmc` (it raised AttributeError: the subpackages were not attributes)."""
+    import subprocess
+    import sys
+
+    cfg = tmp_path / "c.toml"
+    cfg.write_text('[arm]\njoints = 2\n[friction]\nmodel = "none"\n[sim]\nt_final = 0.01\ndt_plant = 1e-3\n'
+                   '[controller]\nkind = "ctc"\n')
+    code = ("import fitsmc; r = fitsmc.build.run_config(fitsmc.config.load_config(%r)); print(r.status)" % str(cfg))
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300)
+    assert out.returncode == 0, out.stderr[-2000:]
+    assert out.stdout.strip().splitlines()[-1] == "ok"
+    import fitsmc
+
+    with pytest.raises(AttributeError, match="no attribute 'nope'"):
+        fitsmc.nope
