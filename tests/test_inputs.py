@@ -52,7 +52,7 @@ def _refused(data, *needles):
     ({"controller": {"kind": "ctc", "zeta": 1e300}}, ["controller.zeta", "100"]),
     ({"observer": {"kind": "red", "eps": 1e6}}, ["observer.eps", "1000"]),
     ({"observer": {"kind": "red", "eps": 1000.0, "beta": 1e-3}},
-     ["observer: the Eq. 17-18 gains on joint 0", "exceed 1e+12", "observer.beta"]),
+     ["observer.accel_bound = ", "on joint 0: the Eq. 17-18 gains", "exceed 1e+12", "observer.beta"]),
     ({"observer": {"kind": "levant", "lipschitz": 1e300}}, ["observer.lipschitz"]),
     ({"observer": {"kind": "backward_difference", "filter_time_constant": 1e300}}, ["observer.filter_time_constant"]),
     ({"estimator": {"kind": "nn", "adapt_rate": 1e300}}, ["estimator.adapt_rate"]),

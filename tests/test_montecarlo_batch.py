@@ -15,6 +15,7 @@ import sys
 import threading
 import time
 
+import numpy as np
 import psutil
 import pytest
 
@@ -474,3 +475,67 @@ def test_scheduler_without_distributed_names_the_extra(monkeypatch):
     monkeypatch.setitem(sys.modules, "distributed", None)   # import distributed -> ImportError
     with pytest.raises(ValueError, match=r"pip install 'fitsmc\[cluster\]'"):
         connect_dask("tcp://127.0.0.1:1", timeout=1.0)
+
+
+# ============================================================================ quasi-random designs
+def _qmc_cfg(sampler, design_runs, sample):
+    from fitsmc import config as C
+
+    d = {"name": "q", "arm": {"joints": 2}, "sim": {"t_final": 0.2, "dt_plant": 1e-4, "control_period": 1e-3},
+         "reference": {"final": 0.2},
+         "montecarlo": {"controllers": ["ctc"], "sampler": sampler, "design_runs": design_runs, "sample": sample}}
+    return C.parse_config(d)
+
+
+def test_latin_hypercube_puts_one_run_in_every_stratum_of_every_value():
+    from fitsmc.montecarlo.sampling import sample_run
+
+    N = 16
+    cfg = _qmc_cfg("lhs", N, {"nominal.payload": {"dist": "uniform", "low": 0.5, "high": 1.5},
+                              "nominal.mass_scale": {"dist": "loguniform", "low": 0.8, "high": 1.25, "per_joint": True}})
+    runs = [sample_run(cfg, 3, i) for i in range(N)]
+    pay = np.array([r["nominal.payload"] for r in runs])
+    assert sorted(np.floor((pay - 0.5) / 1.0 * N).astype(int)) == list(range(N))
+    for j in range(2):
+        u = (np.log([r["nominal.mass_scale"][j] for r in runs]) - np.log(0.8)) / (np.log(1.25) - np.log(0.8))
+        assert sorted(np.floor(u * N).astype(int)) == list(range(N))
+    # deterministic: the same design in another call (another process computes it from the seed alone)
+    assert [sample_run(cfg, 3, i) for i in range(N)] == runs
+    assert [sample_run(cfg, 4, i) for i in range(N)] != runs
+
+
+def test_sobol_design_is_low_discrepancy_and_maps_every_distribution():
+    from scipy.stats import qmc
+
+    from fitsmc.montecarlo.sampling import sample_run
+
+    N = 64
+    cfg = _qmc_cfg("sobol", N, {"nominal.payload": {"dist": "uniform", "low": 0.0, "high": 1.0},
+                                "nominal.com_scale": {"dist": "normal", "mean": 1.0, "std": 0.05, "low": 0.9, "high": 1.1},
+                                "nominal.inertia_scale": {"dist": "choice", "values": [0.9, 1.0, 1.1]}})
+    runs = [sample_run(cfg, 0, i) for i in range(N)]
+    u = np.array([r["nominal.payload"] for r in runs])[:, None]
+    rand = np.random.default_rng(0).random((N, 1))
+    assert qmc.discrepancy(u) < qmc.discrepancy(rand)
+    assert all(0.9 <= r["nominal.com_scale"] <= 1.1 for r in runs)
+    assert {r["nominal.inertia_scale"] for r in runs} == {0.9, 1.0, 1.1}
+
+
+def test_a_design_needs_its_size_and_the_run_count_must_match(tmp_path, capsys):
+    from fitsmc import config as C
+    from fitsmc.cli import main
+
+    with pytest.raises(C.ConfigError, match="montecarlo.design_runs"):
+        _qmc_cfg("lhs", None, {})
+    cfg = tmp_path / "q.toml"
+    cfg.write_text('name = "q"\n[arm]\njoints = 2\n[friction]\nmodel = "none"\n[sim]\nt_final = 0.02\ndt_plant = 1e-3\n'
+                   '[montecarlo]\ncontrollers = ["ctc"]\nsampler = "lhs"\ndesign_runs = 3\n'
+                   '[montecarlo.sample]\n"nominal.payload" = { dist = "uniform", low = 0.5, high = 1.5 }\n')
+    assert main(["montecarlo", str(cfg), "--runs", "2", "--workers", "1", "--out", str(tmp_path / "a"), "--quiet",
+                 "--no-plots"]) == 2
+    assert "design_runs = 3" in capsys.readouterr().err
+    assert main(["montecarlo", str(cfg), "--runs", "3", "--workers", "1", "--out", str(tmp_path / "b"), "--quiet",
+                 "--no-plots"]) == 0
+    recs = [json.loads(x) for x in (tmp_path / "b" / "runs.jsonl").read_text().splitlines()]
+    pay = sorted(r["sample"]["nominal.payload"] for r in recs)
+    assert [int((p - 0.5) * 3) for p in pay] == [0, 1, 2]

@@ -153,7 +153,7 @@ class _ConfigChecks(_Table):
                 g1 = chi + (v * v / (2 * e) + 2 * e * (b + 4 * e * e) + 4 * e * v) / b
                 g2 = 2 * e * g1 + b + 4 * e * e
                 if not max(g1, g2) <= MAX_RED_GAIN:
-                    raise ValueError(f"observer: the Eq. 17-18 gains on joint {j} (gamma_1 = {g1:.3g}, gamma_2 = {g2:.3g}) "
+                    raise ValueError(f"observer.accel_bound = {v:g} on joint {j}: the Eq. 17-18 gains (gamma_1 = {g1:.3g}, gamma_2 = {g2:.3g}) "
                                      f"exceed {MAX_RED_GAIN:g}; lower observer.eps or observer.accel_bound, or raise "
                                      f"observer.beta (offset = {chi:g}, eps = {e:g}, beta = {b:g}, accel_bound = {v:g})")
 

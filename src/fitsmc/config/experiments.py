@@ -163,6 +163,11 @@ class _MonteCarloChecks(_Table):
         if len(self.sample) > MAX_SAMPLE_KEYS:
             raise ValueError(f"montecarlo.sample has {len(self.sample)} keys; at most {MAX_SAMPLE_KEYS} "
                              "(each is validated at its extremes for every controller before a batch)")
+        if self.sampler != "random" and self.design_runs is None:
+            raise ValueError(f'montecarlo.design_runs: a {self.sampler!r} design needs its size (the number of runs, '
+                             "an integer in [1, 100000]); fitsmc montecarlo --runs must equal it")
+        if self.sampler == "random" and self.design_runs is not None:
+            raise ValueError('montecarlo.design_runs applies to sampler = "sobol" or "lhs" only')
         for key in self.sample:
             if key in SAMPLE_FORBIDDEN or key.split(".")[0] in SAMPLE_FORBIDDEN:
                 raise ValueError(f'montecarlo.sample."{key}" cannot be sampled (seeds are derived per run; '
@@ -180,6 +185,11 @@ def make_montecarlo_config(variants: dict):
         seed=(Annotated[int, Field(ge=0, le=2**63 - 1, strict=True)], 0),
         controllers=(Annotated[list[Literal[names]], Field(max_length=len(names))], ["fitsmc"]),
         sample=(dict[str, Distribution], {}),
+        # "random": independent draws per (seed, run, key); "sobol" (scrambled Sobol' points) and
+        # "lhs" (Latin hypercube) spread a design of design_runs points over every sampled value
+        # (scipy.stats.qmc), run i taking point i
+        sampler=(Literal["random", "sobol", "lhs"], "random"),
+        design_runs=(Optional[Annotated[int, Field(ge=1, le=100_000, strict=True)]], None),
         targets=(dict[str, Annotated[float, Field(allow_inf_nan=False)]], {"final_tool_error_mm": 0.5}),
     )
     return create_model("MonteCarloConfig", __base__=_MonteCarloChecks, __module__="fitsmc.config",

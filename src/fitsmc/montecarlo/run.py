@@ -34,6 +34,11 @@ def run_montecarlo(cfg: C.Config, runs: int, out, *, seed: int | None = None, wo
     from tqdm.auto import tqdm
 
     checks.integer("--runs", runs, 1, 1_000_000)
+    mc = cfg.montecarlo
+    if mc.sampler != "random" and runs != mc.design_runs:
+        # a Latin hypercube is one only as a whole; a Sobol' design is fixed by its size too
+        raise ValueError(f"--runs {runs}: a {mc.sampler!r} design has montecarlo.design_runs = {mc.design_runs} points; "
+                         f"run exactly that many (or change design_runs, which makes a new experiment)")
     seed = cfg.montecarlo.seed if seed is None else seed
     checks.integer("--seed", seed, 0, 2**63 - 1, hi_text="2**63 - 1")
     explicit = workers is not None

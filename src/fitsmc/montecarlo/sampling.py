@@ -17,6 +17,13 @@ when of that kind, else the defaults).  ``controller.*`` keys are refused (they 
 kind only, or silently none), and so are keys no controller of the batch uses
 (``compare.pid.*`` without ``pid``, ``estimator.*`` without ``fitsmc``).
 
+Samplers (``[montecarlo] sampler``): ``"random"`` (the default) draws as above; ``"sobol"``
+(scrambled Sobol' points) and ``"lhs"`` (a Latin hypercube), both from ``scipy.stats.qmc``, build
+one design of ``montecarlo.design_runs`` points over every sampled value (a per-joint key takes
+one dimension per joint), seeded by ``seed`` alone, and run ``i`` takes point ``i`` through each
+distribution's inverse CDF (:func:`from_unit`).  ``--runs`` must equal ``design_runs``: a Latin
+hypercube is one only as a whole, and a different size is a different experiment.
+
 Before the first run the whole batch is validated (:func:`validate_batch`): every controller's
 config is parsed with every sampled key at each extreme of its distribution (uniform and
 log-uniform: low and high; normal: low/high when given, else mean -/+ 6 std; choice: the
@@ -34,6 +41,7 @@ count and the first reasons.
 
 from __future__ import annotations
 
+import functools
 import json
 import math
 import zlib
@@ -88,11 +96,62 @@ def extremes(dist) -> tuple[float, float, float]:
     return float(lo), float(mid), float(hi)
 
 
+def from_unit(dist, u):
+    """The value of a distribution at quantile ``u`` in [0, 1) (inverse CDF; array or float)."""
+    u = np.asarray(u, dtype=float)
+    if dist.dist == "uniform":
+        x = dist.low + u * (dist.high - dist.low)
+    elif dist.dist == "loguniform":
+        x = np.exp(math.log(dist.low) + u * (math.log(dist.high) - math.log(dist.low)))
+    elif dist.dist == "normal":
+        from scipy.stats import norm
+
+        # a quantile of exactly 0 (the first Sobol' point unscrambled) would be -inf
+        x = dist.mean + dist.std * norm.ppf(np.clip(u, 1e-12, 1 - 1e-12))
+        if dist.low is not None or dist.high is not None:
+            x = np.clip(x, -np.inf if dist.low is None else dist.low, np.inf if dist.high is None else dist.high)
+    else:
+        k = len(dist.values)
+        x = np.asarray(dist.values, dtype=float)[np.minimum((u * k).astype(int), k - 1)]
+    return x
+
+
+@functools.lru_cache(maxsize=4)
+def _design(sampler: str, seed: int, runs: int, dims: int) -> np.ndarray:
+    """The (runs, dims) quasi-random design in [0, 1) of ``sampler`` (scipy.stats.qmc), seeded by
+    ``seed`` only: the same in every process and on every worker."""
+    import warnings
+
+    from scipy.stats import qmc
+
+    rng = np.random.default_rng([seed, _stream(f"montecarlo.{sampler}")])
+    engine = qmc.Sobol(d=dims, scramble=True, seed=rng) if sampler == "sobol" else qmc.LatinHypercube(d=dims, seed=rng)
+    with warnings.catch_warnings():
+        # Sobol' balance is best for 2^m points; any design size is still a valid low-discrepancy set
+        warnings.simplefilter("ignore", UserWarning)
+        pts = engine.random(runs)
+    pts.setflags(write=False)
+    return pts
+
+
 def sample_run(cfg: C.Config, seed: int, i: int) -> dict:
     """Run ``i``'s sampled values {dotted key: float or per-joint list} (see the module docstring)."""
     out = {}
     n = cfg.arm.joints
-    for key, dist in cfg.montecarlo.sample.items():
+    mc = cfg.montecarlo
+    if mc.sampler != "random" and mc.sample:
+        if not 0 <= i < mc.design_runs:
+            raise ValueError(f"run {i} is outside the {mc.sampler} design of montecarlo.design_runs = {mc.design_runs} points")
+        dims = sum(n if d.per_joint else 1 for d in mc.sample.values())
+        row = _design(mc.sampler, int(seed), int(mc.design_runs), dims)[i]
+        k = 0
+        for key, dist in mc.sample.items():
+            w = n if dist.per_joint else 1
+            x = from_unit(dist, row[k:k + w])
+            out[key] = [float(v) for v in x] if dist.per_joint else float(x[0])
+            k += w
+        return out
+    for key, dist in mc.sample.items():
         rng = np.random.default_rng([seed, i, _stream(key)])
         out[key] = draw(dist, rng, n if dist.per_joint else None)
     return out
