@@ -109,6 +109,9 @@ def test_compare_writes_every_file(tmp_path):
         assert rec["metrics"]["peak_torque_Nm"] <= 55.0 + 1e-9          # the drive torque respects the limits
     rows = list(csv.DictReader((out / "compare.csv").open()))
     assert [r["controller"] for r in rows] == ["pid", "smc", "fitsmc_nocomp"]
+    # the per-joint file carries each run's status beside its numbers (a suspect run had none)
+    jrows = list(csv.DictReader((out / "compare_joints.csv").open()))
+    assert jrows and all(r["status"] == doc["controllers"][r["controller"]]["status"] for r in jrows)
     md = (out / "compare.md").read_text()
     assert "| pid |" in md and "final tool error [mm]" in md
 

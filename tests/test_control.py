@@ -164,7 +164,14 @@ def test_the_loop_and_the_deployment_step_call_the_one_update():
     assert loop.control_update is control.control_update and deploy.control_update is control.control_update
     for src in (inspect.getsource(loop.run_loop), inspect.getsource(deploy._make_step)):
         assert "control_update(" in src
-        assert not any(f"{x}(" in src for x in ("ref_f", "obs_f", "ctl_f", "ref_k", "obs_k", "ctl_k"))
+        assert not any(f"{x}(" in src for x in ("sen_f", "obs_f", "est_f", "ctl_f", "act_f", "obs_k", "ctl_k", "ref_k"))
+    # the one exception: the loop evaluates the (stateless) reference at its log instants between
+    # control updates and at t_final, so logged tracking errors are against the trajectory; each
+    # such call writes the log's reference row just before _log_sample
+    src = inspect.getsource(loop.run_loop)
+    calls = [ln.strip() for ln in src.splitlines() if "ref_f(" in ln and "=" not in ln.split("ref_f(")[0]]
+    assert calls and all(c == "ref_f(ref_p, t0 + step * dt, bus.ref)" for c in calls), calls
+    assert "ref_f(" not in inspect.getsource(deploy._make_step)
 
 
 def test_bus_fields_name_their_writer():

@@ -427,3 +427,83 @@ def test_chattering_is_null_when_the_log_is_coarser_than_the_control_period():
     ev = evaluate_run(r)
     assert ev["aggregate"]["chattering_Nm_per_s"] is None and ev["joints"]["j0"]["chattering_Nm_per_s"] is None
     assert "every control update" in ev["aggregate_reasons"]["chattering_Nm_per_s"]
+
+
+# ============================================================================ hostile-test findings, second pass
+def test_logged_reference_is_the_trajectory_at_every_sample_and_at_t_final():
+    """The last row held the reference of the last control update (a final error of 0.026 rad
+    reported where it was 0.0006 on a 2 Hz sine), and so did rows between control updates."""
+    import fitsmc
+    from fitsmc.controller import ComputedTorque
+    from fitsmc.friction import LuGre
+    from fitsmc.reference import Sine
+    from fitsmc.simulation import simulate
+
+    arm = fitsmc.ed7220c(joints=2)
+    ref = Sine(2, offset=0.0, amplitude=0.2, frequency=2.0, phase=0.0)
+    for log in (1e-2, 1e-3):
+        res = simulate(arm, LuGre(2), reference=ref, controller=ComputedTorque(arm), t_final=0.5, dt_plant=1e-4,
+                       control_period=1e-2, log_period=log)
+        assert res.time[-1] == pytest.approx(0.5)
+        expect = 0.2 * np.sin(2 * np.pi * 2.0 * res.time)
+        np.testing.assert_allclose(res.q_ref[:, 0], expect, atol=1e-12)
+        ev = evaluate_run(res, arm)
+        assert ev["joints"]["waist"]["final_error_rad"] == pytest.approx(res.q[-1, 0] - expect[-1], abs=1e-12)
+
+
+def test_metrics_of_a_run_that_did_not_finish_are_null_with_its_status():
+    t = np.linspace(0.0, 0.1, 11)
+    r = _result(t, t, np.zeros_like(t), ref_block={"kind": "reference", "name": "sine"})
+    r.status, r.message = "diverged", "diverged at plant step 7"
+    ev = evaluate_run(r)
+    assert ev["status"] == "diverged"
+    assert all(v is None for v in ev["aggregate"].values())
+    assert "did not finish (diverged)" in ev["aggregate_reasons"]["rms_error_rad"]
+    r.status = "suspect"
+    ev = evaluate_run(r)
+    assert ev["status"] == "suspect" and ev["aggregate"]["rms_error_rad"] is not None
+
+
+def test_simulate_logs_the_actuator_disturbance_so_the_drive_torque_excludes_it():
+    import fitsmc
+    from fitsmc.controller import ComputedTorque
+    from fitsmc.friction import LuGre
+    from fitsmc.reference import Step
+    from fitsmc.sensors import LimitedActuator
+    from fitsmc.simulation import simulate
+
+    arm = fitsmc.ed7220c(joints=2)
+    act = LimitedActuator(2, torque_limit=[15.0, 55.0], disturbance="constant", amplitude=[10.0, 10.0])
+    res = simulate(arm, LuGre(2), reference=Step(2, 0.0, 0.2), controller=ComputedTorque(arm), actuator=act,
+                   t_final=0.2, dt_plant=1e-4, control_period=1e-3)
+    assert "disturbance" in res.signals
+    ev = evaluate_run(res, arm)
+    assert ev["joints"]["waist"]["peak_torque_Nm"] <= 15.0 + 1e-9
+    assert ev["joints"]["shoulder"]["peak_torque_Nm"] <= 55.0 + 1e-9
+
+
+def test_itae_and_iae_of_a_step_start_at_the_step_instant():
+    t = np.linspace(0.0, 1.0, 1001)
+    for ts in (0.0, 0.5):
+        q = np.where(t < ts, 0.0, 1.0 - np.exp(-np.clip(t - ts, 0, None) / 0.05))
+        block = {"kind": "reference", "name": "step", "initial": 0.0, "final": 1.0, "t_step": ts}
+        row = evaluate_run(_result(t, q, np.where(t < ts, 0.0, 1.0), ref_block=block))["joints"]["j0"]
+        T = 1.0 - ts   # analytic: int_0^T e^{-s/tau} ds and int_0^T s e^{-s/tau} ds
+        tau = 0.05
+        assert row["iae_rad_s"] == pytest.approx(tau * (1 - np.exp(-T / tau)), rel=2e-3)
+        assert row["itae_rad_s2"] == pytest.approx(tau * tau * (1 - np.exp(-T / tau) * (1 + T / tau)), rel=2e-3)
+
+
+def test_a_target_whose_metric_never_applies_is_na_not_a_miss():
+    from fitsmc.montecarlo.summary import summarise, summary_markdown
+
+    d = {"name": "t", "arm": {"joints": 2}, "sim": {"t_final": 0.2}, "reference": {"kind": "sine"},
+         "montecarlo": {"controllers": ["ctc"], "targets": {"settling_time_s": 1.0, "rms_error_rad": 0.1}}}
+    cfg = C.parse_config(d)
+    recs = [{"run": i, "status": "ok", "controllers": {"ctc": {"status": "ok", "message": "",
+             "metrics": {"settling_time_s": None, "rms_error_rad": 0.01}}}} for i in range(3)]
+    s = summarise(cfg, recs, runs=3, seed=0)
+    t = s["controllers"]["ctc"]["targets"]
+    assert t["settling_time_s"]["fraction"] is None and "does not apply" in t["settling_time_s"]["reason"]
+    assert t["rms_error_rad"]["fraction"] == 1.0 and s["controllers"]["ctc"]["all_targets_fraction"] == 1.0
+    assert "n/a" in summary_markdown(cfg, s)

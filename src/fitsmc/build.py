@@ -24,7 +24,6 @@ from .arm import Arm, load_preset
 from .arm.model import combine_bodies
 from .blocks import BLOCK_ORDER, BuildContext, build_block, lookup
 from .friction import LuGre
-from .sensors import LimitedActuator
 from .simulation import SimResult, check_memory, estimate_memory, simulate
 
 
@@ -49,12 +48,8 @@ class Run:
         )
         kw.update(self.blocks)
         kw.update(overrides)
-        res = simulate(self.arm, self.friction, **kw)
-        act = kw["actuator"]
-        if isinstance(act, LimitedActuator) and act.has_disturbance:
-            # res.tau is drive torque + disturbance; keep the disturbance beside it
-            res.signals["disturbance"] = act.logged_disturbance(res)
-        return res
+        # simulate() logs an actuator's external disturbance beside res.tau
+        return simulate(self.arm, self.friction, **kw)
 
     def drive_torque(self, res: SimResult) -> np.ndarray:
         """The actuator's own torque in ``res`` (K, n) [N m]: ``res.tau`` without the external

@@ -194,7 +194,8 @@ def cmd_montecarlo(args) -> int:
     print(f"{cfg.name}: {s['recorded']} runs ({ex['computed_runs']} computed, {ex['resumed_runs']} resumed) in "
           f"{ex['wall_time_s']:.1f} s ({ex['mode']}); {len(s['failed_runs'])} failed")
     for ctl, c in s["controllers"].items():
-        parts = [f"{m} <= {t['bound']:g}: {t['fraction']:.1%}" for m, t in c["targets"].items()]
+        parts = [f"{m} <= {t['bound']:g}: " + ("n/a (does not apply)" if t["fraction"] is None else f"{t['fraction']:.1%}")
+                 for m, t in c["targets"].items()]
         itae = c["metrics"]["itae_rad_s2"]
         if itae.get("n"):
             parts.append(f"ITAE p5/p50/p95 {itae['p5']:.4g}/{itae['p50']:.4g}/{itae['p95']:.4g} rad s^2")

@@ -193,8 +193,8 @@ def _write(out: Path, cfg, records, md, total, source):
             for joint, row in r["joints"].items():
                 if keys is None:
                     keys = list(row)
-                    w.writerow(["controller", "joint"] + keys)
-                w.writerow([nm, joint] + [_cell(row[k]) for k in keys])
+                    w.writerow(["controller", "status", "joint"] + keys)
+                w.writerow([nm, r["status"], joint] + [_cell(row[k]) for k in keys])
     doc = {"format": "fitsmc-compare", "version": 1, "source": source, "scenario": _scenario(cfg),
            "controllers": records, "wall_time_s": total}
     write_json_atomic(out / "compare.json", to_jsonable(doc))

@@ -99,6 +99,8 @@ def run_loop(arm, fric, pw, q, qd, z, steps, params, states, bus, iconf, fconf, 
     truth = bus.truth
     tau = bus.tau
     tf = bus.friction
+    ref_f = steps[0]
+    ref_p = params[0]
     n = q.shape[0]
     n_sub = iconf[0]
     n_ctl = iconf[1]
@@ -130,7 +132,11 @@ def run_loop(arm, fric, pw, q, qd, z, steps, params, states, bus, iconf, fconf, 
             # solve the step first, so the friction over it is known when logging
             sing = plant_solve(arm, fric, pw, q, qd, z, tau, dt, tf)
             if step % log_every == 0 and k_log < n_log_max:
-                # the state at the start of this plant step with the torques acting over it
+                # the state at the start of this plant step with the torques acting over it; the
+                # reference at this very instant (between control updates the controller holds its
+                # sample, but tracking errors are against the trajectory)
+                if j > 0:
+                    ref_f(ref_p, t0 + step * dt, bus.ref)
                 _log_sample(k_log, t0 + step * dt, q, qd, z, bus, log)
                 k_log += 1
             plant_commit(pw, q, qd, z)
@@ -147,6 +153,10 @@ def run_loop(arm, fric, pw, q, qd, z, steps, params, states, bus, iconf, fconf, 
     # final sample (state after the last step) when it falls on the log grid
     if code == 0 and iconf[4] != 0 and step % log_every == 0 and k_log < n_log_max:
         plant_solve(arm, fric, pw, q, qd, z, tau, dt, tf)
+        # the reference at t_final itself (a final error against the last control update's
+        # sample was wrong on every moving reference); q_meas, estimates and torque stay those of
+        # the last control update (no update runs at t_final)
+        ref_f(ref_p, t0 + step * dt, bus.ref)
         _log_sample(k_log, t0 + step * dt, q, qd, z, bus, log)
         k_log += 1
     status[ST_NLOG] = k_log

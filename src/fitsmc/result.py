@@ -160,7 +160,9 @@ class SimResult:
     q, qd, z : true plant position, velocity, bristle state
     tau, friction : joint torque and friction torque acting over the plant step that starts at
         each sample (both held over that step)
-    q_ref, qd_ref, qdd_ref : reference; q_meas : sensor output
+    q_ref, qd_ref, qdd_ref : reference at each sample's own time (also between control updates and
+        at t_final); q_meas, q_hat, qd_hat, friction_hat, tau and signals are those of the last
+        control update (held; no update runs at t_final itself); q_meas : sensor output
     q_hat, qd_hat : observer output; friction_hat : estimator output
     signals : dict name -> (K, n) controller signals
     status : a :class:`RunStatus` label: "ok", "suspect" (finished, a :class:`SanityCheck`

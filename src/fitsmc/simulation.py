@@ -405,6 +405,10 @@ def simulate(arm, friction, *, reference, controller, observer=None, estimator=N
         friction_hat=lg.tf_hat, signals={nm: lg.sig[:, i] for i, nm in enumerate(sig_names)}, joint_names=arm.joint_names,
         status=STATUS_NAMES[code], message=msg, config=cfg, meta=meta,
     )
+    if getattr(actuator, "has_disturbance", False):
+        # res.tau is the drive torque plus the external disturbance; keep the disturbance beside
+        # it on every path (the API too), so the metrics of the drive never count it
+        res.signals["disturbance"] = actuator.logged_disturbance(res)
     res.meta["sanity"] = []
     if code == STATUS_OK:
         # monitors on the finished log (Drake style: checks outside the components)

@@ -66,6 +66,10 @@ def unavailable(reason: str, joint_names=()) -> dict:
     }
 
 
+#: run statuses whose log covers the whole horizon (a ``suspect`` run finished; its metrics are
+#: reported with its status beside them)
+FINISHED_STATUSES = ("ok", "suspect")
+
 #: fewest log samples per 10-90 % rise for sampled step metrics to mean something
 MIN_SAMPLES_PER_RISE = 10
 
@@ -105,7 +109,8 @@ def evaluate_run(result, arm=None, *, drive_torque=None, settling_threshold: flo
 
     Tracking metrics, for every joint and every reference, of the error
     ``e = q - q_ref`` (:data:`ERROR_CONVENTION`) against the reference *trajectory*:
-    ``iae_rad_s`` = int |e| dt, ``itae_rad_s2`` = int (t - t[0]) |e| dt, ``rms_error_rad``
+    ``iae_rad_s`` = int |e| dt, ``itae_rad_s2`` = int (t - t0) |e| dt (t0 and the lower limit: the
+    step instant on a step joint, else the first sample), ``rms_error_rad``
     (over samples), ``max_error_rad`` = max |e|, ``final_error_rad`` = e(T) (signed); effort:
     ``peak_torque_Nm`` and ``chattering_Nm_per_s`` of the drive torque, ``peak_speed_rad_per_s`` = max |qd|.
 
@@ -152,9 +157,15 @@ def evaluate_run(result, arm=None, *, drive_torque=None, settling_threshold: flo
     st = checks.open_fraction("settling_threshold", settling_threshold)
     lo, hi = checks.fraction_pair("rise_limits", rise_limits)
     names = [str(n) for n in result.joint_names]
+    status = str(getattr(result, "status", "ok"))
+    if status not in FINISHED_STATUSES:
+        # a run that stopped early (diverged, a block error): its prefix is kept for inspection,
+        # but a final error or an RMS over it is not a metric of the run
+        msg = " ".join(str(getattr(result, "message", "")).split())[:200]
+        return {**unavailable(f"the run did not finish ({status}): {msg}", names), "status": status}
     t = np.asarray(result.time, dtype=float)
     if t.ndim != 1 or t.size < 2:
-        return unavailable(f"the result has {t.size} sample(s); metrics need at least 2", names)
+        return {**unavailable(f"the result has {t.size} sample(s); metrics need at least 2", names), "status": status}
     q, q_ref, qd = (np.asarray(a, dtype=float) for a in (result.q, result.q_ref, result.qd))
     if drive_torque is None:
         d = result.signals.get("disturbance")
@@ -163,7 +174,7 @@ def evaluate_run(result, arm=None, *, drive_torque=None, settling_threshold: flo
     for label, arr in (("q", q), ("q_ref", q_ref), ("qd", qd), ("drive torque", tau)):
         checks.shape(f"evaluate_run: {label}", arr, (t.size, len(names)))
         if not np.all(np.isfinite(arr)):
-            return unavailable(f"the logged {label} is not finite", names)
+            return {**unavailable(f"the logged {label} is not finite", names), "status": status}
     checks.time_vector(t)
     n = len(names)
     e = q - q_ref
@@ -183,12 +194,15 @@ def evaluate_run(result, arm=None, *, drive_torque=None, settling_threshold: flo
     joints, reasons = {}, {}
     for j, name in enumerate(names):
         row, why = {}, {}
+        i_start = 0          # step joints: IAE/ITAE from the step instant (its time origin)
         if steps[j] is None:
             for k in STEP_METRICS:
                 row[k], why[k] = None, step_reasons[j]
         else:
             w = np.flatnonzero(t >= steps[j] - 1e-9 * max(1.0, abs(steps[j])))
             i0 = int(w[0])
+            if t.size - i0 >= 2:
+                i_start = i0
             y_init = float(initial[j])
             y_final = float(q_ref[-1, j])
             amp = abs(y_final - y_init)
@@ -228,8 +242,10 @@ def evaluate_run(result, arm=None, *, drive_torque=None, settling_threshold: flo
                         if r:
                             why[k] = r
         ej = e[:, j]
-        row["iae_rad_s"] = float(iae(t, ej))
-        row["itae_rad_s2"] = float(itae(t, ej))
+        # a step's integrals start at the step (as Table 3's times do): before it the joint holds
+        # still, and ITAE's weight t - t[0] must be the time since the step
+        row["iae_rad_s"] = float(iae(t[i_start:], ej[i_start:]))
+        row["itae_rad_s2"] = float(itae(t[i_start:], ej[i_start:]))
         row["rms_error_rad"] = float(rms_error(ej))
         row["max_error_rad"] = float(np.max(np.abs(ej)))
         row["final_error_rad"] = float(ej[-1])
@@ -272,6 +288,6 @@ def evaluate_run(result, arm=None, *, drive_torque=None, settling_threshold: flo
     else:
         agg["chattering_Nm_per_s"], agg_why["chattering_Nm_per_s"] = None, chatter_reason
     agg["peak_speed_rad_per_s"] = float(np.max(col["peak_speed_rad_per_s"]))
-    return {"convention": ERROR_CONVENTION, "step_joints": step_names, "joints": joints,
+    return {"convention": ERROR_CONVENTION, "status": status, "step_joints": step_names, "joints": joints,
             "joint_reasons": reasons, "aggregate": {k: agg[k] for k in AGGREGATE_METRICS},
             "aggregate_reasons": agg_why}

@@ -61,12 +61,23 @@ def summarise(cfg: C.Config, records: list, *, runs: int, seed: int) -> dict:
                 x = None if c is None or c["status"] != "ok" else c["metrics"].get(m)
                 hits.append(x is not None and math.isfinite(x) and x <= bound)
             hits = np.asarray(hits, dtype=bool)
+            if ok and stats[m]["n"] == 0:
+                # null in every finished run: the metric does not apply to this scenario (a step
+                # metric of a move, chattering on a coarse log); a miss it is not
+                meet[m] = {"bound": bound, "fraction": None, "count": 0,
+                           "reason": f"{m} does not apply to any finished run of {ctl} (null in every record; "
+                                     "see the runs' metric reasons)"}
+                continue
             all_ok &= hits
             meet[m] = {"bound": bound, "fraction": float(hits.mean()) if len(records) else math.nan,
                        "count": int(hits.sum())}
         out["controllers"][ctl] = {"ok_runs": ok, "failed_runs": len(records) - ok, "metrics": stats, "targets": meet,
                                    "all_targets_fraction": float(all_ok.mean()) if len(records) else math.nan}
     return out
+
+
+def _fraction_cell(t: dict) -> str:
+    return "n/a" if t["fraction"] is None else f"{t['fraction']:.1%} ({t['count']})"
 
 
 def summary_markdown(cfg: C.Config, s: dict) -> str:
@@ -82,9 +93,11 @@ def summary_markdown(cfg: C.Config, s: dict) -> str:
     hdr = ["controller"] + [f"{m} <= {b:g}" for m, b in s["targets"].items()] + ["all targets", "failed"]
     rows = []
     for ctl, c in s["controllers"].items():
-        rows.append([ctl] + [f"{c['targets'][m]['fraction']:.1%} ({c['targets'][m]['count']})" for m in s["targets"]]
+        rows.append([ctl] + [_fraction_cell(c["targets"][m]) for m in s["targets"]]
                     + [f"{c['all_targets_fraction']:.1%}", str(c["failed_runs"])])
     L.append(md_table(hdr, rows) + "\n")
+    why = sorted({t["reason"] for c in s["controllers"].values() for t in c["targets"].values() if t.get("reason")})
+    L += [f"* n/a: {w}" for w in why] + ([""] if why else [])
     for m in SUMMARY_METRICS:
         from ..compare import METRIC_LABELS
 
