@@ -18,6 +18,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from fitsmc import config as C
 from fitsmc.cli import main
 from fitsmc.simulation import SimResult
 
@@ -229,3 +230,27 @@ def test_readme_one_liner_works_after_import_fitsmc(tmp_path):
 
     with pytest.raises(AttributeError, match="no attribute 'nope'"):
         fitsmc.nope
+
+
+def test_config_list_show_copy_for_pip_users(tmp_path, capsys):
+    """The bundled configs are reachable without the repository: list, show, copy (refusing to
+    overwrite), and the copy is the very file a run uses."""
+    from importlib import resources
+
+    assert main(["config", "list"]) == 0
+    out = capsys.readouterr().out
+    assert all(name in out for name in ("paper", "ctc-step", "realistic"))
+    assert main(["config", "show", "paper"]) == 0
+    bundled = resources.files("fitsmc").joinpath("configs", "paper.toml").read_text(encoding="utf-8")
+    assert capsys.readouterr().out == bundled
+    dest = tmp_path / "mine.toml"
+    assert main(["config", "copy", "paper", str(dest)]) == 0
+    assert dest.read_text(encoding="utf-8") == bundled
+    C.load_config(dest)
+    capsys.readouterr()
+    assert main(["config", "copy", "paper", str(dest)]) == 2
+    assert "exists; pass --force" in capsys.readouterr().err
+    assert main(["config", "copy", "realistic.toml", str(dest), "--force"]) == 0
+    assert main(["config", "show", "nope"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "not a bundled config; one of ctc-step, paper, realistic" in err[0]

@@ -265,6 +265,52 @@ def cmd_info(args) -> int:
     return EXIT_OK
 
 
+def _bundled_configs() -> dict:
+    """{name: Traversable} of the configs shipped inside the package (``fitsmc/configs/*.toml``)."""
+    from importlib import resources
+
+    root = resources.files("fitsmc").joinpath("configs")
+    return {p.name[:-5]: p for p in sorted(root.iterdir(), key=lambda p: p.name) if p.name.endswith(".toml")}
+
+
+def _bundled(name: str):
+    configs = _bundled_configs()
+    key = name[:-5] if name.endswith(".toml") else name
+    if key not in configs:
+        raise UsageError(f"config {name!r}: not a bundled config; one of {', '.join(configs)} (see 'fitsmc config list')")
+    return key, configs[key]
+
+
+def cmd_config(args) -> int:
+    """``fitsmc config list | show NAME | copy NAME FILE``: the configs shipped with the package,
+    for users who installed fitsmc with pip and have no repository ``configs/`` folder."""
+    from .io import read_toml
+
+    if args.action == "list":
+        for name, path in _bundled_configs().items():
+            doc = read_toml(path, kind="config")
+            print(f"{name:12s} {str(doc.get('description', '')).strip()}")
+        return EXIT_OK
+    if args.name is None:
+        raise UsageError(f"config {args.action}: give a NAME (see 'fitsmc config list')")
+    key, path = _bundled(args.name)
+    if args.action == "show":
+        sys.stdout.write(path.read_text(encoding="utf-8"))
+        return EXIT_OK
+    if args.file is None:
+        raise UsageError("config copy: give the FILE to write, e.g. 'fitsmc config copy paper my-paper.toml'")
+    dest = Path(args.file)
+    if dest.exists() and not args.force:
+        raise UsageError(f"config copy: {dest} exists; pass --force to replace it")
+    if dest.exists() and dest.is_dir():
+        raise UsageError(f"config copy: {dest} is a directory; give a file name")
+    from .io import write_text_atomic
+
+    write_text_atomic(dest, path.read_text(encoding="utf-8"))
+    print(f"wrote {dest} (bundled config {key!r}); run it with 'fitsmc simulate {dest} --out DIR'")
+    return EXIT_OK
+
+
 def make_parser() -> argparse.ArgumentParser:
     p = _Parser(prog="fitsmc", description=(
         "FIT-SMC lab: simulate n-DoF arms with LuGre friction under sliding-mode control with "
@@ -341,6 +387,15 @@ def make_parser() -> argparse.ArgumentParser:
                                    "the first real run does not pay the JIT (make install runs it).")
     w.add_argument("--quiet", action="store_true", help="only the summary line")
     w.set_defaults(func=cmd_warmup)
+
+    g = sub.add_parser("config", help="list, show or copy the configs bundled with fitsmc",
+                       description="The configs shipped inside the package (paper, ctc-step, realistic): "
+                                   "'fitsmc config list', 'fitsmc config show NAME', 'fitsmc config copy NAME FILE'.")
+    g.add_argument("action", choices=["list", "show", "copy"], help="what to do")
+    g.add_argument("name", nargs="?", default=None, help="bundled config name (see 'fitsmc config list')")
+    g.add_argument("file", nargs="?", default=None, help="for copy: the file to write")
+    g.add_argument("--force", action="store_true", help="for copy: replace an existing FILE")
+    g.set_defaults(func=cmd_config)
 
     i = sub.add_parser("info", help="show the ED-7220C preset and the environment")
     i.add_argument("--joints", type=int, default=5, choices=[4, 5])
