@@ -42,13 +42,10 @@ ARM = ROOT / "src" / "fitsmc" / "arm" / "presets" / "ed7220c.toml"
 SCRIPT = Path(sys.executable).with_name("fitsmc")
 
 
-def short_config_text(**sim) -> str:
-    values = {"t_final": 0.05, "dt_plant": 1e-4, "control_period": 1e-4, "log_period": 1e-3, **sim}
-    text = CTC.read_text()
-    for key, val in values.items():
-        text, k = re.subn(rf"(?m)^{key} = .*$", f"{key} = {val!r}", text)
-        assert k == 1, key
-    return text
+try:
+    from helpers import short_config, short_config_text  # noqa: F401
+except ImportError:  # tests/ importable as a package
+    from tests.helpers import short_config, short_config_text  # noqa: F401
 
 
 @contextlib.contextmanager

@@ -31,16 +31,10 @@ SCRIPT = Path(sys.executable).with_name("fitsmc")
 FILES = ["metrics.json", "response.png", "result.csv", "result.npz"]
 
 
-def short_config(tmp_path: Path, name="short.toml", **sim) -> Path:
-    """ctc-step.toml shortened to 0.05 s at dt = 1e-4 (500 plant steps)."""
-    values = {"t_final": 0.05, "dt_plant": 1e-4, "control_period": 1e-4, "log_period": 1e-3, **sim}
-    text = CTC.read_text()
-    for key, val in values.items():
-        text, k = re.subn(rf"(?m)^{key} = .*$", f"{key} = {val!r}", text)
-        assert k == 1, key
-    p = tmp_path / name
-    p.write_text(text)
-    return p
+try:
+    from helpers import short_config, short_config_text  # noqa: F401
+except ImportError:  # tests/ importable as a package
+    from tests.helpers import short_config, short_config_text  # noqa: F401
 
 
 def assert_consistent(out: Path, *, killed: bool = False) -> dict | None:

@@ -1,0 +1,26 @@
+"""Small builders shared by several test files (one definition each)."""
+
+from __future__ import annotations
+
+import re
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+CTC = ROOT / "configs" / "ctc-step.toml"
+
+
+def short_config_text(**sim) -> str:
+    """ctc-step.toml shortened to 0.05 s at dt = 1e-4 (500 plant steps); ``sim`` overrides [sim] keys."""
+    values = {"t_final": 0.05, "dt_plant": 1e-4, "control_period": 1e-4, "log_period": 1e-3, **sim}
+    text = CTC.read_text()
+    for key, val in values.items():
+        text, k = re.subn(rf"(?m)^{key} = .*$", f"{key} = {val!r}", text)
+        assert k == 1, key
+    return text
+
+
+def short_config(tmp_path: Path, name="short.toml", **sim) -> Path:
+    """:func:`short_config_text` written to ``tmp_path / name``."""
+    p = tmp_path / name
+    p.write_text(short_config_text(**sim))
+    return p
