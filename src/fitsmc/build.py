@@ -47,6 +47,7 @@ class Run:
             memory_budget_mb=s.memory_budget_mb,
         )
         kw.update(self.blocks)
+        kw["engine"] = self.config.plant.engine
         kw.update(overrides)
         # simulate() logs an actuator's external disturbance beside res.tau
         return simulate(self.arm, self.friction, **kw)
@@ -217,6 +218,10 @@ def build(cfg: C.Config) -> Run:
 
     A run whose memory estimate (:func:`estimate_config_memory`) exceeds the budget is refused
     here, before an NN estimator is trained or anything is allocated."""
+    if cfg.plant.engine == "mujoco":
+        from .plant_mujoco import import_mujoco
+
+        import_mujoco()          # a missing extra is reported before an NN estimator is trained
     arm = build_arm(cfg.arm)
     n = arm.n
     try:

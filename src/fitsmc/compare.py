@@ -130,7 +130,7 @@ def markdown_table(records: dict) -> str:
 
 def _scenario(cfg: C.Config) -> dict:
     d = C.config_to_dict(cfg)
-    return {k: d[k] for k in ("name", "description", "arm", "friction", "sim", "reference", "sensor", "observer",
+    return {k: d[k] for k in ("name", "description", "arm", "friction", "plant", "sim", "reference", "sensor", "observer",
                               "actuator", "nominal")}
 
 

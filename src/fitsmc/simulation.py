@@ -212,7 +212,7 @@ def simulate(arm, friction, *, reference, controller, observer=None, estimator=N
              log_period: float | None = None, q0=None, qd0=None, z0=None, t0: float = 0.0,
              throw: bool = True, config: dict | None = None, seed: int | None = None,
              progress: bool = False, memory_budget_mb: float | None = None,
-             chunk_wall_time: float = CHUNK_WALL_TIME) -> SimResult:
+             chunk_wall_time: float = CHUNK_WALL_TIME, engine: str = "fitsmc") -> SimResult:
     """Simulate the sampled-data closed loop of Fig. 2.
 
     Parameters
@@ -244,6 +244,9 @@ def simulate(arm, friction, *, reference, controller, observer=None, estimator=N
         Wall time [s] each kernel call aims at (sized from the measured rate), so that Ctrl-C
         is honoured between calls; ``math.inf`` runs the loop in one call.  Chunked and single
         calls give bitwise identical results.
+    engine : {"fitsmc", "mujoco"}
+        The plant: fitsmc's (:mod:`fitsmc.plant`) or MuJoCo's integrator on the arm's URDF with
+        LuGre as a generalised force (:mod:`fitsmc.plant_mujoco`; the optional ``[mujoco]`` extra).
 
     Notes
     -----
@@ -267,6 +270,8 @@ def simulate(arm, friction, *, reference, controller, observer=None, estimator=N
         raise TypeError(f"seed must be None or an integer >= 0, got {seed!r}")
     if seed is not None and seed < 0:
         raise ValueError(f"seed must be None or an integer >= 0, got {seed!r}")
+    if engine not in ("fitsmc", "mujoco"):
+        raise ValueError(f"plant.engine must be \"fitsmc\" or \"mujoco\", got {engine!r}")
     n = arm.n
     if friction.n != n:
         raise ValueError(f"friction has {friction.n} joints but the arm has {n}")
@@ -354,6 +359,15 @@ def simulate(arm, friction, *, reference, controller, observer=None, estimator=N
     # the first call is one update (it may include loading the compiled kernel); later calls grow
     k = 1 if math.isfinite(chunk_wall_time) else n_ctl
     n_calls = 0
+    if engine == "mujoco":
+        from .plant_mujoco import run_mujoco
+
+        # the same blocks against MuJoCo's mj_step, in chunks; fills log and status alike
+        run_mujoco(arm, friction, q, qd, z, steps, params, states, bus, n_sub=n_sub, n_ctl=n_ctl,
+                   log_every=log_every, dt=dt_plant, t0=float(t0), log=log, status=status, bar=bar,
+                   chunk_wall_time=chunk_wall_time)
+        n_calls = 1
+        done = n_ctl
     while done < n_ctl:
         last = done + k >= n_ctl
         iconf = np.array([n_sub, k, log_every, step0, 1 if last else 0], dtype=np.int64)
@@ -394,6 +408,7 @@ def simulate(arm, friction, *, reference, controller, observer=None, estimator=N
     meta.update({
         "config_hash": config_hash(cfg), "seed": seed, "wall_time_s": wall,
         "plant_steps": int(status[ST_STEP]) if code else n_steps_total, "kernel_calls": n_calls,
+        "engine": engine,
         "memory_estimate_bytes": int(est_mem["total"]),
         "dt_plant": dt_plant, "control_period": control_period, "log_period": log_period,
         "blocks": {nm: b.describe() for nm, b in zip(names, blocks)},

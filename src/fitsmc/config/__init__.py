@@ -1,6 +1,6 @@
 """TOML configuration: one table per block of Fig. 2, validated by pydantic.
 
-Tables: ``[arm]``, ``[friction]``, ``[sim]``, ``[reference]``, ``[sensor]``, ``[observer]``,
+Tables: ``[arm]``, ``[friction]``, ``[plant]``, ``[sim]``, ``[reference]``, ``[sensor]``, ``[observer]``,
 ``[estimator]``, ``[controller]``, ``[actuator]`` (with ``[actuator.disturbance]``), ``[nominal]``
 (the controller's model when it differs from the plant), and for the experiments ``[compare]``
 (``fitsmc compare``) and ``[montecarlo]`` (``fitsmc montecarlo``).  A missing table means the
@@ -41,7 +41,7 @@ from .experiments import (SAMPLE_FORBIDDEN, MAX_SAMPLE_KEYS, TARGET_METRICS, Cho
                           Distribution, LogUniformDist, NormalDist, UniformDist, make_compare_config,
                           make_montecarlo_config, variant_table)
 from .observer import BackwardDifferenceConfig, LevantConfig, REDConfig, TrueStateConfig  # noqa: F401
-from .plant import ArmConfig, FrictionConfig, NominalConfig, SimConfig, horizon_error  # noqa: F401
+from .plant import ArmConfig, FrictionConfig, NominalConfig, PlantConfig, SimConfig, horizon_error  # noqa: F401
 from .reference import QuinticReferenceConfig, SineReferenceConfig, StepReferenceConfig  # noqa: F401
 from .sensor import EncoderConfig, IdealSensorConfig  # noqa: F401
 from .types import *  # noqa: F401,F403
@@ -64,6 +64,7 @@ class _ConfigChecks(_Table):
     description: str = ""
     arm: ArmConfig = ArmConfig()
     friction: FrictionConfig = FrictionConfig()
+    plant: PlantConfig = PlantConfig()
     sim: SimConfig = SimConfig()
 
     @model_validator(mode="before")

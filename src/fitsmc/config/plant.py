@@ -1,4 +1,4 @@
-"""The plant and the run: ``[arm]``, ``[friction]``, ``[sim]`` and ``[nominal]``."""
+"""The plant and the run: ``[arm]``, ``[friction]``, ``[plant]``, ``[sim]`` and ``[nominal]``."""
 
 from __future__ import annotations
 
@@ -45,6 +45,18 @@ class FrictionConfig(_Table):
             if a < b:
                 raise ValueError(f"friction.tau_static ({a}) must be >= friction.tau_coulomb ({b})" + (f" on joint {i}" if k > 1 else ""))
         return self
+
+
+class PlantConfig(_Table):
+    """``[plant]``: how the plant is integrated.
+
+    ``engine = "fitsmc"`` (default): fitsmc's plant (implicit friction around RK4,
+    :mod:`fitsmc.plant`); ``"mujoco"``: MuJoCo's ``implicitfast`` integrator on the arm's
+    exported URDF with LuGre applied as a generalised force (:mod:`fitsmc.plant_mujoco`; needs
+    ``pip install 'fitsmc[mujoco]'``).  The blocks and the log are the same for both.
+    """
+
+    engine: Literal["fitsmc", "mujoco"] = "fitsmc"
 
 
 def horizon_error(t_final: float, period: float, period_key: str, what: str) -> str | None:
