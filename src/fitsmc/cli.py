@@ -1,4 +1,4 @@
-"""Command-line interface: ``fitsmc simulate | compare | montecarlo | reproduce | bench | info``.
+"""Command-line interface: ``fitsmc simulate | compare | montecarlo | reproduce | bench | animate | info``.
 
 Exit codes: 0 ok; 1 a run failed (or its outputs could not be written: a full disk); 2 bad input
 (a config, a file, a flag: one line ``fitsmc: error: ...`` naming the field, the value and the
@@ -118,15 +118,24 @@ def cmd_simulate(args) -> int:
         from .plots import plot_result
 
         plot_result(res, out / "response.png")
+        from .animate import plot_tool_path
+
+        plot_tool_path(res, run.arm, out / "tool_path.png")
     steps = res.meta["plant_steps"]
     print(f"{cfg.name}: {res.status}; {steps} plant steps simulated in {res.meta['wall_time_s']:.3f} s "
           f"({steps / max(res.meta['wall_time_s'], 1e-12):,.0f} steps/s, JIT excluded); "
           f"{t_total:.2f} s including build and JIT ({t_build + t_jit:.2f} s)")
-    print(f"wrote {out}/result.npz, result.csv, metrics.json" + ("" if args.no_plots else ", response.png"))
+    print(f"wrote {out}/result.npz, result.csv, metrics.json" + ("" if args.no_plots else ", response.png, tool_path.png"))
     if not res.success:
         print(f"fitsmc: run failed: {res.message}", file=sys.stderr)
         return EXIT_RUN_FAILED
     return EXIT_OK
+
+
+def cmd_animate(args) -> int:
+    from .animate import cmd_animate as run
+
+    return run(args)
 
 
 def cmd_reproduce(args) -> int:
@@ -323,7 +332,7 @@ def make_parser() -> argparse.ArgumentParser:
 
     s = sub.add_parser("simulate", help="simulate one TOML config",
                        description="Simulate the closed loop described by a TOML config; write result.npz, "
-                                   "result.csv, metrics.json and response.png into --out.")
+                                   "result.csv, metrics.json, response.png and tool_path.png into --out.")
     s.add_argument("config", help="TOML config file (see configs/)")
     s.add_argument("--out", required=True, help="output directory (created if missing)")
     s.add_argument("--quiet", action="store_true", help="no progress bar")
@@ -396,6 +405,18 @@ def make_parser() -> argparse.ArgumentParser:
     g.add_argument("file", nargs="?", default=None, help="for copy: the file to write")
     g.add_argument("--force", action="store_true", help="for copy: replace an existing FILE")
     g.set_defaults(func=cmd_config)
+
+    a = sub.add_parser("animate", help="draw a saved run's arm moving into a GIF or MP4",
+                       description="Animate result.npz of 'fitsmc simulate' (or its folder): the arm as a 3-D stick "
+                                   "figure, the reference pose as a ghost, the tool path and the time.  MP4 needs "
+                                   "the [video] extra (imageio-ffmpeg).")
+    a.add_argument("result", help="result.npz of 'fitsmc simulate', or the folder holding it")
+    a.add_argument("--out", required=True, help="output file: .gif or .mp4")
+    a.add_argument("--fps", type=float, default=25.0, help="video frames per second (default 25)")
+    a.add_argument("--speed", type=float, default=1.0, help="simulated seconds per video second (default 1)")
+    a.add_argument("--dpi", type=float, default=80.0, help="resolution of the 6.4 x 4.8 in figure (default 80)")
+    a.add_argument("--quiet", action="store_true", help="no progress bar")
+    a.set_defaults(func=cmd_animate)
 
     i = sub.add_parser("info", help="show the ED-7220C preset and the environment")
     i.add_argument("--joints", type=int, default=5, choices=[4, 5])
