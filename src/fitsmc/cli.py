@@ -163,7 +163,8 @@ def cmd_compare(args) -> int:
     cfg = C.load_config(args.config)
     names = _controllers(args.controllers)
     out = _out_dir(args.out)
-    res = compare(cfg, controllers=names, out=out, plots=not args.no_plots, progress=not args.quiet,
+    engines = None if args.engines is None else [x.strip() for x in args.engines.split(",") if x.strip()]
+    res = compare(cfg, controllers=names, engines=engines, out=out, plots=not args.no_plots, progress=not args.quiet,
                   source=str(args.config))
     print(res["markdown"])
     print(f"{len(res['records'])} controllers in {res['wall_time_s']:.1f} s; wrote {out}/compare.csv, compare.json, "
@@ -347,6 +348,9 @@ def make_parser() -> argparse.ArgumentParser:
     c.add_argument("config", help="TOML config file (e.g. configs/realistic.toml)")
     c.add_argument("--controllers", default=None,
                    help="comma-separated subset, e.g. pid,smc,fitsmc (default: compare.controllers, i.e. all)")
+    c.add_argument("--engines", default=None,
+                   help="comma-separated plant engines, e.g. fitsmc,mujoco: every controller on each, rows "
+                        "labelled controller@engine (default: the config's plant.engine)")
     c.add_argument("--out", default="results/compare", help="output directory (default: results/compare)")
     c.add_argument("--quiet", action="store_true", help="no progress bar")
     c.add_argument("--no-plots", action="store_true", help="skip the PNG figures")

@@ -66,8 +66,9 @@ def variants() -> dict:
     return C.compare_variants()
 
 
-def variant_config(cfg: C.Config, name: str) -> C.Config:
-    """The validated config of variant ``name`` of ``cfg`` (see the module docstring)."""
+def variant_config(cfg: C.Config, name: str, engine: str | None = None) -> C.Config:
+    """The validated config of variant ``name`` of ``cfg`` (see the module docstring), on the
+    plant ``engine`` (default: the config's ``plant.engine``)."""
     table_of = variants()
     if name not in table_of:
         raise ValueError(f"controller {name!r} is not one of {', '.join(table_of)}")
@@ -81,6 +82,8 @@ def variant_config(cfg: C.Config, name: str) -> C.Config:
     if variant.estimator is not None:
         d["estimator"] = {"kind": variant.estimator}
     d["name"] = f"{cfg.name}:{name}"
+    if engine is not None:
+        d["plant"] = {**d.get("plant", {}), "engine": engine}
     return C.parse_config(d, source=f"compare variant {name}")
 
 
@@ -97,16 +100,18 @@ def run_metrics(res, arm, drive_torque=None) -> dict:
     return evaluate_run(res, arm, drive_torque=drive_torque)
 
 
-def evaluate(cfg: C.Config, name: str) -> dict:
-    """Build and simulate variant ``name``; returns a JSON-ready record and the result."""
-    vc = variant_config(cfg, name)
+def evaluate(cfg: C.Config, name: str, engine: str | None = None) -> dict:
+    """Build and simulate variant ``name`` (on the plant ``engine``, default the config's);
+    returns a JSON-ready record and the result."""
+    vc = variant_config(cfg, name, engine)
     t0 = time.perf_counter()
     run = build(vc)
     res = run.simulate(throw=False)
     wall = time.perf_counter() - t0
     ev = run_metrics(res, run.arm, run.drive_torque(res))
     rec = {
-        "controller": name, "description": variants()[name][1].description, "status": res.status, "message": res.message,
+        "controller": name, "engine": vc.plant.engine, "description": variants()[name][1].description,
+        "status": res.status, "message": res.message,
         "metrics": ev["aggregate"], "metric_reasons": ev["aggregate_reasons"], "joints": ev["joints"],
         "joint_reasons": ev["joint_reasons"], "step_joints": ev["step_joints"], "convention": ev["convention"],
         "reads_truth": res.meta["reads_truth"],
@@ -134,9 +139,25 @@ def _scenario(cfg: C.Config) -> dict:
                               "actuator", "nominal")}
 
 
-def compare(cfg: C.Config, *, controllers=None, out=None, plots: bool = True, progress: bool = False,
+def _engines(engines, cfg) -> list:
+    from .plant_mujoco import ENGINES
+
+    names = [cfg.plant.engine] if engines is None else list(engines)
+    for e in names:
+        if e not in ENGINES:
+            raise ValueError(f"--engines: {e!r} is not one of {', '.join(ENGINES)}")
+    if len(set(names)) != len(names) or not names:
+        raise ValueError(f"--engines must name each plant engine once, got {','.join(names) or '(none)'}")
+    return names
+
+
+def compare(cfg: C.Config, *, controllers=None, engines=None, out=None, plots: bool = True, progress: bool = False,
             source: str = "") -> dict:
     """Run every variant in ``controllers`` (default ``compare.controllers``) on ``cfg``.
+
+    ``engines`` (e.g. ``["fitsmc", "mujoco"]``, default the config's ``plant.engine``) runs
+    every variant on each plant; with more than one, rows are labelled ``<variant>@<engine>``
+    (records carry ``engine`` either way).
 
     Writes ``compare.csv``, ``compare_joints.csv``, ``compare.json``, ``compare.md`` and (with
     ``plots``) ``compare_position.png``, ``compare_error.png``, ``compare_torque.png`` into
@@ -152,14 +173,21 @@ def compare(cfg: C.Config, *, controllers=None, out=None, plots: bool = True, pr
             raise ValueError(f"--controllers: {nm!r} is not one of {', '.join(known)}")
     if len(set(names)) != len(names) or not names:
         raise ValueError(f"--controllers must name each controller once, got {','.join(names) or '(none)'}")
+    plants = _engines(engines, cfg)
+    if "mujoco" in plants:
+        from .plant_mujoco import import_mujoco
+
+        import_mujoco()          # a missing extra is reported before any run
     t_start = time.perf_counter()
     records, results = {}, {}
-    bar = tqdm(names, desc="compare", unit="run", disable=not progress, leave=False)
-    for nm in bar:
-        bar.set_postfix_str(nm)
-        ev = evaluate(cfg, nm)
-        records[nm] = ev["record"]
-        results[nm] = ev["result"]
+    jobs = [(nm, e) for nm in names for e in plants]
+    bar = tqdm(jobs, desc="compare", unit="run", disable=not progress, leave=False)
+    for nm, e in bar:
+        label = nm if len(plants) == 1 else f"{nm}@{e}"
+        bar.set_postfix_str(label)
+        ev = evaluate(cfg, nm, e)
+        records[label] = ev["record"]
+        results[label] = ev["result"]
     bar.close()
     total = time.perf_counter() - t_start
     md = markdown_table(records)
@@ -203,7 +231,8 @@ def _write(out: Path, cfg, records, md, total, source):
              f"{cfg.description}\n" if cfg.description else "",
              f"Scenario: {cfg.arm.joints} joints, {cfg.arm.payload:g} kg payload, reference `{cfg.reference.kind}`, "
              f"sensor `{cfg.sensor.kind}`, observer `{cfg.observer.kind}`, actuator `{cfg.actuator.kind}`, "
-             f"{s.t_final:g} s, plant step {s.dt_plant:g} s, control period {s.control_period or s.dt_plant:g} s; "
+             f"{s.t_final:g} s, plant step {s.dt_plant:g} s, control period {s.control_period or s.dt_plant:g} s, "
+             f"plant {', '.join(sorted({r.get('engine', cfg.plant.engine) for r in records.values()}))}; "
              f"all {len(records)} runs took {total:.1f} s.\n",
              md + "\n",
              "Metrics: `fitsmc.metrics.evaluate_run` (the same for simulate, compare, montecarlo and reproduce); error "

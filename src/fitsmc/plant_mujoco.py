@@ -146,12 +146,13 @@ def mj_begin(fric, q, qd, z, steps, params, states, bus, t, update, dt, work, qf
 
 
 @kernel(refcount=False)
-def mj_end(fric, q, qd, z, ref_f, ref_p, bus, t, sub, dt, do_log, work, log, status, limit):
+def mj_end(fric, q, qd, z, qacc, ref_f, ref_p, bus, t, sub, dt, do_log, work, log, status, limit):
     """Finish the plant step that started at ``t`` [s] after MuJoCo's step: the friction it
     applied, the log sample (the start state with the torques acting over the step), the exact
     bristle update at the end-of-step velocity, the divergence check.
 
-    Returns 0, or 1 when the state is non-finite or beyond ``limit`` (``status`` says where)."""
+    Returns 0, or 1 when the state is non-finite or beyond ``limit``, or MuJoCo's acceleration
+    ``qacc`` is (MuJoCo's own instability test, mjMAXVAL = 1e10) (``status`` says where)."""
     n = q.shape[0]
     tf = bus.friction
     for i in range(n):
@@ -171,6 +172,8 @@ def mj_end(fric, q, qd, z, ref_f, ref_p, bus, t, sub, dt, do_log, work, log, sta
     for i in range(n):
         z[i] = work[_ZNEW, i]
     bad = _check_state(q, qd, z, limit)
+    if bad < 0:
+        bad = _check_state(qacc, qacc, z, limit)
     if bad >= 0:
         status[ST_CODE] = STATUS_DIVERGED
         status[ST_JOINT] = bad
@@ -194,12 +197,12 @@ def mj_final(fric, q, qd, z, ref_f, ref_p, bus, t, dt, work, qfrc, damping, damp
 
 
 @kernel(refcount=False)
-def run_loop_mujoco(fric, mj_step, m_addr, d_addr, q, qd, z, qfrc, damping, damping0, work, steps, params, states,
-                    bus, iconf, fconf, log, status):
+def run_loop_mujoco(fric, mj_step, m_addr, d_addr, q, qd, z, qacc, qfrc, damping, damping0, work, steps, params,
+                    states, bus, iconf, fconf, log, status):
     """Run ``iconf[1]`` control periods with MuJoCo's ``mj_step`` as the plant, in place.
 
     As :func:`fitsmc.loop.run_loop` (same ``iconf``, ``fconf``, ``log``, ``status``, chunk by
-    chunk), with ``q``, ``qd`` MuJoCo's ``qpos``, ``qvel``, ``qfrc``, ``damping`` its
+    chunk), with ``q``, ``qd``, ``qacc`` MuJoCo's ``qpos``, ``qvel``, ``qacc``, ``qfrc``, ``damping`` its
     ``qfrc_applied`` and ``dof_damping`` (views, written here and read by ``mj_step(m_addr,
     d_addr)``, a first-class function on MuJoCo's C entry point).  Returns 0, 1 (diverged), 2
     (a block failed)."""
@@ -221,8 +224,8 @@ def run_loop_mujoco(fric, mj_step, m_addr, d_addr, q, qd, z, qfrc, damping, damp
             if code != 0:
                 break
             mj_step(m_addr, d_addr)
-            code = mj_end(fric, q, qd, z, ref_f, ref_p, bus, t, j, dt, step % log_every == 0, work, log, status,
-                          limit)
+            code = mj_end(fric, q, qd, z, qacc, ref_f, ref_p, bus, t, j, dt, step % log_every == 0, work, log,
+                          status, limit)
             step += 1
             if code != 0:
                 break
@@ -297,8 +300,8 @@ def run_mujoco(arm, friction, q, qd, z, steps, params, states, bus, *, n_sub: in
             last = done + k >= n_ctl
             iconf = np.array([n_sub, k, log_every, step0, 1 if last else 0], dtype=np.int64)
             c0 = _time.perf_counter()
-            code = run_loop_mujoco(fric, fn, m._address, d._address, qpos, qvel, z, qfrc, damping, damping0, work,
-                                   steps, params, states, bus, iconf, fconf, log, status)
+            code = run_loop_mujoco(fric, fn, m._address, d._address, qpos, qvel, z, d.qacc, qfrc, damping, damping0,
+                                   work, steps, params, states, bus, iconf, fconf, log, status)
             done += k
             if bar is not None:
                 bar.update(int(status[ST_STEP]) - step0)
@@ -331,8 +334,8 @@ def _python_loop(mj, m, d, fric, qpos, qvel, z, qfrc, damping, damping0, work, s
             if code:
                 break
             mj.mj_step(m, d)
-            code = mj_end(fric, qpos, qvel, z, ref_f, ref_p, bus, t, j, dt, step % log_every == 0, work, log,
-                          status, DIVERGENCE_LIMIT)
+            code = mj_end(fric, qpos, qvel, z, d.qacc, ref_f, ref_p, bus, t, j, dt, step % log_every == 0, work,
+                          log, status, DIVERGENCE_LIMIT)
             step += 1
             if bar is not None and step % tick == 0:
                 bar.update(tick)
