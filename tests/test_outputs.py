@@ -28,7 +28,7 @@ from fitsmc.simulation import SimResult
 ROOT = Path(__file__).resolve().parents[1]
 CTC = ROOT / "configs" / "ctc-step.toml"
 SCRIPT = Path(sys.executable).with_name("fitsmc")
-FILES = ["metrics.json", "response.png", "result.csv", "result.npz"]
+FILES = ["metrics.json", "response.png", "result.csv", "result.npz", "tool_path.png"]
 
 
 try:
@@ -213,7 +213,7 @@ def test_kill_at_every_rename_never_leaves_a_mixture(tmp_path, monkeypatch, caps
     b = short_config(tmp_path, "b.toml", t_final=0.03)
     argv_b = ["simulate", str(b), "--out", str(out), "--quiet"]
     n = _count_replaces(tmp_path, monkeypatch, ["simulate", str(a), "--out", str(out), "--quiet"])
-    assert n == len(FILES) + 1                  # four outputs, then the manifest
+    assert n == len(FILES) + 1                  # the outputs, then the manifest
     real = os.replace
     for k in range(n + 1):
         assert main(["simulate", str(a), "--out", str(out), "--quiet"]) == 0

@@ -9,7 +9,7 @@ from fitsmc.cli import main
 
 TABLE3_KEYS = ("settling_time_s", "overshoot_pct", "undershoot_pct", "rise_time_s", "peak_time_s")
 FIGS = ("fig04_step_response.png", "fig05_control_torque.png", "fig06_tracking_error.png", "fig07_friction.png",
-        "fig08_velocity_estimate.png", "fig09_waist_red.png", "fig10_shoulder_red.png")
+        "fig08_velocity_estimate.png", "fig09_waist_red.png", "fig10_shoulder_red.png", "tool_path.png")
 
 
 @pytest.fixture(scope="module")

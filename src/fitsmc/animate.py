@@ -243,6 +243,7 @@ def plot_tool_path(res, arm, path, *, title=None):
     """The tool path in 3-D, actual against reference [mm], and the tool error over time."""
     from .plots import PALETTE, _finish, _plt
 
+    _check_arm(arm, res, "the result")
     plt = _plt()
     K = len(res.time)
     # at most ~2000 points per curve (forward kinematics per sample is a Python call)

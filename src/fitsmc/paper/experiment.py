@@ -215,6 +215,10 @@ def reproduce(out, *, config_path=None, quiet: bool = False) -> str:
                                        title="Fig. 9 - waist with and without RED")
     figs["fig10"] = plots.plot_compare(cmp, "shoulder", out / "fig10_shoulder_red.png", label="shoulder",
                                        title="Fig. 10 - shoulder with and without RED")
+    from ..animate import plot_tool_path
+
+    figs["tool_path"] = plot_tool_path(main, arms["with_red"], out / "tool_path.png",
+                                       title="Tool path (not in the paper): forward kinematics of q and q_d")
     total = time.perf_counter() - t_start
     report = report_markdown(cfg, cfg_path, metrics, ours, paper, results, arms, ablations, wall, total)
     write_text_atomic(out / "report.md", report)

@@ -278,5 +278,7 @@ def report_markdown(cfg, cfg_path, metrics, ours, paper, results, arms, ablation
              "loadable with `fitsmc.simulation.SimResult.load_npz`), figures `fig04_step_response.png`, "
              "`fig05_control_torque.png`, `fig06_tracking_error.png`, `fig07_friction.png`, `fig08_velocity_estimate.png`, "
              "`fig09_waist_red.png`, `fig10_shoulder_red.png`.\n")
+    L.append("`tool_path.png` (not in the paper): the tool path of the main run in 3-D, actual against reference, "
+             "and the tool position error over time; `fitsmc animate with_red.npz --out arm.gif` draws the arm moving.\n")
     L.append("Run wall times [s]: " + ", ".join(f"{k} {v:.2f}" for k, v in wall.items()) + ".\n")
     return "\n".join(L)
