@@ -11,7 +11,6 @@ from __future__ import annotations
 import os
 import subprocess
 import sys
-import json
 
 import numpy as np
 import pytest
@@ -115,6 +114,7 @@ def test_friction_logged_is_the_torque_mujoco_applied(arm4):
 def test_compiled_loop_equals_the_python_loop(arm4, monkeypatch):
     cfg = _cfg("mujoco", t_final=0.02, control_period=5e-4, log_period=2e-4)
     run = build(cfg)
+    assert P._library_step(mujoco) is not None       # the compiled loop really runs here
     fast = run.simulate()
     monkeypatch.setattr(P, "_library_step", lambda mj: None)
     slow = run.simulate()
@@ -236,3 +236,36 @@ def test_paper_scenario_plants_agree_to_first_order():
         assert np.abs(a.q[-1] - b.q[-1]).max() < 1e-6
     ratio = dq[1e-4] / dq[5e-5]
     assert np.all((ratio > 1.7) & (ratio < 2.3)), ratio.tolist()
+
+
+# ============================================================================ compare --engines
+def test_compare_puts_the_plants_side_by_side(tmp_path):
+    import csv
+
+    from fitsmc.compare import compare
+
+    res = compare(_cfg("fitsmc", t_final=0.1), controllers=["ctc", "pid"], engines=["fitsmc", "mujoco"],
+                  out=tmp_path, plots=False)
+    assert list(res["records"]) == ["ctc@fitsmc", "ctc@mujoco", "pid@fitsmc", "pid@mujoco"]
+    assert [r["engine"] for r in res["records"].values()] == ["fitsmc", "mujoco"] * 2
+    assert [r.meta["engine"] for r in res["results"].values()] == ["fitsmc", "mujoco"] * 2
+    rows = list(csv.DictReader((tmp_path / "compare.csv").open()))
+    assert [r["controller"] for r in rows] == list(res["records"])
+    a, b = (float(rows[i]["rms_error_rad"]) for i in (0, 1))
+    assert b == pytest.approx(a, rel=1e-2)
+    assert "plant fitsmc, mujoco" in (tmp_path / "compare.md").read_text()
+    # one engine: plain names, the config's engine
+    one = compare(_cfg("mujoco", t_final=0.02), controllers=["ctc"])
+    assert list(one["records"]) == ["ctc"] and one["records"]["ctc"]["engine"] == "mujoco"
+
+
+@pytest.mark.parametrize("flag, want", [("fitsmc,bullet", "--engines: 'bullet' is not one of fitsmc, mujoco"),
+                                        ("mujoco,mujoco", "--engines must name each plant engine once")])
+def test_compare_engines_flag_errors(tmp_path, capsys, flag, want):
+    from fitsmc.cli import main
+
+    cfg = tmp_path / "c.toml"
+    cfg.write_text(short_config_text())
+    code = main(["compare", str(cfg), "--engines", flag, "--out", str(tmp_path / "o"), "--quiet"])
+    err = capsys.readouterr().err.strip().splitlines()
+    assert code == 2 and len(err) == 1 and want in err[0]
