@@ -101,6 +101,26 @@ def test_bad_arguments_are_one_line_errors(saved, tmp_path, kw, match):
     assert not (tmp_path / "a.gif").exists()
 
 
+def test_non_finite_angles_and_directory_out_are_refused(saved, tmp_path):
+    res = SimResult.load_npz(saved / "result.npz")
+    res.q = res.q.copy()
+    res.q[3, 1] = np.nan
+    with pytest.raises(ValueError, match=r"q is not finite at sample 3"):
+        A.animate(res, tmp_path / "a.gif")
+    (tmp_path / "d.gif").mkdir()
+    with pytest.raises(ValueError, match=r"is a directory"):
+        A.animate(saved, tmp_path / "d.gif")
+
+
+def test_one_sample_result_is_one_still(saved, tmp_path):
+    res = SimResult.load_npz(saved / "result.npz")
+    for k in SimResult.ARRAYS:
+        setattr(res, k, getattr(res, k)[:1])
+    res.signals = {k: v[:1] for k, v in res.signals.items()}
+    info = A.animate(res, tmp_path / "one.gif", dpi=30)
+    assert info["frames"] == 1 and _frames(tmp_path / "one.gif").shape[0] == 1
+
+
 def test_window_outside_the_run(saved, tmp_path):
     with pytest.raises(ValueError, match=r"must lie inside the run"):
         A.animate(saved, tmp_path / "a.gif", t_start=0.1, t_end=5.0)

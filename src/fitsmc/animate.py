@@ -170,6 +170,11 @@ def animate(result, out, *, fps: float = 25.0, speed: float = 1.0, dpi: float = 
     res = result
     if len(res.time) < 1:
         raise AnimateError(f"{source} has no samples to draw")
+    for key in ("time", "q", "q_ref"):
+        bad = ~np.isfinite(np.asarray(getattr(res, key)))
+        if np.any(bad):
+            k = int(np.argwhere(bad)[0][0])
+            raise AnimateError(f"{source}: {key} is not finite at sample {k} (t = {res.time[k]:g} s); nothing to draw there")
     if arm is None:
         arm = arm_of_result(res, source)
     else:
@@ -183,6 +188,8 @@ def animate(result, out, *, fps: float = 25.0, speed: float = 1.0, dpi: float = 
     idx = np.clip(np.searchsorted(res.time, times + 1e-12, side="right") - 1, 0, len(res.time) - 1)
     if not out.parent.is_dir():
         raise AnimateError(f"--out {out}: the folder {out.parent} does not exist")
+    if out.is_dir():
+        raise AnimateError(f"--out {out}: is a directory; give a file name ending in .gif or .mp4")
     # the trail is drawn at every sample between frames, so a fast move leaves no gaps
     trail_idx = np.arange(idx[0], idx[-1] + 1, max(1, (idx[-1] - idx[0]) // 2000 or 1))
     trail, trail_ref = tool_paths(arm, res, trail_idx)
@@ -234,7 +241,7 @@ def animate(result, out, *, fps: float = 25.0, speed: float = 1.0, dpi: float = 
                 # even sizes for yuv420p video
                 img = img[: img.shape[0] // 2 * 2, : img.shape[1] // 2 * 2]
                 size = (img.shape[1], img.shape[0])
-                w.append_data(np.ascontiguousarray(img))
+                w.append_data(np.ascontiguousarray(img))  # type: ignore[attr-defined]
     plt.close(fig)
     return {"path": out, "frames": len(times), "size": size, "fps": fps, "t": times}
 
