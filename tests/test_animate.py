@@ -225,3 +225,34 @@ def test_tool_path_figure_on_a_result(tmp_path):
     assert p.stat().st_size > 10_000
     with pytest.raises(ValueError, match="has joints"):
         A.plot_tool_path(res, fitsmc.ed7220c(joints=4), tmp_path / "tp4.png")
+
+
+def _mujoco_renders() -> bool:
+    code = ("import os; os.environ.setdefault('MUJOCO_GL', 'egl'); import mujoco; "
+            "m = mujoco.MjModel.from_xml_string('<mujoco/>'); r = mujoco.Renderer(m, 16, 16); r.close()")
+    try:
+        return subprocess.run([sys.executable, "-c", code], capture_output=True, timeout=120).returncode == 0
+    except (OSError, subprocess.TimeoutExpired):
+        return False
+
+
+def test_mujoco_renderer(saved, tmp_path):
+    pytest.importorskip("mujoco")
+    if not _mujoco_renders():
+        pytest.skip("no headless OpenGL context for MuJoCo here")
+    # its own process: MUJOCO_GL is read when mujoco is first imported
+    out = tmp_path / "mj.gif"
+    p = subprocess.run([sys.executable, "-m", "fitsmc.cli", "animate", str(saved), "--out", str(out),
+                        "--renderer", "mujoco", "--fps", "10", "--dpi", "40", "--quiet"],
+                       capture_output=True, text=True, timeout=300, env={**os.environ, "MPLBACKEND": "Agg"})
+    assert p.returncode == 0, p.stderr
+    fr = _frames(out)
+    assert fr.shape == (3, 192, 256, 3)
+    assert fr[0].astype(float).std() > 20 and np.abs(fr[-1].astype(float) - fr[0]).mean() > 0.2
+    # the arm's blue capsules are in the picture
+    assert (np.abs(fr[0].astype(float) - [0, 114, 178]).sum(axis=2) < 90).sum() > 30
+
+
+def test_unknown_renderer(saved, tmp_path):
+    with pytest.raises(ValueError, match=r"--renderer must be one of matplotlib, mujoco, got 'vtk'"):
+        A.animate(saved, tmp_path / "a.gif", renderer="vtk")

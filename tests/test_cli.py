@@ -85,7 +85,7 @@ def test_simulate_writes_every_output(tmp_path, capsys, monkeypatch):
     # the wall time is reported
     assert re.search(r"plant steps simulated in \d+\.\d+ s", cap.out), cap.out
     assert sorted(p.name for p in out.iterdir()) == ["manifest.json", "metrics.json", "response.png", "result.csv",
-                                                     "result.npz"]
+                                                     "result.npz", "tool_path.png"]
     assert listing(work) == set()                    # nothing written in the working directory
 
     res = SimResult.load_npz(out / "result.npz")
@@ -127,7 +127,7 @@ def test_console_script_writes_only_under_out(tmp_path):
     after = listing(work)
     new = after - before
     assert new == {"run", "run/result.npz", "run/result.csv", "run/metrics.json", "run/response.png",
-                   "run/manifest.json"}, new
+                   "run/tool_path.png", "run/manifest.json"}, new
     assert re.search(r"simulated in \d+\.\d+ s", proc.stdout)
 
 

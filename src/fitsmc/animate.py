@@ -15,6 +15,7 @@ reference tool path (``tool_path.png`` of ``fitsmc simulate`` and the paper repo
 from __future__ import annotations
 
 import math
+import os
 from pathlib import Path
 
 import numpy as np
@@ -134,8 +135,14 @@ def _writer_check(out: Path):
     return suffix
 
 
+#: frame renderers: the 3-D matplotlib stick figure, or MuJoCo's offscreen OpenGL renderer (headless
+#: through EGL: MUJOCO_GL=egl, set here when unset and there is no display)
+RENDERERS = ("matplotlib", "mujoco")
+
+
 def animate(result, out, *, fps: float = 25.0, speed: float = 1.0, dpi: float = 80.0, arm=None,
-            t_start: float | None = None, t_end: float | None = None, progress: bool = False) -> dict:
+            t_start: float | None = None, t_end: float | None = None, progress: bool = False,
+            renderer: str = "matplotlib") -> dict:
     """Write the animation of a run to ``out`` (``.gif`` or ``.mp4``).
 
     Parameters
@@ -150,6 +157,10 @@ def animate(result, out, *, fps: float = 25.0, speed: float = 1.0, dpi: float = 
         The arm to draw (default: rebuilt from the result's config, :func:`arm_of_result`).
     t_start, t_end : float, optional
         The window of the run to show [s] (default: all of it).
+    renderer : {"matplotlib", "mujoco"}
+        The stick figure drawn by matplotlib (default), or the same figure as shaded capsules
+        over a floor by MuJoCo's offscreen renderer (needs MuJoCo and an OpenGL context: EGL
+        headless).
 
     Returns
     -------
@@ -158,6 +169,8 @@ def animate(result, out, *, fps: float = 25.0, speed: float = 1.0, dpi: float = 
     """
     out = Path(out)
     suffix = _writer_check(out)
+    if renderer not in RENDERERS:
+        raise AnimateError(f"--renderer must be one of {', '.join(RENDERERS)}, got {renderer!r}")
     fps = _finite_positive("--fps", fps, FPS_MAX)
     speed = _finite_positive("--speed", speed, 1e6)
     dpi = _finite_positive("--dpi", dpi, DPI_RANGE[1])
@@ -197,27 +210,10 @@ def animate(result, out, *, fps: float = 25.0, speed: float = 1.0, dpi: float = 
     ghosts = np.array([skeleton(arm, res.q_ref[k]) for k in idx])
     box = _axes_box(np.vstack([bodies.reshape(-1, 3), ghosts.reshape(-1, 3), trail, trail_ref]))
 
-    from .plots import PALETTE, _plt
-
-    plt = _plt()
-    fig = plt.figure(figsize=(6.4, 4.8), dpi=dpi)
-    ax = fig.add_subplot(projection="3d")
-    ax.set_xlim(*box[0])
-    ax.set_ylim(*box[1])
-    ax.set_zlim(*box[2])
-    ax.set_box_aspect((1, 1, 1))
-    ax.set_xlabel("x [m]")
-    ax.set_ylabel("y [m]")
-    ax.set_zlabel("z [m]")
     name = res.config.get("name", "run") if isinstance(res.config, dict) else "run"
-    ax.set_title(f"{name}: {arm.name} ({res.status})", fontsize=9)
-    ax.plot(*trail_ref.T, color="0.6", lw=0.8, ls="--", label="reference tool path")
-    ghost, = ax.plot([], [], [], color="0.55", lw=3, alpha=0.45, marker="o", ms=4, label="reference pose")
-    body, = ax.plot([], [], [], color=PALETTE[0], lw=3.5, marker="o", ms=5, mfc="k", label="arm")
-    path_line, = ax.plot([], [], [], color=PALETTE[1], lw=1.4, label="tool path")
-    stamp = ax.text2D(0.02, 0.95, "", transform=ax.transAxes, fontsize=9)
-    ax.legend(loc="upper right", fontsize=7)
-    fig.tight_layout()
+    title = f"{name}: {arm.name} ({res.status})"
+    draw = _MujocoFrames if renderer == "mujoco" else _MatplotlibFrames
+    frames = draw(bodies, ghosts, trail, trail_ref, trail_idx, idx, times, box, dpi, title)
 
     from tqdm.auto import tqdm
 
@@ -228,21 +224,18 @@ def animate(result, out, *, fps: float = 25.0, speed: float = 1.0, dpi: float = 
     kw = {"fps": fps, "macro_block_size": 2, "codec": "libx264", "quality": 7} if suffix == ".mp4" else \
         {"duration": 1.0 / fps, "loop": 0}
     size = None
-    with atomic_path(out) as tmp:
-        with iio.get_writer(tmp, format=suffix[1:].upper() if suffix == ".gif" else "FFMPEG", mode="I", **kw) as w:
-            for f in tqdm(range(len(times)), desc="animate", unit="frame", disable=not progress, leave=False):
-                body.set_data_3d(*bodies[f].T)
-                ghost.set_data_3d(*ghosts[f].T)
-                upto = trail_idx <= idx[f]
-                path_line.set_data_3d(*trail[upto].T)
-                stamp.set_text(f"t = {times[f]:.3f} s")
-                fig.canvas.draw()
-                img = np.asarray(fig.canvas.buffer_rgba())[..., :3]
-                # even sizes for yuv420p video
-                img = img[: img.shape[0] // 2 * 2, : img.shape[1] // 2 * 2]
-                size = (img.shape[1], img.shape[0])
-                w.append_data(np.ascontiguousarray(img))  # type: ignore[attr-defined]
-    plt.close(fig)
+    try:
+        with atomic_path(out) as tmp:
+            with iio.get_writer(tmp, format=suffix[1:].upper() if suffix == ".gif" else "FFMPEG", mode="I",
+                                **kw) as w:
+                for f in tqdm(range(len(times)), desc="animate", unit="frame", disable=not progress, leave=False):
+                    img = frames.draw(f)
+                    # even sizes for yuv420p video
+                    img = img[: img.shape[0] // 2 * 2, : img.shape[1] // 2 * 2]
+                    size = (img.shape[1], img.shape[0])
+                    w.append_data(np.ascontiguousarray(img))  # type: ignore[attr-defined]
+    finally:
+        frames.close()
     return {"path": out, "frames": len(times), "size": size, "fps": fps, "t": times}
 
 
@@ -288,8 +281,139 @@ def plot_tool_path(res, arm, path, *, title=None):
 
 def cmd_animate(args) -> int:
     """``fitsmc animate RESULT --out FILE [--fps --speed --dpi]`` (the CLI's dispatch target)."""
-    info = animate(args.result, args.out, fps=args.fps, speed=args.speed, dpi=args.dpi, progress=not args.quiet)
+    info = animate(args.result, args.out, fps=args.fps, speed=args.speed, dpi=args.dpi, progress=not args.quiet,
+                   renderer=args.renderer)
     w, h = info["size"]
     print(f"wrote {info['path']} ({info['frames']} frames, {w}x{h} px, {info['fps']:g} fps, "
           f"t = {info['t'][0]:.3f}..{info['t'][-1]:.3f} s)")
     return 0
+
+
+class _MatplotlibFrames:
+    """The stick figure in a 3-D matplotlib axes, one RGB frame per :meth:`draw`."""
+
+    def __init__(self, bodies, ghosts, trail, trail_ref, trail_idx, idx, times, box, dpi, title):
+        from .plots import PALETTE, _plt
+
+        self.plt = plt = _plt()
+        self.b, self.g, self.trail, self.trail_idx, self.idx, self.times = bodies, ghosts, trail, trail_idx, idx, times
+        self.fig = fig = plt.figure(figsize=(6.4, 4.8), dpi=dpi)
+        ax = fig.add_subplot(projection="3d")
+        ax.set_xlim(*box[0])
+        ax.set_ylim(*box[1])
+        ax.set_zlim(*box[2])
+        ax.set_box_aspect((1, 1, 1))
+        ax.set_xlabel("x [m]")
+        ax.set_ylabel("y [m]")
+        ax.set_zlabel("z [m]")
+        ax.set_title(title, fontsize=9)
+        ax.plot(*trail_ref.T, color="0.6", lw=0.8, ls="--", label="reference tool path")
+        self.ghost, = ax.plot([], [], [], color="0.55", lw=3, alpha=0.45, marker="o", ms=4, label="reference pose")
+        self.body, = ax.plot([], [], [], color=PALETTE[0], lw=3.5, marker="o", ms=5, mfc="k", label="arm")
+        self.path, = ax.plot([], [], [], color=PALETTE[1], lw=1.4, label="tool path")
+        self.stamp = ax.text2D(0.02, 0.95, "", transform=ax.transAxes, fontsize=9)
+        ax.legend(loc="upper right", fontsize=7)
+        fig.tight_layout()
+
+    def draw(self, f):
+        self.body.set_data_3d(*self.b[f].T)
+        self.ghost.set_data_3d(*self.g[f].T)
+        upto = self.trail_idx <= self.idx[f]
+        self.path.set_data_3d(*self.trail[upto].T)
+        self.stamp.set_text(f"t = {self.times[f]:.3f} s")
+        self.fig.canvas.draw()
+        return np.asarray(self.fig.canvas.buffer_rgba())[..., :3]
+
+    def close(self):
+        self.plt.close(self.fig)
+
+
+class _MujocoFrames:
+    """The same stick figure drawn by MuJoCo's offscreen renderer: capsules between the joint
+    origins (from fitsmc's forward kinematics, added to the scene as decoration geoms), the
+    reference pose translucent, the tool path as thin capsules, over a floor; the time is
+    written onto the image with Pillow."""
+
+    _ARM = np.array([0.0, 0.447, 0.698, 1.0], dtype=np.float32)       # PALETTE[0]
+    _GHOST = np.array([0.75, 0.75, 0.75, 0.5], dtype=np.float32)
+    _PATH = np.array([0.835, 0.369, 0.0, 1.0], dtype=np.float32)       # PALETTE[1]
+    _JOINT = np.array([0.1, 0.1, 0.1, 1.0], dtype=np.float32)
+
+    def __init__(self, bodies, ghosts, trail, trail_ref, trail_idx, idx, times, box, dpi, title):
+        if "MUJOCO_GL" not in os.environ and not os.environ.get("DISPLAY"):
+            os.environ["MUJOCO_GL"] = "egl"       # headless; read when mujoco is first imported
+        from .plant_mujoco import import_mujoco
+
+        self.mj = mj = import_mujoco()
+        self.b, self.g, self.trail, self.trail_idx, self.idx, self.times = bodies, ghosts, trail, trail_idx, idx, times
+        lo = np.array([b[0] for b in box])
+        hi = np.array([b[1] for b in box])
+        self.span = float((hi - lo).max())
+        w, h = int(round(6.4 * dpi)), int(round(4.8 * dpi))
+        floor_z = float(min(bodies[..., 2].min(), ghosts[..., 2].min(), 0.0))
+        xml = (f'<mujoco><visual><global offwidth="{w}" offheight="{h}"/><quality shadowsize="2048"/></visual>'
+               '<asset><texture name="grid" type="2d" builtin="checker" rgb1=".92 .92 .92" rgb2=".82 .82 .82" '
+               'width="256" height="256"/><material name="grid" texture="grid" texrepeat="8 8"/></asset>'
+               f'<worldbody><light pos="0 0 {3 * self.span + 1:g}" dir="0 0 -1" directional="true"/>'
+               f'<geom type="plane" size="{2 * self.span:g} {2 * self.span:g} 0.01" pos="0 0 {floor_z - 0.01:g}" '
+               'material="grid"/></worldbody></mujoco>')
+        try:
+            self.model = mj.MjModel.from_xml_string(xml)
+            self.data = mj.MjData(self.model)
+            mj.mj_forward(self.model, self.data)
+            self.r = mj.Renderer(self.model, h, w, max_geom=4000)
+        except Exception as exc:                 # no OpenGL context here (EGL/OSMesa/GLFW missing)
+            raise AnimateError(f"--renderer mujoco: MuJoCo's offscreen renderer is not available here "
+                               f"({type(exc).__name__}: {str(exc)[:160]}); try MUJOCO_GL=egl or osmesa, or the "
+                               "default --renderer matplotlib") from None
+        cam = mj.MjvCamera()
+        cam.lookat[:] = 0.5 * (lo + hi)
+        cam.distance = 1.7 * self.span
+        cam.azimuth = 135.0
+        cam.elevation = -25.0
+        self.cam = cam
+        self.title = title
+        self.radius = 0.02 * self.span
+
+    def _capsule(self, a, b, radius, rgba):
+        scn = self.r.scene
+        if scn.ngeom >= scn.maxgeom or not np.linalg.norm(b - a) > 1e-9:
+            return
+        g = scn.geoms[scn.ngeom]
+        mj = self.mj
+        mj.mjv_initGeom(g, mj.mjtGeom.mjGEOM_CAPSULE, np.zeros(3), np.zeros(3), np.zeros(9), rgba)
+        mj.mjv_connector(g, mj.mjtGeom.mjGEOM_CAPSULE, radius, np.asarray(a, float), np.asarray(b, float))
+        scn.ngeom += 1
+
+    def _sphere(self, p, radius, rgba):
+        scn = self.r.scene
+        if scn.ngeom >= scn.maxgeom:
+            return
+        mj = self.mj
+        mj.mjv_initGeom(scn.geoms[scn.ngeom], mj.mjtGeom.mjGEOM_SPHERE, np.full(3, radius), np.asarray(p, float),
+                        np.eye(3).ravel(), rgba)
+        scn.ngeom += 1
+
+    def draw(self, f):
+        self.r.update_scene(self.data, camera=self.cam)
+        for pts, rgba, rad in ((self.g[f], self._GHOST, 0.8 * self.radius), (self.b[f], self._ARM, self.radius)):
+            for a, b in zip(pts[:-1], pts[1:]):
+                self._capsule(a, b, rad, rgba)
+            if rgba is self._ARM:
+                for p in pts[:-1]:
+                    self._sphere(p, 1.25 * rad, self._JOINT)
+        tr = self.trail[self.trail_idx <= self.idx[f]]
+        step = max(1, len(tr) // 400)
+        tr = tr[::step]
+        for a, b in zip(tr[:-1], tr[1:]):
+            self._capsule(a, b, 0.25 * self.radius, self._PATH)
+        img = self.r.render().copy()
+        from PIL import Image, ImageDraw
+
+        im = Image.fromarray(img)
+        d = ImageDraw.Draw(im)
+        d.text((8, 6), f"{self.title}   t = {self.times[f]:.3f} s", fill=(255, 255, 255))
+        return np.asarray(im)
+
+    def close(self):
+        self.r.close()

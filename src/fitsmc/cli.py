@@ -419,6 +419,8 @@ def make_parser() -> argparse.ArgumentParser:
     a.add_argument("--fps", type=float, default=25.0, help="video frames per second (default 25)")
     a.add_argument("--speed", type=float, default=1.0, help="simulated seconds per video second (default 1)")
     a.add_argument("--dpi", type=float, default=80.0, help="resolution of the 6.4 x 4.8 in figure (default 80)")
+    a.add_argument("--renderer", choices=["matplotlib", "mujoco"], default="matplotlib",
+                   help="matplotlib stick figure (default) or MuJoCo's offscreen renderer (headless via EGL)")
     a.add_argument("--quiet", action="store_true", help="no progress bar")
     a.set_defaults(func=cmd_animate)
 
