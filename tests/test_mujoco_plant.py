@@ -143,6 +143,20 @@ def test_divergence_stops_with_the_prefix(arm4):
         assert np.all(np.isfinite(v)), k
 
 
+def test_mujoco_warnings_go_to_the_result_not_the_working_directory(arm4, tmp_path, monkeypatch, capfd):
+    """MuJoCo prints its warnings and appends them to ./MUJOCO_LOG.TXT by default; fitsmc writes
+    only under --out, so they are collected into res.meta["mujoco_warnings"]."""
+    monkeypatch.chdir(tmp_path)
+    previous = mujoco.get_mju_user_warning()
+    res = ctc_run(arm4, omega=5000.0, zeta=0.05, q_final=0.1, t_final=1.0, dt_plant=1e-3, throw=False,
+                  engine="mujoco")
+    assert res.status == "diverged"
+    assert any("QACC" in w for w in res.meta["mujoco_warnings"]), res.meta["mujoco_warnings"]
+    assert list(tmp_path.iterdir()) == []
+    assert "WARNING" not in capfd.readouterr().err
+    assert mujoco.get_mju_user_warning() is previous       # the handler is restored
+
+
 def test_huge_velocity_diverges_instead_of_resetting(arm4):
     """MuJoCo would reset its state on a bad acceleration; the run must say diverged."""
     res = simulate(arm4, LuGre(4, enabled=False), reference=Step(4, 0.0, 0.0), controller=ZeroTorque(4),

@@ -196,7 +196,8 @@ def mj_final(fric, q, qd, z, ref_f, ref_p, bus, t, dt, work, qfrc, damping, damp
     status[ST_NLOG] = k + 1
 
 
-@kernel(refcount=False)
+# the GIL is kept (nogil=False): MuJoCo's warnings reach the Python handler run_mujoco installs
+@kernel(refcount=False, nogil=False)
 def run_loop_mujoco(fric, mj_step, m_addr, d_addr, q, qd, z, qacc, qfrc, damping, damping0, work, steps, params,
                     states, bus, iconf, fconf, log, status):
     """Run ``iconf[1]`` control periods with MuJoCo's ``mj_step`` as the plant, in place.
@@ -266,7 +267,7 @@ def _library_step(mj):
 
 def run_mujoco(arm, friction, q, qd, z, steps, params, states, bus, *, n_sub: int, n_ctl: int, log_every: int,
                dt: float, t0: float, log, status, bar=None, joint_limits: bool = False,
-               chunk_wall_time: float = 0.2, compiled: bool = True) -> int:
+               chunk_wall_time: float = 0.2, compiled: bool = True, warnings: list | None = None) -> int:
     """The closed loop of :func:`fitsmc.loop.run_loop` with MuJoCo as the plant (module docstring).
 
     Same arguments and outputs as the loop kernel: ``q``, ``qd``, ``z`` are the initial state and
@@ -275,11 +276,26 @@ def run_mujoco(arm, friction, q, qd, z, steps, params, states, bus, *, n_sub: in
     ``chunk_wall_time`` seconds (Ctrl-C is seen between them); where the library cannot be
     called from numba (or ``compiled=False``, or ``NUMBA_DISABLE_JIT=1``), a Python loop around
     ``mujoco.mj_step`` with the same kernels on either side computes the same numbers.
-    Returns 0 (finished), 1 (diverged) or 2 (a block failed).
+    MuJoCo's warnings (e.g. an unstable acceleration) are collected into ``warnings`` instead of
+    being printed and appended to ``MUJOCO_LOG.TXT`` in the working directory (fitsmc writes only
+    under ``--out``).  Returns 0 (finished), 1 (diverged) or 2 (a block failed).
     """
+    mj = import_mujoco()
+    sink = warnings if warnings is not None else []
+    previous = mj.get_mju_user_warning()
+    mj.set_mju_user_warning(lambda msg: sink.append(" ".join(str(msg).split())) if len(sink) < 20 else None)
+    try:
+        return _run(mj, arm, friction, q, qd, z, steps, params, states, bus, n_sub=n_sub, n_ctl=n_ctl,
+                    log_every=log_every, dt=dt, t0=t0, log=log, status=status, bar=bar, joint_limits=joint_limits,
+                    chunk_wall_time=chunk_wall_time, compiled=compiled)
+    finally:
+        mj.set_mju_user_warning(previous)
+
+
+def _run(mj, arm, friction, q, qd, z, steps, params, states, bus, *, n_sub, n_ctl, log_every, dt, t0, log, status,
+         bar, joint_limits, chunk_wall_time, compiled):
     from .simulation import _next_chunk
 
-    mj = import_mujoco()
     m = mujoco_model(arm, dt=dt, joint_limits=joint_limits)
     # a non-finite acceleration must reach the divergence check, not reset the state silently
     m.opt.disableflags |= int(mj.mjtDisableBit.mjDSBL_AUTORESET)

@@ -363,9 +363,10 @@ def simulate(arm, friction, *, reference, controller, observer=None, estimator=N
         from .plant_mujoco import run_mujoco
 
         # the same blocks against MuJoCo's mj_step, in chunks; fills log and status alike
+        mj_warnings: list = []
         run_mujoco(arm, friction, q, qd, z, steps, params, states, bus, n_sub=n_sub, n_ctl=n_ctl,
                    log_every=log_every, dt=dt_plant, t0=float(t0), log=log, status=status, bar=bar,
-                   chunk_wall_time=chunk_wall_time)
+                   chunk_wall_time=chunk_wall_time, warnings=mj_warnings)
         n_calls = 1
         done = n_ctl
     while done < n_ctl:
@@ -408,7 +409,7 @@ def simulate(arm, friction, *, reference, controller, observer=None, estimator=N
     meta.update({
         "config_hash": config_hash(cfg), "seed": seed, "wall_time_s": wall,
         "plant_steps": int(status[ST_STEP]) if code else n_steps_total, "kernel_calls": n_calls,
-        "engine": engine,
+        "engine": engine, **({"mujoco_warnings": mj_warnings} if engine == "mujoco" else {}),
         "memory_estimate_bytes": int(est_mem["total"]),
         "dt_plant": dt_plant, "control_period": control_period, "log_period": log_period,
         "blocks": {nm: b.describe() for nm, b in zip(names, blocks)},
