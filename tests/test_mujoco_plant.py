@@ -283,3 +283,55 @@ def test_compare_engines_flag_errors(tmp_path, capsys, flag, want):
     code = main(["compare", str(cfg), "--engines", flag, "--out", str(tmp_path / "o"), "--quiet"])
     err = capsys.readouterr().err.strip().splitlines()
     assert code == 2 and len(err) == 1 and want in err[0]
+
+
+# ============================================================================ the coupling, against a NumPy twin
+from hypothesis import given, settings  # noqa: E402
+from hypothesis import strategies as st  # noqa: E402
+
+
+def _held_torque(fr, v, z, dt):
+    zn, zm, zd = fr.step(v, z, dt)
+    return fr.sigma0 * zm + fr.sigma1 * zd + fr.sigma2 * v
+
+
+@settings(derandomize=True, deadline=None, max_examples=25)
+@given(seed=st.integers(0, 2**31 - 1), speed=st.sampled_from([0.0, 1e-3, 0.05, 1.0, 8.0]),
+       dt=st.sampled_from([1e-4, 5e-5, 1e-3]))
+def test_one_mujoco_step_is_the_linearly_implicit_friction_step(seed, speed, dt):
+    """What the module docstring claims MuJoCo solves, computed with NumPy:
+    (M + h T') dv = h (tau - c - g - T(v0)), q1 = q0 + h v1 (semi-implicit Euler), with T(v0) the
+    held torque of the exact bristle update (LuGre.step) and T' its central-difference slope
+    clamped at 0; then z1 = the exact update at v1."""
+    arm = fitsmc.ed7220c(joints=4)
+    fr = LuGre(4)
+    rng = np.random.default_rng(seed)
+    q = rng.uniform(-1.5, 1.5, 4)
+    v = speed * rng.uniform(-1, 1, 4)
+    z = fr.z_bound() * rng.uniform(-0.9, 0.9, 4)
+    tau = rng.uniform(-20, 20, 4)
+    m = P.mujoco_model(arm, dt=dt)
+    d = mujoco.MjData(m)
+    d.qpos[:] = q
+    d.qvel[:] = v
+    work = np.zeros((6, 4))
+    damping0 = np.zeros(4)
+    P._friction_linear(fr.model, d.qvel, z, dt, work, d.qfrc_applied, m.dof_damping, damping0, tau)
+    mujoco.mj_step(m, d)
+    # the NumPy twin
+    T0 = _held_torque(fr, v, z, dt)
+    eps = 1e-7 * np.maximum(np.abs(v), 1e-3)
+    slope = np.empty(4)
+    for i in range(4):
+        vp, vm = v.copy(), v.copy()
+        vp[i] += eps[i]
+        vm[i] -= eps[i]
+        slope[i] = (_held_torque(fr, vp, z, dt)[i] - _held_torque(fr, vm, z, dt)[i]) / (2 * eps[i])
+    # at v = 0 the slope has a kink (|v|): the kernel takes sign(0) = 0, the one-sided mean
+    slope = np.where(v == 0.0, work[4], np.maximum(slope, 0.0))
+    np.testing.assert_allclose(work[4], slope, rtol=1e-5, atol=1e-6)
+    np.testing.assert_allclose(work[3], T0, rtol=1e-12, atol=1e-12)
+    A = arm.mass_matrix(q) + dt * np.diag(slope)
+    v1 = v + np.linalg.solve(A, dt * (tau - arm.bias(q, v) - T0))
+    np.testing.assert_allclose(d.qvel, v1, rtol=1e-6, atol=1e-9 * (1 + np.abs(v1).max()))
+    np.testing.assert_allclose(d.qpos, q + dt * d.qvel, rtol=0, atol=1e-14)
