@@ -377,7 +377,7 @@ def test_npz_round_trip(small_result, tmp_path):
     p = small_result.save_npz(tmp_path / "r.npz")
     back = SimResult.load_npz(p)
     assert_bitwise_equal(small_result, back)
-    assert list(back.signals) == list(small_result.signals) == ["s", "e", "e_dot", "integral"]
+    assert list(back.signals) == list(small_result.signals) == ["s", "e", "e_dot", "integral", "tau_command"]
     assert back.joint_names == small_result.joint_names
     assert back.message == small_result.message
     assert back.config == small_result.config == config_to_dict(parse_config(back.config))

@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import os
 import sys
 import time
@@ -86,15 +87,76 @@ def _json_dump(obj, path: Path):
     write_json_atomic(path, to_jsonable(obj))
 
 
+# ------------------------------------------------------------------ options shared by config commands
+RESULT_FORMATS = ("npz", "csv", "mat")
+
+
+def _add_config_options(p, *, formats: str | None = None, figures: bool = True) -> None:
+    """``--set`` (every command that loads a config), ``--format`` (commands that write a
+    result; ``formats`` is the default) and ``--figure-format``."""
+    p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", dest="overrides",
+                   help="override a config key (repeatable; dotted key, TOML value), e.g. --set sim.t_final=2 "
+                        "--set observer.kind=red; validated as if written in the file")
+    if formats is not None:
+        p.add_argument("--format", default=formats, metavar="LIST",
+                       help=f"result file formats, comma-separated, of {', '.join(RESULT_FORMATS)} "
+                            f"(default: {formats or 'none'}); mat is for MATLAB (scipy.io.savemat)")
+    if figures:
+        p.add_argument("--figure-format", default="png", metavar="LIST",
+                       help="figure formats, comma-separated, of png, svg, pdf (default: png)")
+
+
+def _formats(text: str, flag: str = "--format") -> tuple:
+    names = [x.strip().lower() for x in str(text).split(",") if x.strip()]
+    for x in names:
+        if x not in RESULT_FORMATS:
+            raise UsageError(f"{flag}: {x!r} is not one of {', '.join(RESULT_FORMATS)} (comma-separated, e.g. npz,mat)")
+    return tuple(dict.fromkeys(names))
+
+
+def _figure_formats(args):
+    """The ``figure_formats`` context of ``--figure-format`` (a no-op context when absent)."""
+    import contextlib
+
+    text = getattr(args, "figure_format", None)
+    if text is None:
+        return contextlib.nullcontext()
+    from .plots import figure_formats, parse_figure_formats
+
+    try:
+        return figure_formats(parse_figure_formats(text))
+    except ValueError as exc:
+        raise UsageError(str(exc)) from None
+
+
+def _load_config(args):
+    """The config of ``args.config`` with ``--set`` applied (validated as the file is); notes the
+    overrides in the manifest."""
+    from . import config as C
+
+    overrides = list(getattr(args, "overrides", None) or [])
+    cfg = C.load_config(args.config, overrides=overrides)
+    _RUN["overrides"] = overrides
+    return cfg
+
+
+def _compile_notice(args) -> None:
+    from .envinfo import compile_notice
+
+    compile_notice(quiet=getattr(args, "quiet", False))
+
+
 def cmd_simulate(args) -> int:
     t0 = time.perf_counter()
     # importing the blocks compiles their kernels (or loads them from numba's cache): counted as JIT
-    from . import config as C
     from .build import build
     from .compare import run_metrics
 
-    cfg = C.load_config(args.config)
+    cfg = _load_config(args)
+    formats = _formats(args.format)
+    figs = _figure_formats(args)
     out = _out_dir(args.out)
+    _compile_notice(args)
     run = build(cfg)
     t_build = time.perf_counter() - t0
     # one control period first: compiles (or loads from numba's cache) the loop for these block
@@ -105,8 +167,7 @@ def cmd_simulate(args) -> int:
     t_jit = time.perf_counter() - t1
     res = run.simulate(throw=False, progress=not args.quiet)
     t_total = time.perf_counter() - t0
-    res.save_npz(out / "result.npz")
-    res.save_csv(out / "result.csv")
+    written = [p.name for p in res.save(out, formats)]
     # the one metrics definition of every command (fitsmc.metrics.evaluate_run)
     metrics = {"status": res.status, "message": res.message, **run_metrics(res, run.arm, run.drive_torque(res))}
     metrics["wall_time_s"] = {"simulation": res.meta["wall_time_s"], "build": t_build, "jit_warmup": t_jit,
@@ -117,12 +178,15 @@ def cmd_simulate(args) -> int:
     if not args.no_plots and len(res.time) > 1:
         from .plots import plot_result
 
-        plot_result(res, out / "response.png")
+        with figs:
+            plot_result(res, out / "response.png")
     steps = res.meta["plant_steps"]
     print(f"{cfg.name}: {res.status}; {steps} plant steps simulated in {res.meta['wall_time_s']:.3f} s "
           f"({steps / max(res.meta['wall_time_s'], 1e-12):,.0f} steps/s, JIT excluded); "
           f"{t_total:.2f} s including build and JIT ({t_build + t_jit:.2f} s)")
-    print(f"wrote {out}/result.npz, result.csv, metrics.json" + ("" if args.no_plots else ", response.png"))
+    figures = "" if args.no_plots or len(res.time) < 2 else ", " + ", ".join(
+        f"response.{x}" for x in (args.figure_format.replace(" ", "").split(",")))
+    print(f"wrote {out}/" + ", ".join(written + ["metrics.json"]) + figures)
     if not res.success:
         print(f"fitsmc: run failed: {res.message}", file=sys.stderr)
         return EXIT_RUN_FAILED
@@ -132,8 +196,11 @@ def cmd_simulate(args) -> int:
 def cmd_reproduce(args) -> int:
     from .paper import reproduce
 
+    figs = _figure_formats(args)
     out = _out_dir(args.out)
-    summary = reproduce(out, config_path=args.config, quiet=args.quiet)
+    _compile_notice(args)
+    with figs:
+        summary = reproduce(out, config_path=args.config, quiet=args.quiet)
     print(summary)
     return EXIT_OK
 
@@ -148,14 +215,19 @@ def _controllers(text):
 
 
 def cmd_compare(args) -> int:
-    from . import config as C
     from .compare import compare
 
-    cfg = C.load_config(args.config)
+    cfg = _load_config(args)
     names = _controllers(args.controllers)
+    formats = _formats(args.format)
+    figs = _figure_formats(args)
     out = _out_dir(args.out)
-    res = compare(cfg, controllers=names, out=out, plots=not args.no_plots, progress=not args.quiet,
-                  source=str(args.config))
+    _compile_notice(args)
+    with figs:
+        res = compare(cfg, controllers=names, out=out, plots=not args.no_plots, progress=not args.quiet,
+                      source=str(args.config))
+    for nm, r in res["results"].items():      # each controller's run, as simulate writes it
+        r.save(out, formats, stem=f"result_{nm}")
     print(res["markdown"])
     print(f"{len(res['records'])} controllers in {res['wall_time_s']:.1f} s; wrote {out}/compare.csv, compare.json, "
           "compare.md, compare_joints.csv" + ("" if args.no_plots else ", compare_position.png, compare_error.png, "
@@ -168,10 +240,10 @@ def cmd_compare(args) -> int:
 
 
 def cmd_montecarlo(args) -> int:
-    from . import config as C
     from .montecarlo import Terminated, run_montecarlo
 
-    cfg = C.load_config(args.config)
+    cfg = _load_config(args)
+    figs = _figure_formats(args)
     if args.scheduler is not None and args.workers is not None:
         raise UsageError("--workers and --scheduler exclude each other (the cluster has its own workers)")
     out = _out_dir(args.out)
@@ -180,10 +252,12 @@ def cmd_montecarlo(args) -> int:
     # runs.jsonl is appended in place, not replaced: drop the old manifest once the batch is
     # known to be ours, just before its first change
     on_write = _ACTIVE.start_writing if _ACTIVE is not None else None
+    _compile_notice(args)
     try:
-        s = run_montecarlo(cfg, args.runs, out, seed=args.seed, workers=args.workers, scheduler=args.scheduler,
-                           resume=args.resume, progress=not args.quiet, plots=not args.no_plots,
-                           source=str(args.config), on_write=on_write)
+        with figs:
+            s = run_montecarlo(cfg, args.runs, out, seed=args.seed, workers=args.workers, scheduler=args.scheduler,
+                               resume=args.resume, progress=not args.quiet, plots=not args.no_plots,
+                               source=str(args.config), on_write=on_write)
     except Terminated:
         print(f"fitsmc: terminated (SIGTERM): workers stopped; finished runs are in {out}/runs.jsonl, "
               "--resume continues", file=sys.stderr)
@@ -253,15 +327,15 @@ def cmd_warmup(args) -> int:
 
 
 def cmd_info(args) -> int:
-    import fitsmc
+    """The ED-7220C preset (masses, inertias, geometry, friction, limits), the versions of
+    fitsmc and its dependencies (optional ones: present or not) and numba's cache state."""
+    from .envinfo import info, info_text
+    from .simulation import to_jsonable
 
-    from .simulation import environment_meta
-
-    arm = fitsmc.ed7220c(joints=args.joints, payload=args.payload)
-    print(repr(arm))
-    for name, (lo, hi) in zip(arm.joint_names, arm.limits):
-        print(f"  {name:12s} limits [{lo * 57.29577951308232:7.1f}, {hi * 57.29577951308232:7.1f}] deg")
-    print(json.dumps(environment_meta()))
+    if not math.isfinite(args.payload) or not 0 <= args.payload <= 10:
+        raise UsageError(f"--payload {args.payload:g}: must be a finite mass in [0, 10] kg")
+    doc = info(joints=args.joints, payload=args.payload)
+    print(json.dumps(to_jsonable(doc), indent=2) if args.json else info_text(doc))
     return EXIT_OK
 
 
@@ -327,7 +401,8 @@ def make_parser() -> argparse.ArgumentParser:
     s.add_argument("config", help="TOML config file (see configs/)")
     s.add_argument("--out", required=True, help="output directory (created if missing)")
     s.add_argument("--quiet", action="store_true", help="no progress bar")
-    s.add_argument("--no-plots", action="store_true", help="skip the PNG figure")
+    s.add_argument("--no-plots", action="store_true", help="skip the figure")
+    _add_config_options(s, formats="npz,csv")
     s.set_defaults(func=cmd_simulate)
 
     c = sub.add_parser("compare", help="run every controller on one scenario and tabulate the metrics",
@@ -340,7 +415,8 @@ def make_parser() -> argparse.ArgumentParser:
                    help="comma-separated subset, e.g. pid,smc,fitsmc (default: compare.controllers, i.e. all)")
     c.add_argument("--out", default="results/compare", help="output directory (default: results/compare)")
     c.add_argument("--quiet", action="store_true", help="no progress bar")
-    c.add_argument("--no-plots", action="store_true", help="skip the PNG figures")
+    c.add_argument("--no-plots", action="store_true", help="skip the figures")
+    _add_config_options(c, formats="")
     c.set_defaults(func=cmd_compare)
 
     m = sub.add_parser("montecarlo", help="sample parameters and noise, run N times, summarise",
@@ -360,7 +436,8 @@ def make_parser() -> argparse.ArgumentParser:
     m.add_argument("--resume", action="store_true", help="continue an interrupted batch in --out")
     m.add_argument("--out", default="results/montecarlo", help="output directory (default: results/montecarlo)")
     m.add_argument("--quiet", action="store_true", help="no progress bar")
-    m.add_argument("--no-plots", action="store_true", help="skip the PNG figures")
+    m.add_argument("--no-plots", action="store_true", help="skip the figures")
+    _add_config_options(m)
     m.set_defaults(func=cmd_montecarlo)
 
     r = sub.add_parser("reproduce", help="reproduce the paper's Tables 3-4 and Figs. 4-10",
@@ -370,6 +447,8 @@ def make_parser() -> argparse.ArgumentParser:
     r.add_argument("--out", default="results/paper", help="output directory (default: results/paper)")
     r.add_argument("--config", default=None, help="override the paper config (default: the bundled configs/paper.toml)")
     r.add_argument("--quiet", action="store_true", help="no progress output")
+    r.add_argument("--figure-format", default="png", metavar="LIST",
+                   help="figure formats, comma-separated, of png, svg, pdf (default: png)")
     r.set_defaults(func=cmd_reproduce)
 
     b = sub.add_parser("bench", help="measure fitsmc's speed against a plain NumPy loop",
@@ -397,9 +476,13 @@ def make_parser() -> argparse.ArgumentParser:
     g.add_argument("--force", action="store_true", help="for copy: replace an existing FILE")
     g.set_defaults(func=cmd_config)
 
-    i = sub.add_parser("info", help="show the ED-7220C preset and the environment")
+    i = sub.add_parser("info", help="show the ED-7220C preset, the versions and numba's cache",
+                       description="The ED-7220C preset (per joint mass, inertia, DH geometry, armature, limits; "
+                                   "LuGre friction), the versions of fitsmc and its dependencies (optional packages: "
+                                   "present or not) and numba's cache (folder, compiled kernels, warm or cold).")
     i.add_argument("--joints", type=int, default=5, choices=[4, 5])
-    i.add_argument("--payload", type=float, default=1.0)
+    i.add_argument("--payload", type=float, default=1.0, help="payload mass [kg] (default 1)")
+    i.add_argument("--json", action="store_true", help="print one JSON object")
     i.set_defaults(func=cmd_info)
     return p
 
@@ -480,6 +563,8 @@ def _finish_outputs(code: int) -> int:
     try:
         if code in (EXIT_OK, EXIT_RUN_FAILED) and not _RUN.get("incomplete"):
             info = {"exit_code": code}
+            if _RUN.get("overrides"):
+                info["overrides"] = list(_RUN["overrides"])
             cfg = _RUN.get("config")
             if cfg is None and _RUN.get("command") == "reproduce":
                 from .paper import paper_config_path

@@ -225,41 +225,58 @@ def _write(out: Path, cfg, records, md, total, source):
     write_text_atomic(out / "compare.md", "\n".join(lines) + "\n")
 
 
-def plot_comparison(results: dict, out: Path) -> list:
-    """Overlaid per-joint figures: position vs reference, tracking error, drive torque."""
-    from .plots import PALETTE, RAD2DEG, _finish, _plt, joint_grid, pretty
+def plot_comparison(results: dict, out: Path | None = None) -> list:
+    """Overlaid per-joint figures: position vs reference, tracking error, drive torque (three
+    :class:`matplotlib.figure.Figure` s, saved into ``out`` when given).  The torque axes show the
+    central 99 % of the samples (a sliding-mode controller's chattering spikes would otherwise
+    flatten every other curve); the legend sits below the panels."""
+    from .plots import PALETTE, RAD2DEG, _finish_saved, drive_torque, joint_grid, legend_below, pretty, style
 
-    plt = _plt()
     first = next(iter(results.values()))
     n = first.n
-    paths = []
+    figs = []
     styles = ["-", "--", "-.", ":"]
-    for what, ylabel, fname in (("q", "angle [deg]", "compare_position.png"),
-                                ("e", "error q - q_d [deg]", "compare_error.png"),
-                                ("tau", "drive torque [N m]", "compare_torque.png")):
-        fig, axes = joint_grid(n, plt)
-        for k, (nm, res) in enumerate(results.items()):
-            if len(res.time) < 2:
-                continue
-            c = PALETTE[k % len(PALETTE)]
-            ls = styles[k % len(styles)]
-            d = res.signals.get("disturbance")
+    with style():
+        for what, ylabel, fname in (("q", "angle [deg]", "compare_position.png"),
+                                    ("e", "error q - q_d [deg]", "compare_error.png"),
+                                    ("tau", "drive torque [N m]", "compare_torque.png")):
+            fig, axes = joint_grid(n, height=2.4, width=10.0)
+            ys = [[] for _ in range(n)]
+            for k, (nm, res) in enumerate(results.items()):
+                if len(res.time) < 2:
+                    continue
+                c = PALETTE[k % len(PALETTE)]
+                ls = styles[k % len(styles)]
+                drive = drive_torque(res)
+                for j, ax in enumerate(axes):
+                    if what == "q":
+                        y = res.q[:, j] * RAD2DEG
+                    elif what == "e":
+                        y = (res.q[:, j] - res.q_ref[:, j]) * RAD2DEG
+                    else:
+                        y = drive[:, j]
+                    ys[j].append(y[np.isfinite(y)])
+                    ax.plot(res.time, y, color=c, lw=0.9 if what == "tau" else 1.1, ls=ls,
+                            alpha=0.8 if what == "tau" else 1.0,
+                            label=nm + ("" if res.success else f" ({res.status})"))
+                    if what == "q" and k == 0:
+                        ax.plot(res.time, res.q_ref[:, j] * RAD2DEG, color="0.5", lw=0.9, ls="--", label="reference")
             for j, ax in enumerate(axes):
-                if what == "q":
-                    y = res.q[:, j] * RAD2DEG
-                elif what == "e":
-                    y = (res.q[:, j] - res.q_ref[:, j]) * RAD2DEG
-                else:
-                    y = res.tau[:, j] - (d[:, j] if d is not None else 0.0)
-                ax.plot(res.time, y, color=c, lw=1.1, ls=ls, label=nm + ("" if res.success else f" ({res.status})"))
-                if what == "q" and k == 0:
-                    ax.plot(res.time, res.q_ref[:, j] * RAD2DEG, color="0.5", lw=0.9, ls="--", label="reference")
-        for j, ax in enumerate(axes):
-            ax.set_title(pretty(first.joint_names[j]))
-            ax.set_ylabel(ylabel)
-        for ax in axes[-2:]:
-            ax.set_xlabel("time [s]")
-        axes[0].legend(loc="best", ncol=2)
-        title = {"q": "joint angle (dashed grey: reference)", "e": "tracking error", "tau": "drive torque (without the disturbance)"}[what]
-        paths.append(_finish(fig, out / fname, title))
-    return paths
+                ax.set_title(pretty(first.joint_names[j]))
+                ax.set_ylabel(ylabel)
+                allv = np.concatenate(ys[j]) if ys[j] else np.zeros(0)
+                if what == "tau" and allv.size:
+                    lo, hi = np.percentile(allv, [0.5, 99.5])
+                    if hi > lo and (allv.min() < lo or allv.max() > hi):
+                        pad = 0.1 * (hi - lo)
+                        ax.set_ylim(lo - pad, hi + pad)
+                        ax.text(0.99, 0.97, f"clipped: full range [{allv.min():.3g}, {allv.max():.3g}] N m",
+                                transform=ax.transAxes, ha="right", va="top", fontsize=7, color="0.35")
+            for ax in axes[-2:]:
+                ax.set_xlabel("time [s]")
+            title = {"q": "joint angle (dashed grey: reference)", "e": "tracking error",
+                     "tau": "drive torque (without the disturbance; central 99 % of samples shown)"}[what]
+            fig.suptitle(title, fontsize=11)
+            legend_below(fig, axes[:1], ncol=min(len(results) + 1, 4))
+            figs.append(_finish_saved(fig, None if out is None else Path(out) / fname))
+    return figs

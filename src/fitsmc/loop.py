@@ -36,7 +36,9 @@ ST_CODE, ST_STEP, ST_JOINT, ST_BLOCK, ST_BCODE, ST_NLOG = range(6)
 STATUS_SIZE = 6
 
 #: the logged series, one row per sample (K samples, n joints, k controller signals)
-Log = namedtuple("Log", ("time", "q", "qd", "z", "tau", "friction", "ref", "q_meas", "obs", "tf_hat", "sig"))
+#: (``tau_cmd`` is the controller's commanded torque, before the actuator's limits: ``tau`` is applied)
+Log = namedtuple("Log", ("time", "q", "qd", "z", "tau", "friction", "ref", "q_meas", "obs", "tf_hat", "sig",
+                         "tau_cmd"))
 
 
 def make_log(n_samples: int, n: int, n_signals: int) -> Log:
@@ -48,7 +50,7 @@ def make_log(n_samples: int, n: int, n_signals: int) -> Log:
         return np.zeros((K, n))
 
     return Log(time=np.zeros(K), q=z(), qd=z(), z=z(), tau=z(), friction=z(), ref=np.zeros((K, 3, n)), q_meas=z(),
-               obs=np.zeros((K, 2, n)), tf_hat=z(), sig=np.zeros((K, max(int(n_signals), 1), n)))
+               obs=np.zeros((K, 2, n)), tf_hat=z(), sig=np.zeros((K, max(int(n_signals), 1), n)), tau_cmd=z())
 
 
 @kernel(refcount=False)
@@ -74,6 +76,7 @@ def _log_sample(k, t, q, qd, z, bus, log):
         log.qd[k, i] = qd[i]
         log.z[k, i] = z[i]
         log.tau[k, i] = bus.tau[i]
+        log.tau_cmd[k, i] = bus.tau_cmd[i]
         log.friction[k, i] = bus.friction[i]
         log.q_meas[k, i] = bus.q_meas[i]
         log.tf_hat[k, i] = bus.tf_hat[i]

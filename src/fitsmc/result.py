@@ -1,5 +1,6 @@
 """A run's result: :class:`SimResult` (time, signals by name, status, message, the config that made
-it), its statuses and sanity checks, its files (``.npz``, ``.csv``) and the JSON helpers.
+it), its statuses and sanity checks, its files (``.npz``, ``.csv``, ``.mat``), its notebook summary
+(:meth:`SimResult.summary`, ``_repr_html_``, :meth:`SimResult.plot`) and the JSON helpers.
 
 Kept apart from the loop (:mod:`fitsmc.loop`) and its front (:mod:`fitsmc.simulation`), which
 re-exports every name here: a new output format or check changes this file only.
@@ -207,19 +208,59 @@ class SimResult:
         return (f"SimResult(status={self.status!r}, samples={len(self.time)}, t_end={t_end:.6g} s, "
                 f"joints={list(self.joint_names)})")
 
+    # ------------------------------------------------------------------ summaries (notebooks)
+    def _summary_rows(self) -> list:
+        """``[(joint, final |e| [deg], max |e| [deg], peak |tau| [N m])]`` of the logged run."""
+        rows = []
+        if not len(self.time):
+            return rows
+        e = np.abs(self.q - self.q_ref) * (180.0 / math.pi)
+        for j, jn in enumerate(self.joint_names):
+            rows.append((jn, float(e[-1, j]), float(np.max(e[:, j])), float(np.max(np.abs(self.tau[:, j])))))
+        return rows
+
+    def summary(self) -> str:
+        """A short text summary: the run, its status and message, and per joint the final and
+        largest tracking error and the peak torque (for the full metrics, see
+        :func:`fitsmc.metrics.evaluate_run`)."""
+        t_end = float(self.time[-1]) if len(self.time) else 0.0
+        name = self.config.get("name", "run") if isinstance(self.config, dict) else "run"
+        lines = [f"{name}: {self.status} ({len(self.time)} samples, 0 .. {t_end:.6g} s, {self.n} joints)"]
+        if self.message and self.status != "ok":
+            lines.append(f"  {self.message[:300]}")
+        lines.append(f"  {'joint':12s} {'final |e| [deg]':>16s} {'max |e| [deg]':>14s} {'peak |tau| [N m]':>17s}")
+        for jn, ef, em, tp in self._summary_rows():
+            lines.append(f"  {jn:12s} {ef:16.4g} {em:14.4g} {tp:17.4g}")
+        return "\n".join(lines)
+
+    def _repr_html_(self) -> str:
+        """The :meth:`summary` as an HTML table (Jupyter shows it as the cell's value)."""
+        import html
+
+        t_end = float(self.time[-1]) if len(self.time) else 0.0
+        name = self.config.get("name", "run") if isinstance(self.config, dict) else "run"
+        colour = "#009E73" if self.status == "ok" else "#D55E00"
+        head = (f"<p><b>SimResult</b> {html.escape(str(name))}: <b style='color:{colour}'>{html.escape(self.status)}</b>"
+                f", {len(self.time)} samples, 0 .. {t_end:.6g} s, {self.n} joints</p>")
+        if self.message and self.status != "ok":
+            head += f"<p>{html.escape(self.message[:300])}</p>"
+        rows = "".join(f"<tr><td>{html.escape(jn)}</td><td>{ef:.4g}</td><td>{em:.4g}</td><td>{tp:.4g}</td></tr>"
+                       for jn, ef, em, tp in self._summary_rows())
+        return (head + "<table><thead><tr><th>joint</th><th>final |e| [deg]</th><th>max |e| [deg]</th>"
+                f"<th>peak |tau| [N m]</th></tr></thead><tbody>{rows}</tbody></table>")
+
+    def plot(self, path=None, **kwargs):
+        """:func:`fitsmc.plots.plot_result` of this run: a :class:`matplotlib.figure.Figure`
+        (saved when ``path`` is given); the backend and global rcParams are left alone."""
+        from .plots import plot_result
+
+        return plot_result(self, path, **kwargs)
+
     # ------------------------------------------------------------------ I/O
     def save_npz(self, path) -> Path:
         """Write every array plus JSON metadata to ``path`` (loadable with allow_pickle=False)."""
         path = Path(path)
-        payload = {k: np.asarray(getattr(self, k), dtype=np.float64) for k in self.ARRAYS}
-        for name, arr in self.signals.items():
-            payload[f"signal__{name}"] = np.asarray(arr, dtype=np.float64)
-        header = {
-            "format": "fitsmc-result", "version": 1, "joint_names": list(self.joint_names),
-            "status": self.status, "message": self.message, "config": self.config, "meta": self.meta,
-            "signals": list(self.signals),
-        }
-        payload["header"] = np.array(json.dumps(header, default=_json_default))
+        payload = self._payload()
         from .io import atomic_open
 
         if path.suffix != ".npz":            # as np.savez_compressed names it
@@ -280,6 +321,56 @@ class SimResult:
         return cls(signals=sig, joint_names=names, status=header["status"], message=header["message"],
                    config=config if isinstance(config, dict) else {}, meta=meta if isinstance(meta, dict) else {}, **kw)
 
+    def _payload(self) -> dict:
+        """The arrays of :meth:`save_npz` by name (``header`` is the JSON metadata string)."""
+        payload = {k: np.asarray(getattr(self, k), dtype=np.float64) for k in self.ARRAYS}
+        for name, arr in self.signals.items():
+            payload[f"signal__{name}"] = np.asarray(arr, dtype=np.float64)
+        header = {
+            "format": "fitsmc-result", "version": 1, "joint_names": list(self.joint_names),
+            "status": self.status, "message": self.message, "config": self.config, "meta": self.meta,
+            "signals": list(self.signals),
+        }
+        payload["header"] = np.array(json.dumps(header, default=_json_default))
+        return payload
+
+    def save_mat(self, path) -> Path:
+        """Write the arrays of :meth:`save_npz`, under the same names, as a MATLAB ``.mat`` file
+        (scipy.io.savemat, format 5): ``load('result.mat')`` gives ``time`` (K x 1), ``q`` ...
+        (K x n), ``signal__<name>`` and ``header`` (the JSON metadata; ``jsondecode(header)``)
+        plus ``joint_names`` (a cell array of strings).  A name MATLAB cannot use (over 63
+        characters, not starting with a letter, other than letters, digits and ``_``) is an error
+        naming it."""
+        import scipy.io
+
+        path = Path(path)
+        if path.suffix != ".mat":
+            path = path.with_name(path.name + ".mat")
+        payload = self._payload()
+        payload["header"] = str(payload["header"][()])
+        for name in payload:
+            if not matlab_name_ok(name):
+                raise ValueError(f"{path}: {name!r} is not a valid MATLAB variable name (at most 63 letters, digits "
+                                 "or '_', starting with a letter); rename the signal")
+        payload["time"] = payload["time"].reshape(-1, 1)
+        payload["joint_names"] = np.array(list(self.joint_names), dtype=object)
+        from .io import atomic_open
+
+        with atomic_open(path, "wb") as fh:
+            scipy.io.savemat(fh, payload, do_compression=True, oned_as="column")
+        return path
+
+    def save(self, out, formats=("npz", "csv"), stem: str = "result") -> list:
+        """Write ``out/<stem>.<fmt>`` for each of ``formats`` (``npz``, ``csv``, ``mat``); returns the paths."""
+        out = Path(out)
+        writers = {"npz": self.save_npz, "csv": self.save_csv, "mat": self.save_mat}
+        paths = []
+        for fmt in formats:
+            if fmt not in writers:
+                raise ValueError(f"--format: {fmt!r} is not one of {', '.join(writers)}")
+            paths.append(writers[fmt](out / f"{stem}.{fmt}"))
+        return paths
+
     def save_csv(self, path) -> Path:
         """One row per sample: time, then every per-joint series as ``<series>.<joint>`` columns."""
         path = Path(path)
@@ -302,6 +393,13 @@ class SimResult:
         with atomic_open(path, "w", newline="") as fh:
             np.savetxt(fh, table, delimiter=",", header=header, comments="", fmt="%.10g")
         return path
+
+
+def matlab_name_ok(name: str) -> bool:
+    """Whether ``name`` is a valid MATLAB variable name (``isvarname``): at most 63 characters,
+    a letter first, then letters, digits or underscores (ASCII)."""
+    return (0 < len(name) <= 63 and name.isascii() and name[0].isalpha()
+            and all(c.isalnum() or c == "_" for c in name))
 
 
 def _json_default(o):

@@ -55,8 +55,8 @@ MEMORY_BUDGET_CAP_MB = 4096.0
 MEMORY_FRACTION = 0.5
 MEMORY_BUDGET_ENV = "FITSMC_MEMORY_BUDGET_MB"
 #: float64 (samples, joints) series the loop logs besides time and the controller signals: q, qd,
-#: z, tau, friction, q_ref/qd_ref/qdd_ref (3), q_meas, q_hat/qd_hat (2), friction_hat
-_LOG_SERIES = 12
+#: z, tau, friction, q_ref/qd_ref/qdd_ref (3), q_meas, q_hat/qd_hat (2), friction_hat, tau_cmd
+_LOG_SERIES = 13
 #: peak bytes per sample of the NN training record (fitsmc.estimator.nn.lugre_training_data:
 #: excitation, bristle integration and X, y), measured with tracemalloc: 57-68 B -> 9 float64
 _TRAIN_BYTES_PER_SAMPLE = 9 * 8
@@ -405,6 +405,8 @@ def simulate(arm, friction, *, reference, controller, observer=None, estimator=N
         friction_hat=lg.tf_hat, signals={nm: lg.sig[:, i] for i, nm in enumerate(sig_names)}, joint_names=arm.joint_names,
         status=STATUS_NAMES[code], message=msg, config=cfg, meta=meta,
     )
+    # the controller's command before the actuator's limits, beside the applied res.tau
+    res.signals["tau_command"] = lg.tau_cmd
     if getattr(actuator, "has_disturbance", False):
         # res.tau is the drive torque plus the external disturbance; keep the disturbance beside
         # it on every path (the API too), so the metrics of the drive never count it

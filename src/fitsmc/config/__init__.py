@@ -337,15 +337,79 @@ def resolve_files(cfg: Config, folder: Path | None, source: str = "config") -> C
     return cfg
 
 
-def load_config(path) -> Config:
+#: most ``--set`` overrides on one command line (each is one key)
+MAX_OVERRIDES = 256
+
+
+def parse_override(text: str) -> tuple:
+    """``"controller.alpha=0.6"`` -> ``(("controller", "alpha"), 0.6)``.
+
+    The value is a TOML literal (``0.6``, ``1e-4``, ``[1, 2, 3]``, ``true``, ``"red"``,
+    ``{kind = "step"}``); a bare word that is no TOML literal (``red``) is taken as a string.
+    A ``ConfigError`` names the override when the key is not dotted names or the value is empty."""
+    import tomllib
+
+    if not isinstance(text, str) or "=" not in text:
+        raise ConfigError(f"--set {_shown(text)}: give KEY=VALUE, e.g. --set controller.alpha=0.6")
+    key, _, raw = text.partition("=")
+    key, raw = key.strip(), raw.strip()
+    parts = key.split(".")
+    if not key or not all(p.strip() and p.replace("_", "").replace("-", "").isalnum() and p.isascii() for p in parts):
+        raise ConfigError(f"--set {_shown(text)}: the key must be dotted names (letters, digits, '_'), "
+                          "e.g. sim.dt_plant or controller.alpha")
+    if not raw:
+        raise ConfigError(f"--set {key}=: give a value (a TOML literal: 0.6, 1e-4, [1, 2], true, \"red\")")
+    try:
+        value = tomllib.loads(f"v = {raw}")["v"]
+    except tomllib.TOMLDecodeError:
+        if not raw.replace("_", "").replace("-", "").isalnum():
+            raise ConfigError(f"--set {key}={_shown(raw)}: not a TOML value (a number, a string in quotes, "
+                              "a [list], true/false)") from None
+        value = raw                     # a bare word: kind names such as red, quintic
+    return tuple(parts), value
+
+
+def apply_overrides(data: dict, overrides, source: str = "config") -> dict:
+    """A copy of the parsed TOML mapping ``data`` with each ``--set KEY=VALUE`` of ``overrides``
+    applied (later ones win); missing tables on the way are created.  The result is then
+    validated exactly as a file is (:func:`parse_config`): an unknown key or a value out of range
+    is an error naming the dotted key."""
+    import copy
+
+    overrides = list(overrides or ())
+    if len(overrides) > MAX_OVERRIDES:
+        raise ConfigError(f"--set: at most {MAX_OVERRIDES} overrides, got {len(overrides)}")
+    out = copy.deepcopy(data)
+    for text in overrides:
+        parts, value = parse_override(text)
+        node = out
+        for k, part in enumerate(parts[:-1]):
+            nxt = node.get(part)
+            if nxt is None:
+                nxt = node[part] = {}
+            elif not isinstance(nxt, dict):
+                where = ".".join(parts[:k + 1])
+                raise ConfigError(f"--set {'.'.join(parts)}: {where} is not a table in {source} "
+                                  f"(it is {_shown(nxt)}); set {where} itself")
+            node = nxt
+        node[parts[-1]] = value
+    return out
+
+
+def load_config(path, overrides=None) -> Config:
     """Read, size-check (<= 1 MiB), parse and validate a TOML config file.
 
     Relative ``arm.file`` and ``estimator.file`` resolve against the config file's folder
     (absolute paths are kept; a bundled config that is not a file on disk has no folder: the
-    working directory is used and an error says so); the returned config holds absolute paths."""
+    working directory is used and an error says so); the returned config holds absolute paths.
+    ``overrides``: ``["key.sub=value", ...]`` (``fitsmc ... --set``) applied to the file's
+    mapping before validation (:func:`apply_overrides`), so an override is checked exactly as the
+    same key written in the file."""
     from ..io import read_toml
 
     data = read_toml(path, kind="config", limit=MAX_CONFIG_BYTES, error=ConfigError)
+    if overrides:
+        data = apply_overrides(data, overrides, source=str(path))
     if isinstance(path, (str, bytes)) or hasattr(path, "__fspath__"):
         import os
 
@@ -353,6 +417,8 @@ def load_config(path) -> Config:
         source, folder = str(p), p.absolute().parent
     else:
         source, folder = str(path), None
+    if overrides:
+        source += " with --set " + " ".join(str(o) for o in overrides)[:200]
     return resolve_files(parse_config(data, source=source), folder, source)
 
 

@@ -113,10 +113,18 @@ def summary_markdown(cfg: C.Config, s: dict) -> str:
     return "\n".join(L)
 
 
-def plot_summary(cfg: C.Config, records: list, out: Path) -> list:
-    """Histograms (overlaid per controller) and box plots of the summary metrics."""
+def plot_summary(cfg: C.Config, records: list, out: Path | None = None) -> list:
+    """Histograms (overlaid per controller) and box plots of the summary metrics: two
+    :class:`matplotlib.figure.Figure` s (saved into ``out`` when given), legends below the panels."""
+    from ..plots import style
+
+    with style():
+        return _plot_summary(cfg, records, out)
+
+
+def _plot_summary(cfg, records, out):
     from ..compare import METRIC_LABELS
-    from ..plots import PALETTE, _finish, _plt
+    from ..plots import PALETTE, _finish, _plt, legend_below
 
     plt = _plt()
     ctls = list(cfg.montecarlo.controllers)
@@ -139,10 +147,11 @@ def plot_summary(cfg: C.Config, records: list, out: Path) -> list:
             ax.axvline(bound, color="k", ls="--", lw=1.0, label=f"target {bound:g}")
         ax.set_xlabel(METRIC_LABELS[m])
         ax.set_ylabel("runs")
-        ax.legend(loc="best")
     for ax in axes.ravel()[len(metrics):]:
         ax.set_visible(False)
-    paths.append(_finish(fig, out / "mc_hist.png", f"Monte Carlo {cfg.name}: {len(records)} runs"))
+    fig.suptitle(f"Monte Carlo {cfg.name}: {len(records)} runs", fontsize=11)
+    legend_below(fig, axes.ravel()[:len(metrics)], ncol=min(len(ctls) + 1, 4))
+    paths.append(_finish(fig, None if out is None else out / "mc_hist.png"))
     fig, axes = plt.subplots(rows, cols, figsize=(10, 2.6 * rows + 0.6), squeeze=False)
     for ax, m in zip(axes.ravel(), metrics):
         data = [_values(records, c, m) for c in ctls]
@@ -156,5 +165,5 @@ def plot_summary(cfg: C.Config, records: list, out: Path) -> list:
         ax.set_ylabel(METRIC_LABELS[m])
     for ax in axes.ravel()[len(metrics):]:
         ax.set_visible(False)
-    paths.append(_finish(fig, out / "mc_box.png", f"Monte Carlo {cfg.name}: distribution per controller"))
+    paths.append(_finish(fig, None if out is None else out / "mc_box.png", f"Monte Carlo {cfg.name}: distribution per controller"))
     return paths

@@ -195,19 +195,19 @@ def reproduce(out, *, config_path=None, quiet: bool = False) -> str:
                                               t_max=1.0, metrics=ours["with_red"],
                                               title="Fig. 4 - step responses, FIT-SMC + RED + FFNN (first second of 5 s)")
     figs["fig05"] = plots.plot_joint_series(main, out / "fig05_control_torque.png", main.tau, ylabel="torque [N m]",
-                                            joints=joints, labels=labels, t_max=1.0, symlog=10.0,
-                                            title="Fig. 5 - control torque (symmetric log scale, |tau| < 10 N m linear)")
+                                            joints=joints, labels=labels, t_max=1.0, zoom_from=0.05,
+                                            title="Fig. 5 - control torque (right: zoom after the first 50 ms)")
     err = main.q - main.q_ref
     figs["fig06"] = plots.plot_joint_series(main, out / "fig06_tracking_error.png", err, ylabel="error [deg]",
-                                            joints=joints, labels=labels, scale=180 / math.pi, symlog=0.01,
-                                            title="Fig. 6 - tracking error e = q - q_d over 5 s (symmetric log scale)")
+                                            joints=joints, labels=labels, scale=180 / math.pi, zoom_from=0.5,
+                                            title="Fig. 6 - tracking error e = q - q_d over 5 s (right: zoom after 0.5 s)")
     figs["fig07"] = plots.plot_joint_series(main, out / "fig07_friction.png", main.friction, ylabel="friction [N m]",
                                             joints=joints, labels=labels, t_max=1.0, overlay=main.friction_hat,
-                                            series_label="plant LuGre T_F", overlay_label="FFNN estimate",
+                                            series_label="plant LuGre T_F", overlay_label="FFNN estimate", error_label="estimate - plant [N m]",
                                             title="Fig. 7 - friction torque: plant vs FFNN estimate")
     figs["fig08"] = plots.plot_joint_series(main, out / "fig08_velocity_estimate.png", main.qd, ylabel="velocity [rad/s]",
                                             joints=joints, labels=labels, t_max=1.0, overlay=main.qd_hat,
-                                            series_label="true velocity", overlay_label="RED estimate",
+                                            series_label="true velocity", overlay_label="RED estimate", error_label="estimate - true [rad/s]",
                                             title="Fig. 8 - joint velocity: true vs RED estimate")
     cmp = {"with RED": main, "without RED (true velocity)": results["without_red"],
            "without RED (differenced encoder)": results["without_red_differenced"]}
