@@ -228,7 +228,7 @@ def _write(out: Path, cfg, records, md, total, source):
 def plot_comparison(results: dict, out: Path | None = None) -> list:
     """Overlaid per-joint figures: position vs reference, tracking error, drive torque (three
     :class:`matplotlib.figure.Figure` s, saved into ``out`` when given).  The torque axes show the
-    central 99 % of the samples (a sliding-mode controller's chattering spikes would otherwise
+    central 98 % of the samples (a sliding-mode controller's chattering spikes would otherwise
     flatten every other curve); the legend sits below the panels."""
     from .plots import PALETTE, RAD2DEG, _finish_saved, drive_torque, joint_grid, legend_below, pretty, style
 
@@ -266,7 +266,7 @@ def plot_comparison(results: dict, out: Path | None = None) -> list:
                 ax.set_ylabel(ylabel)
                 allv = np.concatenate(ys[j]) if ys[j] else np.zeros(0)
                 if what == "tau" and allv.size:
-                    lo, hi = np.percentile(allv, [0.5, 99.5])
+                    lo, hi = np.percentile(allv, [1.0, 99.0], method="inverted_cdf")
                     if hi > lo and (allv.min() < lo or allv.max() > hi):
                         pad = 0.1 * (hi - lo)
                         ax.set_ylim(lo - pad, hi + pad)
@@ -275,7 +275,7 @@ def plot_comparison(results: dict, out: Path | None = None) -> list:
             for ax in axes[-2:]:
                 ax.set_xlabel("time [s]")
             title = {"q": "joint angle (dashed grey: reference)", "e": "tracking error",
-                     "tau": "drive torque (without the disturbance; central 99 % of samples shown)"}[what]
+                     "tau": "drive torque (without the disturbance; central 98 % of samples shown)"}[what]
             fig.suptitle(title, fontsize=11)
             legend_below(fig, axes[:1], ncol=min(len(results) + 1, 4))
             figs.append(_finish_saved(fig, None if out is None else Path(out) / fname))
