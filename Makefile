@@ -3,14 +3,20 @@ PYTHON ?= python3
 VENV   := .venv
 BIN    := $(VENV)/bin
 OUT    ?= results/paper
+# the versions behind the documented numbers (pinned from the venv that produced them); an empty
+# CONSTRAINTS installs the newest versions the lower bounds in pyproject.toml allow
+CONSTRAINTS ?= constraints.txt
+PIN    := $(if $(CONSTRAINTS),-c $(CONSTRAINTS))
 # numba's on-disk cache lives next to the sources; keep it out of git (see .gitignore)
 
-.PHONY: help install reproduce test test-fast bench clean clean-cache
+.PHONY: help install reproduce test test-fast typecheck bench constraints clean clean-cache
 
 help:
 	@echo "make reproduce  - set up and run the paper experiment (writes $(OUT))"
 	@echo "make test       - set up with test extras and run the whole suite"
 	@echo "make bench      - set up and run the benchmark"
+	@echo "make typecheck  - mypy on the public API ([tool.mypy] in pyproject.toml)"
+	@echo "make constraints - re-pin constraints.txt from the current venv"
 
 $(BIN)/python:
 	$(PYTHON) -m venv $(VENV)
@@ -18,13 +24,13 @@ $(BIN)/python:
 
 # the install ends by compiling every kernel into numba's cache (~30 s once), so no run,
 # test or benchmark afterwards pays the JIT
-$(VENV)/.installed: pyproject.toml | $(BIN)/python
-	$(BIN)/python -m pip install --quiet -e .
+$(VENV)/.installed: pyproject.toml $(CONSTRAINTS) | $(BIN)/python
+	$(BIN)/python -m pip install --quiet $(PIN) -e .
 	$(BIN)/fitsmc warmup --quiet
 	@touch $@
 
-$(VENV)/.installed-test: pyproject.toml | $(BIN)/python
-	$(BIN)/python -m pip install --quiet -e ".[test]"
+$(VENV)/.installed-test: pyproject.toml $(CONSTRAINTS) | $(BIN)/python
+	$(BIN)/python -m pip install --quiet $(PIN) -e ".[test]"
 	$(BIN)/fitsmc warmup --quiet
 	@touch $@ $(VENV)/.installed
 
@@ -38,6 +44,14 @@ test: $(VENV)/.installed-test
 
 test-fast: $(VENV)/.installed-test
 	MPLBACKEND=Agg $(BIN)/python -m pytest -n 2 -q -m "not slow and not fuzz"
+
+typecheck: $(VENV)/.installed-test
+	$(BIN)/python -m mypy --config-file pyproject.toml
+
+# after a deliberate upgrade (and re-checking the golden numbers): pin what the venv now holds
+constraints: $(VENV)/.installed-test
+	{ sed -n '/^#/p' constraints.txt; $(BIN)/python -m pip list --format=freeze --exclude-editable \
+	  | grep -v -i -E '^(fitsmc|pip|setuptools|wheel)=='; } > constraints.txt.new && mv constraints.txt.new constraints.txt
 
 bench: $(VENV)/.installed
 	$(BIN)/fitsmc bench --markdown docs/benchmarks.md

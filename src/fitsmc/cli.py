@@ -66,7 +66,8 @@ def _out_dir(path: str) -> Path:
         # simulate run's files would silently delete the batch
         prev = io.previous_command(p)
         if prev is not None and prev != _RUN["command"]:
-            io._ACTIVE.close()
+            if io._ACTIVE is not None:
+                io._ACTIVE.close()
             raise UsageError(f"--out {path}: holds the outputs of 'fitsmc {prev}' (see its manifest.json); "
                              f"'fitsmc {_RUN['command']}' would replace them: choose another --out")
     return p
@@ -494,7 +495,7 @@ def main(argv=None) -> int:
     try:
         args = parser.parse_args(argv)
         if not getattr(args, "command", None):
-            cmds = ", ".join(sorted(parser._subparsers._group_actions[0].choices))
+            cmds = ", ".join(sorted(parser._subparsers._group_actions[0].choices))  # type: ignore[union-attr,arg-type]
             raise UsageError(f"a COMMAND is required, one of {cmds} (see 'fitsmc --help')")
         _RUN.clear()
         _RUN.update(command=args.command, argv=list(sys.argv[1:] if argv is None else argv),
@@ -562,7 +563,7 @@ def _finish_outputs(code: int) -> int:
         return code
     try:
         if code in (EXIT_OK, EXIT_RUN_FAILED) and not _RUN.get("incomplete"):
-            info = {"exit_code": code}
+            info: dict = {"exit_code": code}
             if _RUN.get("overrides"):
                 info["overrides"] = list(_RUN["overrides"])
             cfg = _RUN.get("config")

@@ -136,7 +136,8 @@ def info_text(doc: dict) -> str:
     L.append(f"  {'joint':10s} {'mass [kg]':>9s} {'armature':>9s} {'a [m]':>7s} {'alpha[deg]':>10s} {'d [m]':>7s} "
              f"{'limits [deg]':>16s}  inertia diag [kg m^2]")
     for jt in arm["joints"]:
-        dh, lo, hi = jt["dh"], *jt["limits_rad"]
+        dh = jt["dh"]
+        lo, hi = jt["limits_rad"]
         I = jt["inertia_kg_m2"]
         diag = [I[k][k] for k in range(3)] if isinstance(I[0], list) else I
         L.append(f"  {jt['name']:10s} {jt['mass_kg']:9.4g} {jt['armature_kg_m2']:9.4g} {dh['a_m']:7.4g} "

@@ -254,7 +254,7 @@ that locked the removed file sees that and retries).
     def commit(self, **info) -> Path:
         """Remove the previous run's leftovers, then write ``manifest.json`` (last)."""
         self.start_writing()
-        for name in self.previous:
+        for name in self.previous or ():
             if name not in self.written and name not in (MANIFEST_NAME, LOCK_NAME):
                 p = self.out / name
                 if p.is_file() and not p.is_symlink():
@@ -317,7 +317,7 @@ def _check_nesting(obj, where, limit: int = MAX_NESTING, error=ValueError) -> No
     while stack:
         o, d = stack.pop()
         if isinstance(o, dict):
-            items = o.values()
+            items: list = list(o.values())
         elif isinstance(o, list):
             items = o
         else:
@@ -425,7 +425,7 @@ def _read_member(zf: zipfile.ZipFile, info: zipfile.ZipInfo, path: Path) -> np.n
         buf = bytearray(nbytes)               # read in place: one copy of the data in memory
         view, got = memoryview(buf), 0
         while got < nbytes:
-            k = fh.readinto(view[got:])
+            k = fh.readinto(view[got:])  # type: ignore[attr-defined]  # ZipExtFile has readinto
             if not k:
                 raise ValueError(f"{path}: member {info.filename!r} is truncated")
             got += k

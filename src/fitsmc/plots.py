@@ -15,9 +15,19 @@ import functools
 import math
 from pathlib import Path
 
+from typing import TYPE_CHECKING, Callable, Iterable, Iterator, Mapping, Sequence, TypeVar, Union
+
 import numpy as np
 
 from .io import atomic_path
+
+if TYPE_CHECKING:
+    from matplotlib.figure import Figure
+
+    from .result import SimResult
+
+PathLike = Union[str, Path]
+_F = TypeVar("_F", bound=Callable)
 
 PALETTE = ["#0072B2", "#D55E00", "#009E73", "#CC79A7", "#E69F00", "#56B4E9", "#F0E442", "#000000"]
 RAD2DEG = 180.0 / math.pi
@@ -35,14 +45,14 @@ FIGURE_FORMATS = ("png", "svg", "pdf")
 _FORMATS: contextvars.ContextVar = contextvars.ContextVar("fitsmc_figure_formats", default=None)
 
 
-def style():
+def style():  # -> a matplotlib rc_context
     """The house style as a context manager (``with fitsmc.plots.style(): ...``)."""
     import matplotlib
 
     return matplotlib.rc_context(STYLE)
 
 
-def styled(fn):
+def styled(fn: _F) -> _F:
     """Run a plotting function inside :func:`style` (its artists read the style when created)."""
 
     @functools.wraps(fn)
@@ -50,10 +60,10 @@ def styled(fn):
         with style():
             return fn(*args, **kwargs)
 
-    return wrapper
+    return wrapper  # type: ignore[return-value]
 
 
-def parse_figure_formats(text: str) -> tuple:
+def parse_figure_formats(text: str) -> tuple[str, ...]:
     """``"png,svg"`` -> ``("png", "svg")``; a ``ValueError`` naming the bad entry otherwise."""
     names = [x.strip().lower() for x in str(text).split(",") if x.strip()]
     if not names:
@@ -65,7 +75,7 @@ def parse_figure_formats(text: str) -> tuple:
 
 
 @contextlib.contextmanager
-def figure_formats(formats):
+def figure_formats(formats: Iterable[str] | None) -> Iterator[None]:
     """Within this context, every figure saved through a path is written in each of ``formats``
     (the path's suffix replaced), e.g. ``with figure_formats(("png", "pdf")): plot_result(r, "a.png")``
     writes ``a.png`` and ``a.pdf``.  Outside it, a path's own suffix (default ``.png``) decides."""
@@ -99,7 +109,7 @@ def _plt():
     return _Figures()
 
 
-def save_figure(fig, path) -> list:
+def save_figure(fig: "Figure", path: PathLike) -> list[Path]:
     """Save ``fig`` atomically under ``path`` in each active format (:func:`figure_formats`; else
     the path's suffix, ``.png`` without one); returns the paths written."""
     path = Path(path)
@@ -119,7 +129,8 @@ def _finish(fig, path=None, title=None):
     """Title and layout of a finished figure; saved when ``path`` is given.  Returns the Figure."""
     if title:
         fig.suptitle(title, fontsize=11)
-    fig.tight_layout()
+    if not fig.legends:                   # legend_below has laid the figure out around its legend
+        fig.tight_layout()
     if path is not None:
         save_figure(fig, path)
     return fig
@@ -161,7 +172,7 @@ def legend_below(fig, axes, *, ncol=None) -> None:
     fig.tight_layout(rect=(0, min(0.3 * rows / fig.get_figheight() + 0.01, 0.3), 1, top))
 
 
-def drive_torque(res) -> np.ndarray:
+def drive_torque(res: "SimResult") -> np.ndarray:
     """The drive torque: ``res.tau`` without the actuator's external disturbance (logged as
     signal ``disturbance``), i.e. what the motor applies."""
     d = res.signals.get("disturbance")
@@ -169,7 +180,8 @@ def drive_torque(res) -> np.ndarray:
 
 
 @styled
-def plot_result(res, path=None, *, t_max: float | None = None, title: str | None = None):
+def plot_result(res: "SimResult", path: PathLike | None = None, *, t_max: float | None = None,
+                title: str | None = None) -> "Figure":
     """Six-panel overview of a run (a :class:`matplotlib.figure.Figure`; saved when ``path`` is given).
 
     Position vs reference, tracking error e = q - q_d, velocity (true vs observer estimate),
@@ -240,7 +252,9 @@ def _finish_saved(fig, path):
 
 
 @styled
-def plot_step_responses(res, path=None, *, joints=None, labels=None, t_max=1.0, metrics=None, title=None):
+def plot_step_responses(res: "SimResult", path: PathLike | None = None, *, joints: Sequence[str] | None = None,
+                        labels: Sequence[str] | None = None, t_max: float = 1.0, metrics: Mapping | None = None,
+                        title: str | None = None) -> "Figure":
     """Paper Fig. 4: each joint's position against its step, with the 2 % band and the
     settling/rise times marked when ``metrics`` ({joint: step_info dict}) is given.  Returns the
     Figure (saved when ``path`` is given)."""
@@ -277,15 +291,24 @@ def plot_step_responses(res, path=None, *, joints=None, labels=None, t_max=1.0, 
 
 
 @styled
-def plot_joint_series(res, path=None, series=None, *, ylabel, joints=None, labels=None, t_max=None, title=None,
-                      overlay=None, overlay_label=None, series_label=None, scale=1.0, zoom_from=None,
-                      error_label=None):
+def plot_joint_series(res: "SimResult", path: PathLike | None = None, series: np.ndarray | None = None, *,
+                      ylabel: str, joints: Sequence[str] | None = None, labels: Sequence[str] | None = None,
+                      t_max: float | None = None, title: str | None = None, overlay: np.ndarray | None = None,
+                      overlay_label: str | None = None, series_label: str | None = None, scale: float = 1.0,
+                      zoom_from: float | None = None, error_label: str | None = None) -> "Figure":
     """One row per joint of ``series`` (K, n), optionally with ``overlay`` dotted on top.
 
     A second column (linear axes, never a symlog scale that draws a fake corner) shows either a
     zoom on ``t >= zoom_from`` (for a wide range: a large transient then a small residual) or,
     with an ``overlay``, the error ``overlay - series`` (``error_label``) where the two curves
     overlap.  Returns the Figure (saved when ``path`` is given)."""
+    if series is None:
+        raise TypeError("plot_joint_series: give series, a (samples, joints) array")
+    series = np.asarray(series, dtype=float)
+    if series.shape != res.q.shape:
+        raise ValueError(f"plot_joint_series: series must have shape {res.q.shape} (samples, joints), got {series.shape}")
+    if overlay is not None and np.shape(overlay) != res.q.shape:
+        raise ValueError(f"plot_joint_series: overlay must have shape {res.q.shape}, got {np.shape(overlay)}")
     idx = list(range(res.n)) if joints is None else [res.joint_names.index(j) for j in joints]
     labels = labels or [pretty(res.joint_names[j]) for j in idx]
     t = res.time
@@ -293,7 +316,7 @@ def plot_joint_series(res, path=None, series=None, *, ylabel, joints=None, label
     second = "zoom" if zoom_from is not None else ("error" if overlay is not None else None)
     if second is None:
         fig, axes = joint_grid(len(idx))
-        pairs = [(ax, None) for ax in axes]
+        pairs: list = [(ax, None) for ax in axes]
     else:
         fig, grid = new_figure((10, 1.75 * len(idx) + 1.0), nrows=len(idx), ncols=2, sharex="col", squeeze=False)
         pairs = [(grid[i, 0], grid[i, 1]) for i in range(len(idx))]
@@ -309,9 +332,9 @@ def plot_joint_series(res, path=None, series=None, *, ylabel, joints=None, label
             z = m & (t >= zoom_from)
             ax2.plot(t[z], y[z], color=c, lw=1.2)
             ax2.set_title(f"{lab}: zoom, t >= {zoom_from:g} s")
-            ax.axvspan(zoom_from, t[m][-1] if m.any() else zoom_from, color="0.9", lw=0, zorder=0)
+            ax.axvspan(zoom_from, t[m][-1] if m.any() else zoom_from, color="0.95", lw=0, zorder=0)
         elif second == "error":
-            ax2.plot(t[m], (overlay[m, j] - series[m, j]) * scale, color=c, lw=1.0)
+            ax2.plot(t[m], (np.asarray(overlay)[m, j] - series[m, j]) * scale, color=c, lw=1.0)
             ax2.axhline(0.0, color="0.5", lw=0.6)
             ax2.set_title(f"{lab}: {error_label or 'estimate - true'}")
     last = [p for p in pairs[-1] if p is not None] + ([pairs[-2][0]] if second is None and len(pairs) > 1 else [])
@@ -324,7 +347,8 @@ def plot_joint_series(res, path=None, series=None, *, ylabel, joints=None, label
 
 
 @styled
-def plot_compare(results: dict, joint: str, path=None, *, t_max=1.0, title=None, label=None):
+def plot_compare(results: Mapping[str, "SimResult"], joint: str, path: PathLike | None = None, *, t_max: float = 1.0,
+                 title: str | None = None, label: str | None = None) -> "Figure":
     """Paper Figs. 9-10: one joint's step response under several variants (dict label -> result).
 
     Three panels: the responses, |e| on a log scale, and each variant minus the first (the
@@ -348,7 +372,7 @@ def plot_compare(results: dict, joint: str, path=None, *, t_max=1.0, title=None,
             diff = np.interp(first[0], t, res.q[:, j]) - first[1]
             m0 = first[0] <= t_max
             ax3.plot(first[0][m0], diff[m0] * RAD2DEG, color=c, lw=1.3, ls=styles[k % 4])
-    ax3.axhline(0.0, color=PALETTE[0], lw=1.0)
+    ax3.axhline(0.0, color=PALETTE[0], lw=1.0, zorder=1)     # the first variant, under the others
     first_name = next(iter(results), "")
     ax.set_xlabel("time [s]")
     ax.set_ylabel("angle [deg]")

@@ -211,7 +211,7 @@ class SimResult:
     # ------------------------------------------------------------------ summaries (notebooks)
     def _summary_rows(self) -> list:
         """``[(joint, final |e| [deg], max |e| [deg], peak |tau| [N m])]`` of the logged run."""
-        rows = []
+        rows: list = []
         if not len(self.time):
             return rows
         e = np.abs(self.q - self.q_ref) * (180.0 / math.pi)
@@ -249,7 +249,7 @@ class SimResult:
         return (head + "<table><thead><tr><th>joint</th><th>final |e| [deg]</th><th>max |e| [deg]</th>"
                 f"<th>peak |tau| [N m]</th></tr></thead><tbody>{rows}</tbody></table>")
 
-    def plot(self, path=None, **kwargs):
+    def plot(self, path: "str | Path | None" = None, **kwargs):
         """:func:`fitsmc.plots.plot_result` of this run: a :class:`matplotlib.figure.Figure`
         (saved when ``path`` is given); the backend and global rcParams are left alone."""
         from .plots import plot_result
@@ -334,7 +334,7 @@ class SimResult:
         payload["header"] = np.array(json.dumps(header, default=_json_default))
         return payload
 
-    def save_mat(self, path) -> Path:
+    def save_mat(self, path: "str | Path") -> Path:
         """Write the arrays of :meth:`save_npz`, under the same names, as a MATLAB ``.mat`` file
         (scipy.io.savemat, format 5): ``load('result.mat')`` gives ``time`` (K x 1), ``q`` ...
         (K x n), ``signal__<name>`` and ``header`` (the JSON metadata; ``jsondecode(header)``)
@@ -360,7 +360,8 @@ class SimResult:
             scipy.io.savemat(fh, payload, do_compression=True, oned_as="column")
         return path
 
-    def save(self, out, formats=("npz", "csv"), stem: str = "result") -> list:
+    def save(self, out: "str | Path", formats: "tuple[str, ...] | list[str]" = ("npz", "csv"),
+             stem: str = "result") -> list[Path]:
         """Write ``out/<stem>.<fmt>`` for each of ``formats`` (``npz``, ``csv``, ``mat``); returns the paths."""
         out = Path(out)
         writers = {"npz": self.save_npz, "csv": self.save_csv, "mat": self.save_mat}

@@ -25,7 +25,7 @@ from __future__ import annotations
 import math
 from pathlib import Path
 from types import SimpleNamespace
-from typing import Annotated, Union
+from typing import TYPE_CHECKING, Annotated, Union
 
 from pydantic import BaseModel, Field, ValidationError, create_model, model_validator
 
@@ -220,6 +220,10 @@ class _ConfigChecks(_Table):
 
 
 
+if TYPE_CHECKING:         # assembled from the block registry at run time (schema())
+    Config = _ConfigChecks
+
+
 def _gain_tables() -> dict:
     """{controller kind: its config model}, the ``[compare.<kind>]`` tables."""
     return schema().gain_tables
@@ -235,7 +239,7 @@ def _union(kind: str, regs: list):
     return Annotated[Union[tuple(models)], Field(discriminator="kind")]
 
 
-_SCHEMA = {}
+_SCHEMA: dict = {}
 
 
 def schema() -> SimpleNamespace:
@@ -259,8 +263,8 @@ def schema() -> SimpleNamespace:
     fields["nominal"] = (NominalConfig, NominalConfig())
     fields["compare"] = (compare_model, compare_model())
     fields["montecarlo"] = (montecarlo_model, montecarlo_model())
-    config_model = create_model("Config", __base__=_ConfigChecks, __module__=__name__, __doc__="A whole run.",
-                                **fields)
+    config_model = create_model("Config", __base__=_ConfigChecks, __module__=__name__,  # type: ignore[call-overload]
+                                __doc__="A whole run.", **fields)
     out = SimpleNamespace(Config=config_model, CompareConfig=compare_model, MonteCarloConfig=montecarlo_model,
                           gain_tables=gain_tables, variants=variants, COMPARE_CONTROLLERS=tuple(variants),
                           _GAIN_TABLES=gain_tables,
