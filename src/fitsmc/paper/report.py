@@ -17,7 +17,39 @@ from ..metrics import RISE_LIMITS, SETTLING_BAND
 from .experiment import (METRIC_LABELS, OVERSHOOT_TARGET_PCT, TABLE4_JOINTS, TABLE_JOINTS, VELOCITY_LATE_S, _fmt,
                          _num)
 
-__all__ = ["report_markdown"]
+__all__ = ["report_markdown", "FIGURES", "figures_markdown"]
+
+#: the figures of ``fitsmc reproduce`` (file stem -> caption), embedded in report.md in this order
+FIGURES = {
+    "fig04_step_response": "Fig. 4 - step responses with the 2 % band and the settling times",
+    "fig05_control_torque": "Fig. 5 - control torque; right: zoom after the first 50 ms (linear axes)",
+    "fig06_tracking_error": "Fig. 6 - tracking error over 5 s; right: zoom after 0.5 s (linear axes)",
+    "fig07_friction": "Fig. 7 - plant LuGre friction vs the FFNN estimate; right: estimate - plant",
+    "fig08_velocity_estimate": "Fig. 8 - true velocity vs the RED estimate; right: estimate - true",
+    "fig09_waist_red": "Fig. 9 - waist with and without RED; right: difference from the run with RED",
+    "fig10_shoulder_red": "Fig. 10 - shoulder with and without RED; right: difference from the run with RED",
+}
+
+
+def figures_markdown(formats=None) -> str:
+    """The report's figure section: a Markdown image per figure, linked by its relative file name
+    (report.md sits beside the figures), in the first format a Markdown viewer shows (png, then
+    svg); a PDF-only run links the PDFs instead.  ``formats``: the active figure formats
+    (:func:`fitsmc.plots.figure_formats`; default png)."""
+    from ..plots import _FORMATS
+
+    formats = tuple(formats or _FORMATS.get() or ("png",))
+    shown = next((f for f in ("png", "svg") if f in formats), None)
+    L = ["## Figures\n"]
+    for stem, caption in FIGURES.items():
+        if shown is not None:
+            L.append(f"![{caption}]({stem}.{shown})\n")
+        else:
+            L.append(f"* [{caption}]({stem}.{formats[0]})")
+        others = [f for f in formats if f != shown]
+        if others and shown is not None:
+            L.append("Also: " + ", ".join(f"[{f.upper()}]({stem}.{f})" for f in others) + "\n")
+    return "\n".join(L) + "\n"
 
 #: a paper peak time this close to the window's end is the end of the window (a monotone response)
 LATE_PEAK_FRACTION = 0.99
@@ -138,6 +170,7 @@ def report_markdown(cfg, cfg_path, metrics, ours, paper, results, arms, ablation
     L.append(md_table(hdr, rows) + "\n")
 
     # ------------------------------------------------------------- discussion
+    L.append(figures_markdown())
     L.append("## Discussion of every difference\n")
     slowest = max(TABLE_JOINTS, key=lambda j: p3[j]["settling_time_s"])
     most_os = max(TABLE_JOINTS, key=lambda j: p3[j]["overshoot_pct"])
@@ -275,8 +308,7 @@ def report_markdown(cfg, cfg_path, metrics, ours, paper, results, arms, ablation
     L.append("* FFNN inputs: [z_hat, dz_hat, qd_hat] from a LuGre observer; the plant's z is not measurable.\n")
     L.append("## Files\n")
     L.append("`metrics.json` (all numbers, machine-readable), `table3.csv`, `table4.csv`, `with_red.npz` (the main run, "
-             "loadable with `fitsmc.simulation.SimResult.load_npz`), figures `fig04_step_response.png`, "
-             "`fig05_control_torque.png`, `fig06_tracking_error.png`, `fig07_friction.png`, `fig08_velocity_estimate.png`, "
-             "`fig09_waist_red.png`, `fig10_shoulder_red.png`.\n")
+             "loadable with `fitsmc.simulation.SimResult.load_npz`), the figures " + ", ".join(f"`{s}`" for s in FIGURES)
+             + " (see Figures above).\n")
     L.append("Run wall times [s]: " + ", ".join(f"{k} {v:.2f}" for k, v in wall.items()) + ".\n")
     return "\n".join(L)
