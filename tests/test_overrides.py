@@ -119,10 +119,12 @@ def test_cli_set_on_simulate_changes_the_run_and_is_in_the_manifest(tmp_path, ca
     assert m["status"] == "ok"
 
 
-@pytest.mark.parametrize("cmd", [["simulate"], ["compare", "--controllers", "pid"], ["montecarlo", "--runs", "1"]])
+@pytest.mark.parametrize("cmd", [["simulate", "CFG"], ["compare", "CFG", "--controllers", "pid"],
+                                 ["montecarlo", "CFG", "--runs", "1"], ["reproduce"], ["reproduce", "--config", "CFG"]])
 def test_cli_bad_set_exits_2_naming_the_dotted_key(tmp_path, capsys, cmd):
     path = short_config(tmp_path)
-    code = main([cmd[0], str(path), *cmd[1:], "--out", str(tmp_path / "o"), "--quiet", "--set", "sim.t_final=-2"])
+    argv = [str(path) if a == "CFG" else a for a in cmd]
+    code = main([*argv, "--out", str(tmp_path / "o"), "--quiet", "--set", "sim.t_final=-2"])
     err = capsys.readouterr().err
     assert code == 2 and "sim.t_final" in err and "greater than 0" in err and err.count("\n") == 1
     assert not (tmp_path / "o").exists()
@@ -134,7 +136,7 @@ def test_every_config_command_takes_set():
     p = make_parser()
     sub = p._subparsers._group_actions[0].choices
     takes_config = [name for name, sp in sub.items() if any(a.dest == "config" for a in sp._actions)
-                    and name not in ("reproduce", "config")]
-    assert {"simulate", "compare", "montecarlo"} <= set(takes_config)
+                    and name != "config"]
+    assert {"simulate", "compare", "montecarlo", "reproduce"} <= set(takes_config)
     for name in takes_config:
         assert any("--set" in a.option_strings for a in sub[name]._actions), name

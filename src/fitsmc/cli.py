@@ -198,10 +198,18 @@ def cmd_reproduce(args) -> int:
     from .paper import reproduce
 
     figs = _figure_formats(args)
+    overrides = list(args.overrides or [])
+    if overrides:
+        # validated before --out is touched, exactly as the config file is
+        from . import config as C
+        from .paper import paper_config_path
+
+        C.load_config(args.config or paper_config_path(), overrides=overrides)
+        _RUN["overrides"] = overrides
     out = _out_dir(args.out)
     _compile_notice(args)
     with figs:
-        summary = reproduce(out, config_path=args.config, quiet=args.quiet)
+        summary = reproduce(out, config_path=args.config, quiet=args.quiet, overrides=overrides or None)
     print(summary)
     return EXIT_OK
 
@@ -448,8 +456,7 @@ def make_parser() -> argparse.ArgumentParser:
     r.add_argument("--out", default="results/paper", help="output directory (default: results/paper)")
     r.add_argument("--config", default=None, help="override the paper config (default: the bundled configs/paper.toml)")
     r.add_argument("--quiet", action="store_true", help="no progress output")
-    r.add_argument("--figure-format", default="png", metavar="LIST",
-                   help="figure formats, comma-separated, of png, svg, pdf (default: png)")
+    _add_config_options(r)
     r.set_defaults(func=cmd_reproduce)
 
     b = sub.add_parser("bench", help="measure fitsmc's speed against a plain NumPy loop",

@@ -109,8 +109,9 @@ def _write_csv(path: Path, rows: list[list]):
         csv.writer(fh).writerows(rows)
 
 
-def reproduce(out, *, config_path=None, quiet: bool = False) -> str:
-    """Run the paper's experiment and write every table, figure and the report into ``out``."""
+def reproduce(out, *, config_path=None, quiet: bool = False, overrides=None) -> str:
+    """Run the paper's experiment and write every table, figure and the report into ``out``
+    (``overrides``: ``["key=value", ...]`` applied to the config as ``--set`` does)."""
     from tqdm.auto import tqdm
 
     from .. import plots
@@ -120,7 +121,7 @@ def reproduce(out, *, config_path=None, quiet: bool = False) -> str:
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     cfg_path = Path(config_path) if config_path else paper_config_path()
-    cfg = C.load_config(cfg_path)
+    cfg = C.load_config(cfg_path, overrides=overrides)
     check_paper_config(cfg, cfg_path)
     base = C.config_to_dict(cfg)
     s = cfg.sim
