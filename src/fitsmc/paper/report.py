@@ -21,9 +21,9 @@ __all__ = ["report_markdown", "FIGURES", "figures_markdown"]
 
 #: the figures of ``fitsmc reproduce`` (file stem -> caption), embedded in report.md in this order
 FIGURES = {
-    "fig04_step_response": "Fig. 4 - step responses with the 2 % band and the settling times",
-    "fig05_control_torque": "Fig. 5 - control torque; right: zoom after the first 50 ms (linear axes)",
-    "fig06_tracking_error": "Fig. 6 - tracking error over 5 s; right: zoom after 0.5 s (linear axes)",
+    "fig04_step_response": "Fig. 4 - step responses with the settling band and the settling times",
+    "fig05_control_torque": "Fig. 5 - control torque; right: zoom on the tail after the initial peak (linear axes)",
+    "fig06_tracking_error": "Fig. 6 - tracking error; right: zoom on the residual error (linear axes)",
     "fig07_friction": "Fig. 7 - plant LuGre friction vs the FFNN estimate; right: estimate - plant",
     "fig08_velocity_estimate": "Fig. 8 - true velocity vs the RED estimate; right: estimate - true",
     "fig09_waist_red": "Fig. 9 - waist with and without RED; right: difference from the run with RED",
