@@ -235,9 +235,13 @@ def test_compare_torque_axes_clip_to_the_central_samples(res):
     spiky.tau[5, 0] = 1e4                                   # one chattering spike
     figs = plot_comparison({"a": res, "spiky": spiky})
     assert len(figs) == 3
-    ax = figs[2].axes[0]
+    panels = {ax.get_title().split()[0]: ax for ax in figs[2].axes}
+    assert set(panels) == {"a", "spiky"}                    # one torque panel per controller
+    ax = panels["spiky"]
     assert ax.get_ylim()[1] < 1e3                           # the spike does not flatten the rest
-    assert any("clipped" in t.get_text() for t in ax.texts)
+    assert "clipped; full range" in ax.get_title() and "10000" in ax.get_title().replace("1e+04", "10000")
+    assert "clipped" not in panels["a"].get_title()
+    assert len([ln for ln in ax.get_lines()]) == res.n      # a line per joint
 
 
 def test_commanded_torque_is_logged_and_clipped_by_the_limit(res):

@@ -185,8 +185,10 @@ def cmd_simulate(args) -> int:
     print(f"{cfg.name}: {res.status}; {steps} plant steps simulated in {res.meta['wall_time_s']:.3f} s "
           f"({steps / max(res.meta['wall_time_s'], 1e-12):,.0f} steps/s, JIT excluded); "
           f"{t_total:.2f} s including build and JIT ({t_build + t_jit:.2f} s)")
+    from .plots import parse_figure_formats
+
     figures = "" if args.no_plots or len(res.time) < 2 else ", " + ", ".join(
-        f"response.{x}" for x in (args.figure_format.replace(" ", "").split(",")))
+        f"response.{x}" for x in parse_figure_formats(args.figure_format))
     print(f"wrote {out}/" + ", ".join(written + ["metrics.json"]) + figures)
     if not res.success:
         print(f"fitsmc: run failed: {res.message}", file=sys.stderr)

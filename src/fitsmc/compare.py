@@ -226,11 +226,13 @@ def _write(out: Path, cfg, records, md, total, source):
 
 
 def plot_comparison(results: dict, out: Path | None = None) -> list:
-    """Overlaid per-joint figures: position vs reference, tracking error, drive torque (three
-    :class:`matplotlib.figure.Figure` s, saved into ``out`` when given).  The torque axes show the
-    central 98 % of the samples (a sliding-mode controller's chattering spikes would otherwise
-    flatten every other curve); the legend sits below the panels."""
-    from .plots import PALETTE, RAD2DEG, _finish_saved, drive_torque, joint_grid, legend_below, pretty, style
+    """Three :class:`matplotlib.figure.Figure` s (saved into ``out`` when given): position vs
+    reference and tracking error (one panel per joint, the controllers overlaid), and the drive
+    torque as small multiples, one panel per controller with a line per joint (six controllers'
+    torques overlaid, a sliding-mode controller's chattering hides every other curve).  A torque
+    panel whose few spikes would squeeze the rest into under half its height shows the central
+    98 % of its samples and says so in its title; the legends sit below the panels."""
+    from .plots import PALETTE, RAD2DEG, _finish_saved, joint_grid, legend_below, pretty, style
 
     first = next(iter(results.values()))
     n = first.n
@@ -238,45 +240,57 @@ def plot_comparison(results: dict, out: Path | None = None) -> list:
     styles = ["-", "--", "-.", ":"]
     with style():
         for what, ylabel, fname in (("q", "angle [deg]", "compare_position.png"),
-                                    ("e", "error q - q_d [deg]", "compare_error.png"),
-                                    ("tau", "drive torque [N m]", "compare_torque.png")):
+                                    ("e", "error q - q_d [deg]", "compare_error.png")):
             fig, axes = joint_grid(n, height=2.4, width=10.0)
-            ys = [[] for _ in range(n)]
             for k, (nm, res) in enumerate(results.items()):
                 if len(res.time) < 2:
                     continue
                 c = PALETTE[k % len(PALETTE)]
                 ls = styles[k % len(styles)]
-                drive = drive_torque(res)
                 for j, ax in enumerate(axes):
-                    if what == "q":
-                        y = res.q[:, j] * RAD2DEG
-                    elif what == "e":
-                        y = (res.q[:, j] - res.q_ref[:, j]) * RAD2DEG
-                    else:
-                        y = drive[:, j]
-                    ys[j].append(y[np.isfinite(y)])
-                    ax.plot(res.time, y, color=c, lw=0.9 if what == "tau" else 1.1, ls=ls,
-                            alpha=0.8 if what == "tau" else 1.0,
+                    y = res.q[:, j] if what == "q" else res.q[:, j] - res.q_ref[:, j]
+                    ax.plot(res.time, y * RAD2DEG, color=c, lw=1.1, ls=ls,
                             label=nm + ("" if res.success else f" ({res.status})"))
                     if what == "q" and k == 0:
                         ax.plot(res.time, res.q_ref[:, j] * RAD2DEG, color="0.5", lw=0.9, ls="--", label="reference")
             for j, ax in enumerate(axes):
                 ax.set_title(pretty(first.joint_names[j]))
                 ax.set_ylabel(ylabel)
-                allv = np.concatenate(ys[j]) if ys[j] else np.zeros(0)
-                if what == "tau" and allv.size:
-                    lo, hi = np.percentile(allv, [1.0, 99.0], method="inverted_cdf")
-                    if hi > lo and (allv.min() < lo or allv.max() > hi):
-                        pad = 0.1 * (hi - lo)
-                        ax.set_ylim(lo - pad, hi + pad)
-                        ax.text(0.99, 0.97, f"clipped: full range [{allv.min():.3g}, {allv.max():.3g}] N m",
-                                transform=ax.transAxes, ha="right", va="top", fontsize=7, color="0.35")
             for ax in axes[-2:]:
                 ax.set_xlabel("time [s]")
-            title = {"q": "joint angle (dashed grey: reference)", "e": "tracking error",
-                     "tau": "drive torque (without the disturbance; central 98 % of samples shown)"}[what]
-            fig.suptitle(title, fontsize=11)
+            fig.suptitle({"q": "joint angle (dashed grey: reference)", "e": "tracking error"}[what], fontsize=11)
             legend_below(fig, axes[:1], ncol=min(len(results) + 1, 4))
             figs.append(_finish_saved(fig, None if out is None else Path(out) / fname))
+        figs.append(_finish_saved(_torque_figure(results), None if out is None else Path(out) / "compare_torque.png"))
     return figs
+
+
+def _torque_figure(results: dict):
+    """Drive torque (without the external disturbance): one panel per controller, a line per joint."""
+    from .plots import PALETTE, drive_torque, joint_grid, legend_below, pretty
+
+    names = list(results)
+    fig, axes = joint_grid(len(names), height=2.3, width=10.0)
+    for ax, nm in zip(axes, names):
+        res = results[nm]
+        ax.set_title(nm + ("" if res.success else f" ({res.status})"))
+        ax.set_ylabel("drive torque [N m]")
+        if len(res.time) < 2:
+            continue
+        drive = drive_torque(res)
+        for j, jn in enumerate(res.joint_names):
+            ax.plot(res.time, drive[:, j], color=PALETTE[j % len(PALETTE)], lw=0.9, label=pretty(jn))
+        allv = drive[np.isfinite(drive)]
+        if allv.size:
+            lo, hi = np.percentile(allv, [1.0, 99.0], method="inverted_cdf")
+            # clipped only when a few spikes would squeeze the rest into under half the axis
+            if hi > lo and allv.max() - allv.min() > 2.0 * (hi - lo):
+                pad = 0.1 * (hi - lo)
+                ax.set_ylim(lo - pad, hi + pad)
+                # in the title, not over the data
+                ax.set_title(f"{ax.get_title()}  (clipped; full range [{allv.min():.3g}, {allv.max():.3g}] N m)")
+    for ax in axes[-2:]:
+        ax.set_xlabel("time [s]")
+    fig.suptitle("drive torque per controller (without the external disturbance)", fontsize=11)
+    legend_below(fig, axes, ncol=min(next(iter(results.values())).n, 6))
+    return fig

@@ -279,7 +279,9 @@ def plot_step_responses(res: "SimResult", path: PathLike | None = None, *, joint
                             textcoords="offset points", fontsize=8, color=c)
             os_ = metrics[lab].get("overshoot_pct")
             if os_ is not None and np.isfinite(os_):
-                ax.text(0.98, 0.06, f"overshoot {os_:.2f} %", transform=ax.transAxes, ha="right", fontsize=8)
+                # in the corner the response leaves: bottom for a step up, top for a step down
+                ax.text(0.98, 0.06 if amp >= 0 else 0.94, f"overshoot {os_:.2f} %", transform=ax.transAxes,
+                        ha="right", va="bottom" if amp >= 0 else "top", fontsize=8)
         ax.set_title(lab)
         ax.set_ylabel("angle [deg]")
     for ax in axes[-2:]:
