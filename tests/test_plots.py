@@ -252,3 +252,29 @@ def test_commanded_torque_is_logged_and_clipped_by_the_limit(res):
     assert np.max(np.abs(drive)) <= 20.0 + 1e-9
     inside = np.abs(cmd) < 20.0
     np.testing.assert_allclose(drive[inside], cmd[inside])  # below the limit: applied = commanded
+
+
+def test_too_short_or_unknown_inputs_are_one_line_errors(res):
+    empty = SimResult(**{k: getattr(res, k)[:1] for k in SimResult.ARRAYS}, signals={}, joint_names=res.joint_names,
+                      status="diverged")
+    for fn in (lambda: plots.plot_result(empty), lambda: plots.plot_step_responses(empty),
+               lambda: plots.plot_joint_series(empty, None, empty.q, ylabel="q"),
+               lambda: plots.plot_compare({"x": empty}, empty.joint_names[0])):
+        with pytest.raises(ValueError, match="has 1 samples .*'diverged'.*at least 2"):
+            fn()
+    with pytest.raises(ValueError, match="joint 'nope' is not one of waist, shoulder"):
+        plots.plot_compare({"a": res}, "nope")
+    with pytest.raises(ValueError, match=r"series must have shape \(51, 2\)"):
+        plots.plot_joint_series(res, None, res.q[:, :1], ylabel="q")
+    with pytest.raises(TypeError, match="give series"):
+        plots.plot_joint_series(res, None, ylabel="q")
+
+
+def test_non_finite_samples_still_plot(res):
+    bad = SimResult(**{k: getattr(res, k).copy() for k in SimResult.ARRAYS}, signals={}, joint_names=res.joint_names)
+    bad.q[10:, 0] = np.nan
+    bad.tau[5, 1] = np.inf
+    assert isinstance(plots.plot_result(bad), Figure)
+    from fitsmc.compare import plot_comparison
+
+    assert len(plot_comparison({"bad": bad, "ok": res})) == 3

@@ -172,6 +172,11 @@ def legend_below(fig, axes, *, ncol=None) -> None:
     fig.tight_layout(rect=(0, min(0.3 * rows / fig.get_figheight() + 0.01, 0.3), 1, top))
 
 
+def _need_samples(res, what: str) -> None:
+    if len(res.time) < 2:
+        raise ValueError(f"{what}: the result has {len(res.time)} samples (status {res.status!r}); a plot needs at least 2")
+
+
 def drive_torque(res: "SimResult") -> np.ndarray:
     """The drive torque: ``res.tau`` without the actuator's external disturbance (logged as
     signal ``disturbance``), i.e. what the motor applies."""
@@ -188,6 +193,7 @@ def plot_result(res: "SimResult", path: PathLike | None = None, *, t_max: float 
     friction (true vs estimate), drive torque (applied, and commanded before the actuator's
     limits when logged as signal ``tau_command``) and the external disturbance (when the
     actuator has one).  One colour per joint; the joint legend sits below the panels."""
+    _need_samples(res, "plot_result")
     t = res.time
     m = slice(None) if t_max is None else t <= t_max
     fig, axes = new_figure((10, 8.4), nrows=3, ncols=2, sharex=True, squeeze=False)
@@ -258,6 +264,7 @@ def plot_step_responses(res: "SimResult", path: PathLike | None = None, *, joint
     """Paper Fig. 4: each joint's position against its step, with the 2 % band and the
     settling/rise times marked when ``metrics`` ({joint: step_info dict}) is given.  Returns the
     Figure (saved when ``path`` is given)."""
+    _need_samples(res, "plot_step_responses")
     idx = list(range(res.n)) if joints is None else [res.joint_names.index(j) for j in joints]
     labels = labels or [pretty(res.joint_names[j]) for j in idx]
     fig, axes = joint_grid(len(idx))
@@ -304,6 +311,7 @@ def plot_joint_series(res: "SimResult", path: PathLike | None = None, series: np
     zoom on ``t >= zoom_from`` (for a wide range: a large transient then a small residual) or,
     with an ``overlay``, the error ``overlay - series`` (``error_label``) where the two curves
     overlap.  Returns the Figure (saved when ``path`` is given)."""
+    _need_samples(res, "plot_joint_series")
     if series is None:
         raise TypeError("plot_joint_series: give series, a (samples, joints) array")
     series = np.asarray(series, dtype=float)
@@ -358,7 +366,12 @@ def plot_compare(results: Mapping[str, "SimResult"], joint: str, path: PathLike 
     fig, (ax, ax2, ax3) = new_figure((12, 4.2), nrows=1, ncols=3)
     styles = ["-", "--", "-.", ":"]
     first = None
+    if not results:
+        raise ValueError("plot_compare: give at least one result")
     for k, (name, res) in enumerate(results.items()):
+        _need_samples(res, f"plot_compare ({name})")
+        if joint not in res.joint_names:
+            raise ValueError(f"plot_compare: joint {joint!r} is not one of {', '.join(res.joint_names)} ({name})")
         j = res.joint_names.index(joint)
         t = res.time
         m = t <= t_max
