@@ -123,3 +123,18 @@ def test_one_set_of_metric_names_in_simulate_and_compare(tmp_path):
     assert header[3:] == list(JOINT_METRICS)
     # --format writes each controller's run beside the tables
     assert (tmp_path / "c" / "result_pid.mat").is_file() and (tmp_path / "c" / "result_ctc.mat").is_file()
+
+
+def test_montecarlo_records_and_summary_use_the_same_metric_names(tmp_path):
+    from pathlib import Path
+
+    realistic = Path(__file__).resolve().parents[1] / "configs" / "realistic.toml"
+    out = tmp_path / "mc"
+    assert main(["montecarlo", str(realistic), "--runs", "1", "--workers", "1", "--out", str(out), "--quiet",
+                 "--no-plots", "--set", "montecarlo.controllers=[\"pid\"]"]) in (0, 1)
+    rec = json.loads((out / "runs.jsonl").read_text().splitlines()[0])
+    for c in rec["controllers"].values():
+        assert set(c["metrics"]) == set(AGGREGATE_METRICS)
+    summary = json.loads((out / "summary.json").read_text())
+    for c in summary["controllers"].values():
+        assert list(c["metrics"]) == list(AGGREGATE_METRICS)

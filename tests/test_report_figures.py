@@ -51,3 +51,13 @@ def test_reproduce_report_links_resolve(tmp_path):
     for link in links:
         assert not Path(link).is_absolute() and (out / link).is_file()
     assert not list(out.glob("*.png"))
+    # the one set of metric names (fitsmc.metrics.evaluate_run) in reproduce's metrics.json too
+    import json
+
+    from fitsmc.metrics import AGGREGATE_METRICS, JOINT_METRICS
+
+    m = json.loads((out / "metrics.json").read_text())
+    for run in m["runs"].values():
+        assert list(run["metrics"]["aggregate"]) == list(AGGREGATE_METRICS)
+    for row in m["table3"].values():
+        assert set(row) <= set(JOINT_METRICS)
