@@ -11,6 +11,11 @@ writer is refused, exit 2, naming the holder's pid) and write ``manifest.json`` 
 the config's SHA-256, the fitsmc version and every file of this run with its size and SHA-256.  A
 folder without a manifest holds no complete set (the old manifest is removed before anything is
 written); files of an earlier run that this run did not rewrite are removed.
+
+Every command that loads a config takes ``--set KEY=VALUE`` (validated as the file is; recorded
+in the manifest) and ``--figure-format png,svg,pdf``; simulate and compare take ``--format
+npz,csv,mat``.  A cold numba cache (a fresh install) prints a one-time "compiling kernels" notice
+on stderr (not with ``--quiet``).
 """
 
 from __future__ import annotations
