@@ -3,7 +3,6 @@ pyproject ``[tool.mypy] files`` (the kernels are followed silently: numba has no
 
 from __future__ import annotations
 
-import shutil
 import subprocess
 import sys
 import tomllib
@@ -14,6 +13,7 @@ import pytest
 ROOT = Path(__file__).resolve().parents[1]
 
 
+@pytest.mark.slow                        # ~10 s of mypy on a cold cache; make test runs it, test-fast not
 def test_mypy_passes_on_the_public_api(tmp_path):
     pytest.importorskip("mypy")          # in the test extra
     conf = tomllib.loads((ROOT / "pyproject.toml").read_text())["tool"]["mypy"]
