@@ -241,15 +241,16 @@ def animate(result, out, *, fps: float = 25.0, speed: float = 1.0, dpi: float = 
 
 def plot_tool_path(res, arm, path, *, title=None):
     """The tool path in 3-D, actual against reference [mm], and the tool error over time."""
-    from .plots import PALETTE, _finish, _plt
+    from matplotlib.figure import Figure
+
+    from .plots import PALETTE, _finish
 
     _check_arm(arm, res, "the result")
-    plt = _plt()
     K = len(res.time)
     # at most ~2000 points per curve (forward kinematics per sample is a Python call)
     idx = np.unique(np.linspace(0, max(K - 1, 0), min(K, 2000)).astype(int)) if K else np.zeros(0, dtype=int)
     act, ref = tool_paths(arm, res, idx)
-    fig = plt.figure(figsize=(10, 4.4))
+    fig = Figure(figsize=(10, 4.4))         # no pyplot: the backend and rcParams stay the user's
     ax = fig.add_subplot(1, 2, 1, projection="3d")
     a, r = act * 1e3, ref * 1e3
     ax.plot(*r.T, color="0.45", ls="--", lw=1.1, label="reference")
@@ -293,11 +294,15 @@ class _MatplotlibFrames:
     """The stick figure in a 3-D matplotlib axes, one RGB frame per :meth:`draw`."""
 
     def __init__(self, bodies, ghosts, trail, trail_ref, trail_idx, idx, times, box, dpi, title):
-        from .plots import PALETTE, _plt
+        from matplotlib.backends.backend_agg import FigureCanvasAgg
+        from matplotlib.figure import Figure
 
-        self.plt = plt = _plt()
+        from .plots import PALETTE
+
         self.b, self.g, self.trail, self.trail_idx, self.idx, self.times = bodies, ghosts, trail, trail_idx, idx, times
-        self.fig = fig = plt.figure(figsize=(6.4, 4.8), dpi=dpi)
+        # a plain Figure on its own Agg canvas (frames are pixels): pyplot's backend is not touched
+        self.fig = fig = Figure(figsize=(6.4, 4.8), dpi=dpi)
+        FigureCanvasAgg(fig)
         ax = fig.add_subplot(projection="3d")
         ax.set_xlim(*box[0])
         ax.set_ylim(*box[1])
@@ -325,7 +330,7 @@ class _MatplotlibFrames:
         return np.asarray(self.fig.canvas.buffer_rgba())[..., :3]
 
     def close(self):
-        self.plt.close(self.fig)
+        self.fig = None
 
 
 class _MujocoFrames:
