@@ -221,8 +221,9 @@ def test_simulate_writes_the_tool_path_figure(saved):
 def test_tool_path_figure_on_a_result(tmp_path):
     run = build(fitsmc.config.parse_config(tomllib.loads(short_config_text(t_final=0.05))))
     res = run.simulate()
-    p = A.plot_tool_path(res, run.arm, tmp_path / "tp.png")
-    assert p.stat().st_size > 10_000
+    fig = A.plot_tool_path(res, run.arm, tmp_path / "tp.png")
+    assert type(fig).__name__ == "Figure"           # notebook-friendly: the Figure, saved only with a path
+    assert (tmp_path / "tp.png").stat().st_size > 10_000
     with pytest.raises(ValueError, match="has joints"):
         A.plot_tool_path(res, fitsmc.ed7220c(joints=4), tmp_path / "tp4.png")
 

@@ -35,7 +35,7 @@ def test_the_active_figure_formats_decide():
 
 def test_the_experiment_writes_every_figure_the_report_names():
     src = (ROOT / "src" / "fitsmc" / "paper" / "experiment.py").read_text()
-    written = re.findall(r'out / "(fig\d\d_[a-z_]+)\.png"', src)
+    written = re.findall(r'out / "(fig\d\d_[a-z_]+|tool_path)\.png"', src)
     assert written == list(FIGURES)
 
 
