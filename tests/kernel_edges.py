@@ -223,7 +223,7 @@ def arm_packing():
     m2, o = dyn.unpack_model(p, 0)
     b = np.zeros(dyn.work_size(4) + 3)
     w, o2 = dyn.work_from_buffer(b, 3, 4)
-    return flat(o, o2, m2.mass, m2.trig, w.M.shape)
+    return flat(o, o2, m2.mass, m2.rot, w.M.shape)
 
 
 # ============================================================================ plant

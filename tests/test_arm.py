@@ -298,7 +298,7 @@ def test_forward_dynamics_not_spd_status():
         dh=np.array([[0.1, 0.0, 0.0, 0.0]] * n), mass=np.zeros(n), com=np.zeros((n, 3)),
         inertia=np.zeros((n, 3, 3)), armature=np.zeros(n), gravity=np.array([0.0, 0.0, -9.81]),
     )
-    model = dyn.make_model(**fields)  # read-only arrays, as Arm.model: reuses the compiled kernel
+    model = dyn.make_dh_model(**fields)  # read-only arrays, as Arm.model: reuses the compiled kernel
     qdd = np.zeros(n)
     assert dyn.forward_dynamics(model, dyn.make_work(n), np.zeros(n), np.zeros(n), np.ones(n), qdd) == 1
 

@@ -1,111 +1,22 @@
-"""Rigid-body dynamics kernels for a serial revolute chain in standard DH form (paper Eq. 1).
+"""Rigid-body dynamics kernels of a general serial chain (paper Eq. 1): kinematics, CRBA, RNEA,
+the Coriolis matrix and energy, for revolute and prismatic joints.
 
-Model/data split as in MuJoCo and Pinocchio: :class:`ArmModel` is an immutable tuple of arrays
-(never written by a kernel), :class:`ArmWork` is the scratch data of one evaluation (allocated
-once per run, overwritten by every call).  All kernels take ``(model, work, ...)`` and write
-their outputs into arrays passed in.
-
-Conventions (Craig/Corke standard DH)
--------------------------------------
-Frame ``i`` (0-based, ``i = 0..n``) has origin ``o[i]`` and rotation ``R[i]`` in the base frame;
-frame 0 is the base.  Joint ``i`` (0-based) rotates about ``z[i] = R[i][:, 2]`` through ``o[i]``
-and moves link ``i``, which carries frame ``i+1``::
-
-    A_i(q_i) = Rz(q_i + offset_i) Tz(d_i) Tx(a_i) Rx(alpha_i)
-
-Link ``i`` has mass ``m_i``, centre of mass ``com_i`` and inertia ``I_i`` about that centre,
-both expressed in frame ``i+1``.  All quantities are SI: m, kg, kg m^2, rad, rad/s, N m.
+Model/data split as in MuJoCo and Pinocchio: :class:`~fitsmc.arm.chain.ArmModel` is an immutable
+tuple of arrays (never written by a kernel), :class:`~fitsmc.arm.chain.ArmWork` is the scratch data
+of one evaluation (allocated once per run, overwritten by every call).  All kernels take
+``(model, work, ...)`` and write their outputs into arrays passed in.  The chain convention
+(frames, joint axes, where each link's inertia lives) is in :mod:`fitsmc.arm.chain`.
 
 Paper symbols: r_1 -> ``q``, r_2 -> ``qd``, M(r) -> ``M``, C_F(r, r_dot) -> ``C``, G(r) -> ``G``.
 """
 
 from __future__ import annotations
 
-from typing import NamedTuple
-
 import numpy as np
 
 from .._jit import kernel
-
-
-class ArmModel(NamedTuple):
-    """Packed, immutable arm parameters handed to kernels.
-
-    Attributes
-    ----------
-    dh : (n, 4) float64
-        Standard DH rows ``[a, alpha, d, offset]`` in m, rad, m, rad.
-    mass : (n,) float64
-        Link masses [kg].
-    com : (n, 3) float64
-        Centre of mass of link i in frame i+1 [m].
-    inertia : (n, 3, 3) float64
-        Inertia tensor of link i about its centre of mass, in frame i+1 [kg m^2].
-    armature : (n,) float64
-        Reflected actuator (rotor) inertia on the joint side [kg m^2]; added to M's diagonal.
-    gravity : (3,) float64
-        Gravity acceleration in the base frame [m/s^2], e.g. ``(0, 0, -9.81)``.
-    trig : (n, 2) float64
-        ``[cos(alpha), sin(alpha)]`` per row, precomputed (``alpha`` is constant; measured: the
-        two libm calls per joint were ~25 % of a forward-kinematics call).  Build models with
-        :func:`make_model`, which fills it.
-    """
-
-    dh: np.ndarray
-    mass: np.ndarray
-    com: np.ndarray
-    inertia: np.ndarray
-    armature: np.ndarray
-    gravity: np.ndarray
-    trig: np.ndarray
-
-
-def make_model(dh, mass, com, inertia, armature, gravity, readonly: bool = True) -> ArmModel:
-    """An :class:`ArmModel` from its arrays (float64, C-contiguous, read-only by default)."""
-    def arr(a):
-        a = np.ascontiguousarray(np.array(a, dtype=np.float64))
-        if readonly:
-            a.setflags(write=False)
-        return a
-
-    dh = arr(dh)
-    trig = arr(np.column_stack([np.cos(dh[:, 1]), np.sin(dh[:, 1])]))
-    return ArmModel(dh, arr(mass), arr(com), arr(inertia), arr(armature), arr(gravity), trig)
-
-
-class ArmWork(NamedTuple):
-    """Scratch buffers for one dynamics evaluation (see :func:`make_work`)."""
-
-    R: np.ndarray      # (n+1, 3, 3) frame rotations
-    o: np.ndarray      # (n+1, 3) frame origins
-    c: np.ndarray      # (n, 3) link COM in base frame
-    Iw: np.ndarray     # (n, 3, 3) link inertia about COM in base frame
-    om: np.ndarray     # (n, 3) link angular velocity
-    al: np.ndarray     # (n, 3) link angular acceleration
-    F: np.ndarray      # (n, 3) link inertial force
-    N: np.ndarray      # (n, 3) link inertial moment about COM
-    M: np.ndarray      # (n, n) mass matrix scratch
-    L: np.ndarray      # (n, n) Cholesky factor scratch
-    h: np.ndarray      # (n,) bias / rhs scratch
-    v3: np.ndarray     # (8, 3) small vector scratch
-
-
-def make_work(n: int) -> ArmWork:
-    """Allocate the scratch buffers for an ``n``-joint arm."""
-    return ArmWork(
-        R=np.zeros((n + 1, 3, 3)),
-        o=np.zeros((n + 1, 3)),
-        c=np.zeros((n, 3)),
-        Iw=np.zeros((n, 3, 3)),
-        om=np.zeros((n, 3)),
-        al=np.zeros((n, 3)),
-        F=np.zeros((n, 3)),
-        N=np.zeros((n, 3)),
-        M=np.zeros((n, n)),
-        L=np.zeros((n, n)),
-        h=np.zeros(n),
-        v3=np.zeros((8, 3)),
-    )
+from .chain import (PRISMATIC, REVOLUTE, ArmModel, ArmWork, dh_transforms, make_dh_model, make_model,  # noqa: F401
+                    make_work, pack_model, packed_model_size, unpack_model, work_from_buffer, work_size)
 
 
 # ----------------------------------------------------------------------------- 3-vector helpers
@@ -127,42 +38,52 @@ def _dot3(a, b):
 # ----------------------------------------------------------------------------- kinematics
 @kernel(inline="always", refcount=False)
 def forward_kinematics(model, work, q):
-    """Frames, link COMs and world inertias for joint angles ``q`` (fills ``work``)."""
-    dh = model.dh
-    n = dh.shape[0]
+    """Frames, link COMs and world inertias for joint positions ``q`` (fills ``work``).
+
+    ``T_{i+1} = T_i J_i(q_i + offset_i) [rot_i | pos_i]`` (see :mod:`fitsmc.arm.chain`).  The
+    products are written so that a DH chain (``rot_i = Rx(alpha)``, ``pos_i = (a, 0, d)``) gives
+    the very floating-point numbers of the former DH-only kernel (terms multiplied by an exact
+    0 or 1 are exact)."""
+    n = model.mass.shape[0]
     R = work.R
     o = work.o
     for r in range(3):
         for k in range(3):
-            R[0, r, k] = 1.0 if r == k else 0.0
-        o[0, r] = 0.0
+            R[0, r, k] = model.base_rot[r, k]
+        o[0, r] = model.base_pos[r]
     for i in range(n):
-        a = dh[i, 0]
-        d = dh[i, 2]
-        th = q[i] + dh[i, 3]
-        ct = np.cos(th)
-        st = np.sin(th)
-        ca = model.trig[i, 0]
-        sa = model.trig[i, 1]
-        # local rotation Rz(th) Rx(alpha) and translation (a ct, a st, d)
-        A00 = ct
-        A01 = -st * ca
-        A02 = st * sa
-        A10 = st
-        A11 = ct * ca
-        A12 = -ct * sa
-        A21 = sa
-        A22 = ca
-        px = a * ct
-        py = a * st
+        th = q[i] + model.offset[i]
+        if model.jtype[i] == 0.0:
+            ct = np.cos(th)
+            st = np.sin(th)
+            sl = 0.0
+        else:
+            ct = 1.0
+            st = 0.0
+            sl = th
+        G = model.rot[i]
+        g = model.pos[i]
+        # local rotation J(th) rot_i and translation J(th) pos_i (+ th z for a prismatic joint)
+        A00 = ct * G[0, 0] - st * G[1, 0]
+        A01 = ct * G[0, 1] - st * G[1, 1]
+        A02 = ct * G[0, 2] - st * G[1, 2]
+        A10 = st * G[0, 0] + ct * G[1, 0]
+        A11 = st * G[0, 1] + ct * G[1, 1]
+        A12 = st * G[0, 2] + ct * G[1, 2]
+        A20 = G[2, 0]
+        A21 = G[2, 1]
+        A22 = G[2, 2]
+        px = ct * g[0] - st * g[1]
+        py = st * g[0] + ct * g[1]
+        pz = g[2] + sl
         for r in range(3):
             Rr0 = R[i, r, 0]
             Rr1 = R[i, r, 1]
             Rr2 = R[i, r, 2]
-            R[i + 1, r, 0] = Rr0 * A00 + Rr1 * A10
+            R[i + 1, r, 0] = Rr0 * A00 + Rr1 * A10 + Rr2 * A20
             R[i + 1, r, 1] = Rr0 * A01 + Rr1 * A11 + Rr2 * A21
             R[i + 1, r, 2] = Rr0 * A02 + Rr1 * A12 + Rr2 * A22
-            o[i + 1, r] = o[i, r] + Rr0 * px + Rr1 * py + Rr2 * d
+            o[i + 1, r] = o[i, r] + Rr0 * px + Rr1 * py + Rr2 * pz
     # link centres of mass and inertias in the base frame: Iw = R I R^T
     for i in range(n):
         Ri = R[i + 1]
@@ -201,7 +122,7 @@ def crba(model, work, M, include_actuator=True):
     acceleration of joint ``i`` at rest without gravity: the composite body of links ``i..n-1``
     turning rigidly about axis ``z[i]``.
     """
-    n = model.dh.shape[0]
+    n = model.mass.shape[0]
     R = work.R
     o = work.o
     cc = work.v3[0]    # composite COM
@@ -244,28 +165,41 @@ def crba(model, work, M, include_actuator=True):
         mc = mn
         for r in range(3):
             cc[r] = tmp[r]
-        # unit acceleration of joint i: force f = mc z x (cc - o_i), moment about cc = Ic z
+        # unit acceleration of joint i: revolute, force f = mc z x (cc - o_i) and moment about
+        # cc = Ic z; prismatic, f = mc z and no moment
         z0 = R[i, 0, 2]
         z1 = R[i, 1, 2]
         z2 = R[i, 2, 2]
-        rx = cc[0] - o[i, 0]
-        ry = cc[1] - o[i, 1]
-        rz = cc[2] - o[i, 2]
-        f[0] = mc * (z1 * rz - z2 * ry)
-        f[1] = mc * (z2 * rx - z0 * rz)
-        f[2] = mc * (z0 * ry - z1 * rx)
-        n0 = I00 * z0 + I01 * z1 + I02 * z2
-        n1 = I01 * z0 + I11 * z1 + I12 * z2
-        n2 = I02 * z0 + I12 * z1 + I22 * z2
+        if model.jtype[i] == 0.0:
+            rx = cc[0] - o[i, 0]
+            ry = cc[1] - o[i, 1]
+            rz = cc[2] - o[i, 2]
+            f[0] = mc * (z1 * rz - z2 * ry)
+            f[1] = mc * (z2 * rx - z0 * rz)
+            f[2] = mc * (z0 * ry - z1 * rx)
+            n0 = I00 * z0 + I01 * z1 + I02 * z2
+            n1 = I01 * z0 + I11 * z1 + I12 * z2
+            n2 = I02 * z0 + I12 * z1 + I22 * z2
+        else:
+            f[0] = mc * z0
+            f[1] = mc * z1
+            f[2] = mc * z2
+            n0 = 0.0
+            n1 = 0.0
+            n2 = 0.0
         for j in range(i + 1):
-            # moment about o_j, projected on joint axis j
-            rr[0] = cc[0] - o[j, 0]
-            rr[1] = cc[1] - o[j, 1]
-            rr[2] = cc[2] - o[j, 2]
-            m0 = n0 + rr[1] * f[2] - rr[2] * f[1]
-            m1 = n1 + rr[2] * f[0] - rr[0] * f[2]
-            m2 = n2 + rr[0] * f[1] - rr[1] * f[0]
-            val = R[j, 0, 2] * m0 + R[j, 1, 2] * m1 + R[j, 2, 2] * m2
+            if model.jtype[j] == 0.0:
+                # moment about o_j, projected on joint axis j
+                rr[0] = cc[0] - o[j, 0]
+                rr[1] = cc[1] - o[j, 1]
+                rr[2] = cc[2] - o[j, 2]
+                m0 = n0 + rr[1] * f[2] - rr[2] * f[1]
+                m1 = n1 + rr[2] * f[0] - rr[0] * f[2]
+                m2 = n2 + rr[0] * f[1] - rr[1] * f[0]
+                val = R[j, 0, 2] * m0 + R[j, 1, 2] * m1 + R[j, 2, 2] * m2
+            else:
+                # force along prismatic axis j
+                val = R[j, 0, 2] * f[0] + R[j, 1, 2] * f[1] + R[j, 2, 2] * f[2]
             M[j, i] = val
             M[i, j] = val
     if include_actuator:
@@ -281,7 +215,7 @@ def rnea(model, work, qd, qdd, gravity_scale, tau, include_actuator=True):
     Recursive Newton-Euler in base-frame coordinates; needs :func:`forward_kinematics` first.
     Gravity enters as an upward acceleration of the base.
     """
-    n = model.dh.shape[0]
+    n = model.mass.shape[0]
     R = work.R
     o = work.o
     om = work.om
@@ -303,13 +237,19 @@ def rnea(model, work, qd, qdd, gravity_scale, tau, include_actuator=True):
         z2 = R[i, 2, 2]
         qdi = qd[i]
         qddi = qdd[i]
-        # alpha_i = alpha_{i-1} + z qdd + w_{i-1} x z qd
-        a0 += z0 * qddi + (w1 * z2 - w2 * z1) * qdi
-        a1 += z1 * qddi + (w2 * z0 - w0 * z2) * qdi
-        a2 += z2 * qddi + (w0 * z1 - w1 * z0) * qdi
-        w0 += z0 * qdi
-        w1 += z1 * qdi
-        w2 += z2 * qdi
+        if model.jtype[i] == 0.0:
+            # alpha_i = alpha_{i-1} + z qdd + w_{i-1} x z qd
+            a0 += z0 * qddi + (w1 * z2 - w2 * z1) * qdi
+            a1 += z1 * qddi + (w2 * z0 - w0 * z2) * qdi
+            a2 += z2 * qddi + (w0 * z1 - w1 * z0) * qdi
+            w0 += z0 * qdi
+            w1 += z1 * qdi
+            w2 += z2 * qdi
+        else:
+            # the link's point at o_i slides: a += z qdd + 2 w x z qd (w, alpha unchanged)
+            ao[0] += z0 * qddi + 2.0 * (w1 * z2 - w2 * z1) * qdi
+            ao[1] += z1 * qddi + 2.0 * (w2 * z0 - w0 * z2) * qdi
+            ao[2] += z2 * qddi + 2.0 * (w0 * z1 - w1 * z0) * qdi
         om[i, 0] = w0
         om[i, 1] = w1
         om[i, 2] = w2
@@ -369,7 +309,10 @@ def rnea(model, work, qd, qdd, gravity_scale, tau, include_actuator=True):
         f[0] += F0
         f[1] += F1
         f[2] += F2
-        t = R[i, 0, 2] * n0 + R[i, 1, 2] * n1 + R[i, 2, 2] * n2
+        if model.jtype[i] == 0.0:
+            t = R[i, 0, 2] * n0 + R[i, 1, 2] * n1 + R[i, 2, 2] * n2
+        else:
+            t = R[i, 0, 2] * f[0] + R[i, 1, 2] * f[1] + R[i, 2, 2] * f[2]
         if include_actuator:
             t += model.armature[i] * qdd[i]
         tau[i] = t
@@ -455,7 +398,7 @@ def coriolis_matrix(model, work, qd, C, Jv, Jw, Jvd, Jwd, vo):
     Needs :func:`forward_kinematics` first; ``Jv, Jw, Jvd, Jwd`` are (3, n) and ``vo`` (n+1, 3)
     scratch.  Not on the hot path (the controllers use :func:`rnea`).
     """
-    n = model.dh.shape[0]
+    n = model.mass.shape[0]
     R = work.R
     o = work.o
     for r in range(n):
@@ -468,16 +411,20 @@ def coriolis_matrix(model, work, qd, C, Jv, Jw, Jvd, Jwd, vo):
     for r in range(3):
         w[r] = 0.0
     for i in range(n):
+        rev = model.jtype[i] == 0.0
+        sl = 0.0 if rev else qd[i]
         for r in range(3):
-            work.om[i, r] = w[r] + R[i, r, 2] * qd[i]
+            work.om[i, r] = w[r] + (R[i, r, 2] * qd[i] if rev else 0.0)
         for r in range(3):
             w[r] = work.om[i, r]
         p0 = o[i + 1, 0] - o[i, 0]
         p1 = o[i + 1, 1] - o[i, 1]
         p2 = o[i + 1, 2] - o[i, 2]
-        vo[i + 1, 0] = vo[i, 0] + w[1] * p2 - w[2] * p1
-        vo[i + 1, 1] = vo[i, 1] + w[2] * p0 - w[0] * p2
-        vo[i + 1, 2] = vo[i, 2] + w[0] * p1 - w[1] * p0
+        # vo[i] is the velocity of the point o_i fixed in link i-1; link i's point there moves
+        # with vo[i] + z_i qd_i when joint i is prismatic
+        vo[i + 1, 0] = vo[i, 0] + R[i, 0, 2] * sl + w[1] * p2 - w[2] * p1
+        vo[i + 1, 1] = vo[i, 1] + R[i, 1, 2] * sl + w[2] * p0 - w[0] * p2
+        vo[i + 1, 2] = vo[i, 2] + R[i, 2, 2] * sl + w[0] * p1 - w[1] * p0
     zj = work.v3[1]
     zdj = work.v3[2]
     Om = work.v3[3]
@@ -490,8 +437,9 @@ def coriolis_matrix(model, work, qd, C, Jv, Jw, Jvd, Jwd, vo):
         for r in range(3):
             rr[r] = work.c[i, r] - o[i, r]
         _cross(work.om[i], rr, vc)
+        sl = 0.0 if model.jtype[i] == 0.0 else qd[i]
         for r in range(3):
-            vc[r] += vo[i, r]
+            vc[r] += vo[i, r] + R[i, r, 2] * sl
         for j in range(n):
             for r in range(3):
                 Jv[r, j] = 0.0
@@ -504,6 +452,12 @@ def coriolis_matrix(model, work, qd, C, Jv, Jw, Jvd, Jwd, vo):
                 Om[r] = work.om[j - 1, r] if j > 0 else 0.0
                 rr[r] = work.c[i, r] - o[j, r]
             _cross(Om, zj, zdj)
+            if model.jtype[j] != 0.0:
+                # prismatic: Jv = z_j, dJv = dz_j, no angular part
+                for r in range(3):
+                    Jv[r, j] = zj[r]
+                    Jvd[r, j] = zdj[r]
+                continue
             _cross(zj, rr, t1)
             for r in range(3):
                 Jv[r, j] = t1[r]
@@ -550,77 +504,3 @@ def energy(model, work, q, qd):
     return T, U
 
 
-# ----------------------------------------------------------------------------- flat packing
-# Blocks receive their parameters as one flat float64 array (see fitsmc.blocks); a controller's
-# nominal model travels inside it in this layout:
-#   [n, dh (n*4), mass (n), com (n*3), inertia (n*9), armature (n), gravity (3), trig (n*2)]
-def pack_model(model: ArmModel) -> np.ndarray:
-    """Flatten an :class:`ArmModel` into the layout read by :func:`unpack_model`."""
-    n = model.dh.shape[0]
-    return np.concatenate([
-        [float(n)], model.dh.ravel(), model.mass, model.com.ravel(), model.inertia.ravel(),
-        model.armature, model.gravity, model.trig.ravel(),
-    ]).astype(np.float64)
-
-
-def packed_model_size(n: int) -> int:
-    """Length of :func:`pack_model`'s output for ``n`` joints."""
-    return 1 + 4 * n + n + 3 * n + 9 * n + n + 3 + 2 * n
-
-
-@kernel(inline="always")
-def unpack_model(p, off):
-    """Views of a packed model starting at ``p[off]``; returns ``(ArmModel, next_offset)``."""
-    n = int(p[off])
-    o = off + 1
-    dh = p[o:o + 4 * n].reshape((n, 4))
-    o += 4 * n
-    mass = p[o:o + n]
-    o += n
-    com = p[o:o + 3 * n].reshape((n, 3))
-    o += 3 * n
-    inertia = p[o:o + 9 * n].reshape((n, 3, 3))
-    o += 9 * n
-    armature = p[o:o + n]
-    o += n
-    gravity = p[o:o + 3]
-    o += 3
-    trig = p[o:o + 2 * n].reshape((n, 2))
-    o += 2 * n
-    return ArmModel(dh, mass, com, inertia, armature, gravity, trig), o
-
-
-def work_size(n: int) -> int:
-    """Length of the flat scratch buffer :func:`work_from_buffer` carves an ArmWork from."""
-    return 9 * (n + 1) + 3 * (n + 1) + 3 * n + 9 * n + 4 * 3 * n + 2 * n * n + n + 24
-
-
-@kernel(inline="always")
-def work_from_buffer(b, off, n):
-    """An :class:`ArmWork` of views into the flat buffer ``b`` from ``off``; returns (work, next)."""
-    o = off
-    R = b[o:o + 9 * (n + 1)].reshape((n + 1, 3, 3))
-    o += 9 * (n + 1)
-    og = b[o:o + 3 * (n + 1)].reshape((n + 1, 3))
-    o += 3 * (n + 1)
-    c = b[o:o + 3 * n].reshape((n, 3))
-    o += 3 * n
-    Iw = b[o:o + 9 * n].reshape((n, 3, 3))
-    o += 9 * n
-    om = b[o:o + 3 * n].reshape((n, 3))
-    o += 3 * n
-    al = b[o:o + 3 * n].reshape((n, 3))
-    o += 3 * n
-    F = b[o:o + 3 * n].reshape((n, 3))
-    o += 3 * n
-    N = b[o:o + 3 * n].reshape((n, 3))
-    o += 3 * n
-    M = b[o:o + n * n].reshape((n, n))
-    o += n * n
-    L = b[o:o + n * n].reshape((n, n))
-    o += n * n
-    h = b[o:o + n]
-    o += n
-    v3 = b[o:o + 24].reshape((8, 3))
-    o += 24
-    return ArmWork(R, og, c, Iw, om, al, F, N, M, L, h, v3), o

@@ -48,141 +48,14 @@ def _skew_sq(r: np.ndarray) -> np.ndarray:
     return float(r @ r) * np.eye(3) - np.outer(r, r)
 
 
-def _dh_transform(a: float, alpha: float, d: float, theta: float) -> np.ndarray:
-    ct, st, ca, sa = math.cos(theta), math.sin(theta), math.cos(alpha), math.sin(alpha)
-    return np.array(
-        [
-            [ct, -st * ca, st * sa, a * ct],
-            [st, ct * ca, -ct * sa, a * st],
-            [0.0, sa, ca, d],
-            [0.0, 0.0, 0.0, 1.0],
-        ]
-    )
-
-
-def _check_file_links(source: str, names, mass, inertia, armature) -> None:
-    """Reject non-physical per-link values of an arm file, naming the joint and the field."""
-    for i, name in enumerate(names):
-        where = f"{source}: joint[{i}] ({name})"
-        if not (math.isfinite(mass[i]) and mass[i] >= 0):
-            raise ValueError(f"{where}: mass must be a finite value >= 0 kg, got {float(mass[i])!r}")
-        arm_i = float(armature[i])
-        if not (math.isfinite(arm_i) and arm_i >= 0):
-            raise ValueError(f"{where}: armature must be a finite value >= 0 kg m^2, got {arm_i!r}")
-        I = inertia[i]
-        if I.shape != (3, 3) or not np.all(np.isfinite(I)):
-            raise ValueError(f"{where}: inertia must be a finite 3x3 matrix, got {I.tolist()}")
-        if not np.allclose(I, I.T, atol=1e-12):
-            raise ValueError(f"{where}: inertia must be symmetric, got {I.tolist()}")
-        ev = np.linalg.eigvalsh(I)
-        if ev.min() < -1e-12:
-            raise ValueError(f"{where}: inertia must be positive semi-definite, eigenvalues {ev.tolist()}")
-
-
-MAX_ARM_FILE_BYTES = 1 << 20
-#: joints of the largest chain fitsmc supports (the 5-DoF ED-7220C; ``arm.joints`` has the same
-#: bound).  A file with more joints is refused rather than cut: a general chain is future work.
-MAX_JOINTS = 5
+#: joints of the largest chain fitsmc takes (``arm.joints`` and per-joint config lists have the
+#: same bound); a bigger file is refused with the count, never cut
+MAX_JOINTS = 32
 #: physical magnitude bounds of an arm (see Arm.__post_init__)
 MAX_LENGTH_M = 100.0
 MAX_MASS_KG = 1e5
 MAX_INERTIA = 1e5
 MAX_GRAVITY = 1e3
-
-# arm data file schema: key -> (shape or kind, unit); shapes are nested lists of finite numbers
-_ARM_KEYS = {"name": ("string", ""), "description": ("string", ""), "gravity": ((3,), "m/s^2"),
-             "tool_offset": ((3,), "m"), "payload_default": ("number", "kg"), "lock_for_4dof": ("string", "")}
-_JOINT_REQUIRED = {"name": ("string", ""), "a": ("number", "m"), "alpha_deg": ("number", "deg"), "d": ("number", "m"),
-                   "limits_deg": ((2,), "deg"), "mass": ("number", "kg"), "com": ((3,), "m")}
-_JOINT_OPTIONAL = {"offset_deg": ("number", "deg"), "armature": ("number", "kg m^2"), "inertia": ((3, 3), "kg m^2"),
-                   "inertia_diag": ((3,), "kg m^2"), "provenance": ("table", "")}
-
-
-def _read_arm_file(path) -> dict:
-    """Read and parse an arm TOML file; every failure is a ValueError naming the file."""
-    from ..io import read_toml
-
-    return read_toml(path, kind="arm", limit=MAX_ARM_FILE_BYTES)
-
-
-def _finite_number(v) -> bool:
-    """A real number that is finite as a float (an integer of 400 digits is not: OverflowError)."""
-    if isinstance(v, bool) or not isinstance(v, (int, float)):
-        return False
-    try:
-        return math.isfinite(float(v))
-    except OverflowError:
-        return False
-
-
-def _check_entry(where: str, key: str, value, kind, unit: str) -> None:
-    """One arm-file value against its declared kind: "string", "number", "table" or a shape."""
-    u = f" [{unit}]" if unit else ""
-    if kind == "string":
-        ok = isinstance(value, str)
-        what = "a string"
-    elif kind == "table":
-        ok = isinstance(value, dict)
-        what = "a table"
-    elif kind == "number":
-        ok = _finite_number(value)
-        what = f"a finite number{u}"
-    else:
-        def fits(v, shape):
-            if not shape:
-                return _finite_number(v)
-            return isinstance(v, list) and len(v) == shape[0] and all(fits(x, shape[1:]) for x in v)
-
-        ok = fits(value, kind)
-        if len(kind) == 1:
-            what = f"a list of {kind[0]} finite numbers{u}"
-        else:
-            what = f"a {'x'.join(map(str, kind))} nested list of finite numbers{u}"
-    if not ok:
-        r = repr(value)
-        raise ValueError(f"{where}: {key} must be {what}, got {r if len(r) <= 80 else r[:80] + '...'}")
-
-
-def _check_arm_data(data: dict, source: str) -> None:
-    """Structure and types of a parsed arm file (values are range-checked later, per link)."""
-    unknown = sorted(set(data) - {"arm", "joint"})
-    if unknown:
-        raise ValueError(f"{source}: unknown top-level key(s) {unknown} (allowed: [arm] and [[joint]])")
-    meta = data.get("arm", {})
-    if not isinstance(meta, dict):
-        raise ValueError(f"{source}: arm must be a table ([arm]), got {meta!r}")
-    for key, value in meta.items():
-        if key.endswith("_provenance"):
-            _check_entry(f"{source}: [arm]", key, value, "string", "")
-        elif key in _ARM_KEYS:
-            _check_entry(f"{source}: [arm]", key, value, *_ARM_KEYS[key])
-        else:
-            raise ValueError(f"{source}: [arm]: unknown key {key!r} (allowed: {', '.join(sorted(_ARM_KEYS))}, *_provenance)")
-    rows = data.get("joint", [])
-    if not isinstance(rows, list) or not all(isinstance(r, dict) for r in rows):
-        raise ValueError(f"{source}: joint must be an array of tables ([[joint]]), got {rows!r}")
-    if not rows:
-        raise ValueError(f"{source}: no [[joint]] tables")
-    seen = set()
-    for i, r in enumerate(rows):
-        name = r.get("name")
-        where = f"{source}: joint[{i}]" + (f" ({name})" if isinstance(name, str) else "")
-        for key, spec in _JOINT_REQUIRED.items():
-            if key not in r:
-                raise ValueError(f"{where}: missing key {key!r}")
-            _check_entry(where, key, r[key], *spec)
-        for key, value in r.items():
-            if key in _JOINT_OPTIONAL:
-                _check_entry(where, key, value, *_JOINT_OPTIONAL[key])
-            elif key not in _JOINT_REQUIRED:
-                allowed = ", ".join(list(_JOINT_REQUIRED) + list(_JOINT_OPTIONAL))
-                raise ValueError(f"{where}: unknown key {key!r} (allowed: {allowed})")
-        if ("inertia" in r) == ("inertia_diag" in r):
-            raise ValueError(f"{where}: give exactly one of inertia (3x3) and inertia_diag (3)")
-        if name in seen:
-            raise ValueError(f"{where}: duplicate joint name {name!r}")
-        seen.add(name)
-
 
 def combine_bodies(m1, c1, I1, m2, c2, I2):
     """Mass, COM and inertia about the COM of two rigid bodies in one frame."""
@@ -194,35 +67,67 @@ def combine_bodies(m1, c1, I1, m2, c2, I2):
     return m, c, I
 
 
+#: joint kinds of a chain; "continuous" is a revolute joint without position limits
+JOINT_TYPES = ("revolute", "continuous", "prismatic")
+
+
+def _transform_check(name: str, T) -> np.ndarray:
+    """A rigid 4x4 transform, or a ValueError naming ``name``."""
+    T = _real_array(name, T)
+    if T.shape != (4, 4) or not np.all(np.isfinite(T)):
+        raise ValueError(f"{name} must be a finite 4x4 transform, got shape {T.shape}")
+    R = T[:3, :3]
+    if not np.allclose(R @ R.T, np.eye(3), atol=1e-9) or np.linalg.det(R) < 0 or not np.allclose(T[3], [0, 0, 0, 1]):
+        raise ValueError(f"{name} must be a rigid transform (orthonormal rotation, last row 0 0 0 1)")
+    return T
+
+
 @dataclass(frozen=True, eq=False)
 class Arm:
-    """An n-joint revolute serial arm (standard DH) with rigid-body dynamics.
+    """A serial chain of n revolute/prismatic joints with rigid-body dynamics.
 
-    Build it with :func:`fitsmc.ed7220c` or :meth:`Arm.from_file`; all arrays are read-only.
+    Build it with :func:`fitsmc.ed7220c`, :meth:`Arm.from_file` (DH TOML) or
+    :func:`fitsmc.arm.from_urdf`; all arrays are read-only.  The chain convention (frames, the
+    local z joint axis, where each link's inertia lives) is in :mod:`fitsmc.arm.chain`.
 
     Parameters
     ----------
     name : str
     joint_names : tuple of str
-    dh : (n, 4) array
-        ``[a, alpha, d, offset]`` per joint, SI (m, rad).
+    dh : (n, 4) array or None
+        Standard DH ``[a, alpha, d, offset]`` per joint (SI: m, rad) for a DH arm; it then
+        defines ``link_transforms`` (``Rx(alpha)``, ``(a, 0, d)``), ``joint_offset`` and an
+        identity ``base_transform``.  None for a general chain.
     mass, com, inertia, armature : arrays
-        Per-link mass [kg], COM in the link frame [m], inertia about the COM [kg m^2],
-        reflected actuator inertia [kg m^2].
+        Per-link mass [kg], COM in frame i+1 [m], inertia about the COM in frame i+1 [kg m^2],
+        reflected actuator inertia [kg m^2] (kg for a prismatic joint).
     limits : (n, 2) array
-        Joint ranges [rad]; used for validation and sampling, never enforced by the plant
-        (the paper has none).
+        Joint ranges [rad or m]; +-inf for a continuous joint.  Enforced by the plant's end
+        stops (``[plant] joint_limits``), used for validation and sampling.
     gravity_vector : (3,) array
         Gravity acceleration [m/s^2] in the base frame (``arm.gravity(q)`` is the torque).
     tool_offset : (3,) array
         Tool point in the last frame [m].
     payload : float
         Payload mass already merged into the last link [kg] (recorded for reports).
+    joint_types : tuple of str
+        ``"revolute"``, ``"continuous"`` or ``"prismatic"`` per joint (default all revolute).
+    link_transforms : (n, 4, 4) array
+        General chain: fixed transform from the moved frame of joint i to frame i+1.
+    base_transform : (4, 4) array
+        Frame 0 in the base frame (identity by default).
+    joint_offset : (n,) array
+        Offset added to q before the joint transform (DH ``offset``).
+    effort_limit, velocity_limit : (n,) arrays
+        URDF ``<limit effort velocity>`` [N m or N, rad/s or m/s]; inf = none.
+    damping, friction : (n,) arrays
+        URDF ``<dynamics damping friction>``: viscous [N m s/rad] and Coulomb [N m] joint
+        friction of the physical arm (0 = none).
     """
 
     name: str
     joint_names: tuple
-    dh: np.ndarray
+    dh: np.ndarray | None
     mass: np.ndarray
     com: np.ndarray
     inertia: np.ndarray
@@ -232,6 +137,14 @@ class Arm:
     tool_offset: np.ndarray = field(default_factory=lambda: _readonly(np.zeros(3)))
     payload: float = 0.0
     provenance: dict = field(default_factory=dict)
+    joint_types: tuple = ()
+    link_transforms: np.ndarray | None = None
+    base_transform: np.ndarray | None = None
+    joint_offset: np.ndarray | None = None
+    effort_limit: np.ndarray | None = None
+    velocity_limit: np.ndarray | None = None
+    damping: np.ndarray | None = None
+    friction: np.ndarray | None = None
 
     def __post_init__(self):
         names = self.joint_names
@@ -240,23 +153,59 @@ class Arm:
         n = len(names)
         if n < 1:
             raise ValueError("an arm needs at least one joint, got 0")
+        if n > MAX_JOINTS:
+            raise ValueError(f"an arm has at most {MAX_JOINTS} joints, got {n}")
+        types = tuple(self.joint_types) if self.joint_types else ("revolute",) * n
+        if len(types) != n or any(t not in JOINT_TYPES for t in types):
+            raise ValueError(f"arm.joint_types must be {n} of {list(JOINT_TYPES)}, got {list(types)}")
+        object.__setattr__(self, "joint_types", types)
+        fill = {"effort_limit": np.full(n, np.inf), "velocity_limit": np.full(n, np.inf),
+                "damping": np.zeros(n), "friction": np.zeros(n)}
+        if self.dh is not None:
+            dh = _readonly(_real_array("arm.dh", self.dh))
+            if dh.shape != (n, 4):
+                raise ValueError(f"arm.dh must have shape {(n, 4)}, got {dh.shape}")
+            if not np.all(np.isfinite(dh)):
+                raise ValueError("arm.dh must be finite")
+            rot, pos = dyn.dh_transforms(dh)
+            T = np.tile(np.eye(4), (n, 1, 1))
+            T[:, :3, :3], T[:, :3, 3] = rot, pos
+            object.__setattr__(self, "dh", dh)
+            object.__setattr__(self, "link_transforms", T)
+            object.__setattr__(self, "base_transform", np.eye(4))
+            object.__setattr__(self, "joint_offset", dh[:, 3])
+        else:
+            if self.link_transforms is None:
+                raise ValueError("an arm needs dh rows or link_transforms")
+            fill.update(base_transform=np.eye(4), joint_offset=np.zeros(n))
+        for key, val in fill.items():
+            if getattr(self, key) is None:
+                object.__setattr__(self, key, val)
         shapes = {
-            "dh": (n, 4), "mass": (n,), "com": (n, 3), "inertia": (n, 3, 3),
-            "armature": (n,), "limits": (n, 2), "gravity_vector": (3,), "tool_offset": (3,),
+            "mass": (n,), "com": (n, 3), "inertia": (n, 3, 3), "armature": (n,), "limits": (n, 2),
+            "gravity_vector": (3,), "tool_offset": (3,), "link_transforms": (n, 4, 4), "base_transform": (4, 4),
+            "joint_offset": (n,), "effort_limit": (n,), "velocity_limit": (n,), "damping": (n,), "friction": (n,),
         }
         for key, shape in shapes.items():
             arr = _readonly(_real_array(f"arm.{key}", getattr(self, key)))
             if arr.shape != shape:
                 raise ValueError(f"arm.{key} must have shape {shape}, got {arr.shape}")
-            if not np.all(np.isfinite(arr)):
-                raise ValueError(f"arm.{key} must be finite")
+            ok = ~np.isnan(arr) if key in ("limits", "effort_limit", "velocity_limit") else np.isfinite(arr)
+            if not np.all(ok):
+                raise ValueError(f"arm.{key} must be finite" + (" or +-inf" if key == "limits" else
+                                                                 " or inf" if key.endswith("_limit") else ""))
             object.__setattr__(self, key, arr)
         object.__setattr__(self, "joint_names", tuple(str(s) for s in self.joint_names))
+        for i in range(n):
+            _transform_check(f"arm.link_transforms[{i}] ({self.joint_names[i]})", self.link_transforms[i])
+        _transform_check("arm.base_transform", self.base_transform)
         # physical magnitudes: far beyond any serial arm, and small enough that products in the
         # dynamics (m l^2, I omega^2) stay finite in float64 (a hostile arm file with a = 1e200
         # ended in "Eigenvalues did not converge" without naming a key)
-        lengths = np.abs(self.dh[:, [0, 2]])
-        for key, arr, bound, unit in (("a/d", lengths, MAX_LENGTH_M, "m"), ("com", self.com, MAX_LENGTH_M, "m"),
+        lengths = np.abs(self.dh[:, [0, 2]]) if self.dh is not None else np.abs(self.link_transforms[:, :3, 3])
+        for key, arr, bound, unit in (("a/d" if self.dh is not None else "link_transforms", lengths, MAX_LENGTH_M, "m"),
+                                      ("base_transform", self.base_transform[:3, 3], MAX_LENGTH_M, "m"),
+                                      ("com", self.com, MAX_LENGTH_M, "m"),
                                       ("tool_offset", self.tool_offset, MAX_LENGTH_M, "m"),
                                       ("mass", self.mass, MAX_MASS_KG, "kg"),
                                       ("inertia", self.inertia, MAX_INERTIA, "kg m^2"),
@@ -265,10 +214,12 @@ class Arm:
             big = np.abs(np.asarray(arr))
             if np.any(big > bound):
                 raise ValueError(f"arm.{key} must be within +-{bound:g} {unit}, got a value of {float(big.max()):.3g} {unit}")
-        if np.any(self.mass < 0):
-            raise ValueError(f"arm.mass must be >= 0 kg, got {self.mass.tolist()}")
-        if np.any(self.armature < 0):
-            raise ValueError(f"arm.armature must be >= 0 kg m^2, got {self.armature.tolist()}")
+        for key in ("mass", "armature", "damping", "friction"):
+            if np.any(getattr(self, key) < 0):
+                raise ValueError(f"arm.{key} must be >= 0, got {getattr(self, key).tolist()}")
+        for key in ("effort_limit", "velocity_limit"):
+            if np.any(~(getattr(self, key) > 0)):
+                raise ValueError(f"arm.{key} must be > 0 (inf = none), got {getattr(self, key).tolist()}")
         for i in range(n):
             I = self.inertia[i]
             if not np.allclose(I, I.T, atol=1e-12):
@@ -282,10 +233,14 @@ class Arm:
         for i in range(n):
             if not self.limits[i, 0] < self.limits[i, 1]:
                 raise ValueError(f"arm.limits[{i}] ({self.joint_names[i]}) must have lower < upper, got "
-                                 f"{self.limits[i].tolist()} rad")
+                                 f"{self.limits[i].tolist()}")
+        jtype = np.array([dyn.PRISMATIC if t == "prismatic" else dyn.REVOLUTE for t in types])
+        T = self.link_transforms
         object.__setattr__(
             self, "_model",
-            dyn.make_model(self.dh, self.mass, self.com, self.inertia, self.armature, self.gravity_vector),
+            dyn.make_model(jtype, self.joint_offset, T[:, :3, :3], T[:, :3, 3], self.base_transform[:3, :3],
+                           self.base_transform[:3, 3], self.mass, self.com, self.inertia, self.armature,
+                           self.gravity_vector),
         )
 
     # ------------------------------------------------------------------ construction
@@ -302,83 +257,25 @@ class Arm:
         payload : float, optional
             Point mass at the tool point [kg]; default from the file (``payload_default``).
         """
-        return cls._from_toml(_read_arm_file(path), joints=joints, payload=payload, source=str(path))
+        from .arm_file import _read_arm_file, arm_from_toml
 
-    @classmethod
-    def _from_toml(cls, data: dict, *, joints, payload, source: str) -> "Arm":
-        _check_arm_data(data, source)
-        meta = data.get("arm", {})
-        rows = data.get("joint", [])
-        n_all = len(rows)
-        if n_all > MAX_JOINTS:
-            raise ValueError(f"{source}: the arm file has {n_all} joints; fitsmc supports at most {MAX_JOINTS} "
-                             "(a file is never cut to fewer joints silently)")
-        if joints is None:
-            joints = n_all
-        if isinstance(joints, bool) or not isinstance(joints, (int, np.integer)) or not (1 <= joints <= n_all):
-            raise ValueError(f"joints must be an integer in [1, {n_all}] (the joints of {source}), got {joints!r}")
-        pd_ = meta.get("payload_default", 0.0)
-        if isinstance(pd_, bool) or not isinstance(pd_, (int, float)) or not (0.0 <= pd_ <= MAX_MASS_KG):
-            raise ValueError(f"{source}: payload_default must be a mass in [0, {MAX_MASS_KG:g}] kg, got {repr(pd_)[:80]}")
-        if payload is None:
-            payload = float(pd_)
-        if isinstance(payload, bool) or not isinstance(payload, (int, float, np.floating)) or not math.isfinite(payload) or payload < 0:
-            raise ValueError(f"payload must be a finite mass >= 0 kg, got {payload!r}")
-        names, dh, mass, com, inertia, arm_, lim, prov = [], [], [], [], [], [], [], {}
-        for r in rows:
-            names.append(r["name"])
-            dh.append([r["a"], math.radians(r["alpha_deg"]), r["d"], math.radians(r.get("offset_deg", 0.0))])
-            mass.append(r["mass"])
-            com.append(r["com"])
-            if "inertia" in r:
-                inertia.append(r["inertia"])
-            else:
-                inertia.append(np.diag(r["inertia_diag"]))
-            arm_.append(r.get("armature", 0.0))
-            lim.append([math.radians(v) for v in r["limits_deg"]])
-            prov[r["name"]] = dict(r.get("provenance", {}))
-        dh = np.array(dh, float)
-        mass = np.array(mass, float)
-        com = np.array(com, float)
-        inertia = np.array(inertia, float)
-        # validate the file's own per-link values before locking/payload merging can mask them
-        # (e.g. a negative mass cancelled by the payload or merged into a neighbouring link)
-        _check_file_links(source, names, mass, inertia, arm_)
-        tool = np.array(meta.get("tool_offset", [0.0, 0.0, 0.0]), float)
-        # lock trailing joints at q = 0: express their links in the last kept frame
-        k = joints
-        if k < n_all:
-            T = np.eye(4)
-            m_k, c_k, I_k = mass[k - 1], com[k - 1].copy(), inertia[k - 1].copy()
-            for j in range(k, n_all):
-                T = T @ _dh_transform(dh[j, 0], dh[j, 1], dh[j, 2], dh[j, 3])
-                Rj, pj = T[:3, :3], T[:3, 3]
-                m_k, c_k, I_k = combine_bodies(m_k, c_k, I_k, mass[j], Rj @ com[j] + pj, Rj @ inertia[j] @ Rj.T)
-            tool = T[:3, :3] @ tool + T[:3, 3]
-            mass, com, inertia = mass[:k].copy(), com[:k].copy(), inertia[:k].copy()
-            mass[k - 1], com[k - 1], inertia[k - 1] = m_k, c_k, I_k
-            dh = dh[:k]
-            names = names[:k]
-            arm_ = arm_[:k]
-            lim = lim[:k]
-        if payload > 0:
-            m_k, c_k, I_k = combine_bodies(mass[-1], com[-1], inertia[-1], payload, tool, np.zeros((3, 3)))
-            mass[-1], com[-1], inertia[-1] = m_k, c_k, I_k
-        return cls(
-            name=str(meta.get("name", Path(source).stem)) + ("" if k == n_all else f"-{k}dof"),
-            joint_names=tuple(names), dh=dh, mass=mass, com=com, inertia=inertia,
-            armature=np.array(arm_, float), limits=np.array(lim, float),
-            gravity_vector=np.array(meta.get("gravity", [0.0, 0.0, -9.81]), float),
-            tool_offset=tool, payload=float(payload), provenance=prov,
-        )
+        return arm_from_toml(cls, _read_arm_file(path), joints=joints, payload=payload, source=str(path))
 
     def replace(self, **changes) -> "Arm":
-        """A copy with some fields changed (e.g. a nominal model that differs from the plant)."""
-        kw = {f: getattr(self, f) for f in (
-            "name", "joint_names", "dh", "mass", "com", "inertia", "armature", "limits",
-            "gravity_vector", "tool_offset", "payload", "provenance")}
+        """A copy with some fields changed (e.g. a nominal model that differs from the plant).
+
+        On a DH arm the chain follows ``dh`` (a new ``dh`` redefines it)."""
+        kw = {f: getattr(self, f) for f in _FIELDS}
+        if self.dh is not None:
+            for key in ("link_transforms", "base_transform", "joint_offset"):
+                kw.pop(key)
         kw.update(changes)
         return Arm(**kw)
+
+    @property
+    def is_prismatic(self) -> np.ndarray:
+        """(n,) bool: which joints slide."""
+        return np.array([t == "prismatic" for t in self.joint_types])
 
     # ------------------------------------------------------------------ properties
     @property
@@ -481,6 +378,11 @@ class Arm:
 
     def __repr__(self) -> str:
         return f"Arm(name={self.name!r}, n={self.n}, joints={list(self.joint_names)}, payload={self.payload} kg)"
+
+
+_FIELDS = ("name", "joint_names", "dh", "mass", "com", "inertia", "armature", "limits", "gravity_vector",
+           "tool_offset", "payload", "provenance", "joint_types", "link_transforms", "base_transform",
+           "joint_offset", "effort_limit", "velocity_limit", "damping", "friction")
 
 
 def preset_path(name: str):

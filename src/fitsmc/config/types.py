@@ -15,7 +15,7 @@ from pydantic import BaseModel, ConfigDict, Field
 MAX_CONFIG_BYTES = 1 << 20
 #: joints of the largest arm (= fitsmc.arm.model.MAX_JOINTS; a test checks they agree): per-joint
 #: lists longer than this are refused before their items are validated
-MAX_JOINTS = 5
+MAX_JOINTS = 32
 #: the coarsest encoder accepted: a count of 2 pi / 64 = 0.098 rad (coarser resolves no servo task)
 MIN_COUNTS_PER_REV = 64
 #: the largest RED gain (Eqs. 17-18) accepted: gamma_2 h^2 at h = 1e-4 s is still 1e4, far past
