@@ -72,6 +72,13 @@ def build_arm(cfg: C.ArmConfig, *, payload: float | None = None) -> Arm:
     An arm file must have at least ``arm.joints`` joints (fewer are locked, never added) and at
     most :data:`fitsmc.arm.model.MAX_JOINTS`; both are refused with the counts, never cut."""
     p = cfg.payload if payload is None else payload
+    if cfg.urdf is not None:
+        from .arm import from_urdf
+
+        from .arm.urdf_import import resolve_urdf_path
+
+        path = _existing_file("arm.urdf", str(resolve_urdf_path(cfg.urdf)))
+        return from_urdf(path, base_link=cfg.base_link, tip_link=cfg.tip_link, payload=p)
     if cfg.file is None:
         return load_preset(cfg.preset, joints=cfg.joints, payload=p)
     path = _existing_file("arm.file", cfg.file)
@@ -145,13 +152,37 @@ def build_nominal(cfg: C.Config, arm: Arm, friction: LuGre) -> tuple[Arm, LuGre]
     return nominal_arm, nominal_friction
 
 
-def build_friction(cfg: C.FrictionConfig, n: int) -> LuGre:
+def arm_friction_defaults(cfg: C.FrictionConfig, arm: Arm) -> dict:
+    """LuGre keys the arm's own joint friction (URDF ``<dynamics damping friction>``) fills where
+    ``[friction]`` does not set them: per joint with a nonzero value, ``sigma2`` = damping
+    [N m s/rad], ``tau_coulomb`` = friction [N m] and ``tau_static`` = friction times Table 2's
+    stiction/Coulomb ratio 8.875 / 6.975275.  Joints with 0 keep the config (Table 2) values."""
+    out = {}
+    n = arm.n
+    damping = np.asarray(arm.damping, dtype=float)
+    coulomb = np.asarray(arm.friction, dtype=float)
+    unset = lambda k: k not in cfg.model_fields_set  # noqa: E731
+    if unset("sigma2") and np.any(damping > 0):
+        out["sigma2"] = np.where(damping > 0, damping, _vec(cfg.sigma2, n))
+    if unset("tau_coulomb") and np.any(coulomb > 0):
+        tc = np.where(coulomb > 0, coulomb, _vec(cfg.tau_coulomb, n))
+        out["tau_coulomb"] = tc
+        if unset("tau_static"):
+            out["tau_static"] = np.where(coulomb > 0, coulomb * (8.875 / 6.975275), _vec(cfg.tau_static, n))
+        else:
+            out["tau_static"] = np.maximum(_vec(cfg.tau_static, n), tc)
+    return out
+
+
+def build_friction(cfg: C.FrictionConfig, n: int, arm: Arm | None = None) -> LuGre:
     import warnings
 
     from .friction import PassivityWarning
 
-    f = LuGre(n, sigma0=cfg.sigma0, sigma1=cfg.sigma1, sigma2=cfg.sigma2, tau_coulomb=cfg.tau_coulomb,
-              tau_static=cfg.tau_static, omega_stribeck=cfg.omega_stribeck,
+    kw = dict(sigma2=cfg.sigma2, tau_coulomb=cfg.tau_coulomb, tau_static=cfg.tau_static)
+    if arm is not None:
+        kw.update(arm_friction_defaults(cfg, arm))
+    f = LuGre(n, sigma0=cfg.sigma0, sigma1=cfg.sigma1, **kw, omega_stribeck=cfg.omega_stribeck,
               exponent=cfg.stribeck_exponent, enabled=cfg.model == "lugre")
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", PassivityWarning)
@@ -227,7 +258,7 @@ def build(cfg: C.Config) -> Run:
         estimate = None
     if estimate is not None:
         check_memory(estimate, cfg.sim.memory_budget_mb)
-    friction = build_friction(cfg.friction, n)
+    friction = build_friction(cfg.friction, n, arm)
     # the paper's controller knows the plant exactly; [nominal] makes it differ
     nominal_arm, nominal_friction = build_nominal(cfg, arm, friction)
     ctx = BuildContext(n=n, nominal_arm=nominal_arm, nominal_friction=nominal_friction, sim_seed=cfg.sim.seed,

@@ -30,6 +30,7 @@ from typing import Annotated, Union
 from pydantic import BaseModel, Field, ValidationError, create_model, model_validator
 
 from .. import blocks as _blocks
+from ..arm.urdf_import import ERD_SCHEME, resolve_urdf_path
 from .actuator import (ConstantDisturbanceConfig, IdealActuatorConfig, LimitedActuatorConfig,  # noqa: F401
                        NoDisturbanceConfig, SineDisturbanceConfig, StepDisturbanceConfig)
 from .controller import CTCConfig, FITSMCConfig, PIDConfig, SMCConfig  # noqa: F401
@@ -78,6 +79,8 @@ class _ConfigChecks(_Table):
     @model_validator(mode="after")
     def _lengths(self):
         n = self.arm.joints
+        if n is None:
+            return self  # the arm's file is missing: resolve_files names it (nothing to count against)
         tables = [(t, getattr(self, t)) for t in ("friction", "sim", "reference", "sensor", "controller", "observer",
                                                   "estimator", "actuator", "nominal")]
         if self.actuator.kind == "limited":
@@ -294,20 +297,21 @@ def _format_errors(err: ValidationError, source: str) -> str:
     return format_errors(err, source, schema().Config)
 
 
-def parse_config(data: dict, source: str = "config"):
+def parse_config(data: dict, source: str = "config", folder: Path | None = None):
     """Validate an already-parsed TOML mapping."""
     if not isinstance(data, dict):
         raise ConfigError(f"{source}: top level must be a table, got {type(data).__name__}")
     _check_sizes(data, source)
     model = schema().Config
     try:
-        return model.model_validate(data)
+        # folder: where relative [arm] file/urdf paths live (the arm's joint count is read there)
+        return model.model_validate(data, context={"folder": folder})
     except ValidationError as err:
         raise ConfigError(format_errors(err, source, model)) from None
 
 
 #: config keys that name files; relative paths resolve against the folder of the config file
-FILE_KEYS = (("arm", "file"), ("estimator", "file"))
+FILE_KEYS = (("arm", "file"), ("arm", "urdf"), ("estimator", "file"))
 
 
 def resolve_files(cfg: Config, folder: Path | None, source: str = "config") -> Config:
@@ -324,7 +328,12 @@ def resolve_files(cfg: Config, folder: Path | None, source: str = "config") -> C
             continue
         p = Path(val)
         where = ""
-        if not p.is_absolute():
+        if table == "arm" and key == "urdf" and val.startswith(ERD_SCHEME):
+            try:
+                p = resolve_urdf_path(val)
+            except ValueError as exc:
+                raise ConfigError(f"{source}: arm.urdf = {_shown(val)}: {exc}") from None
+        elif not p.is_absolute():
             if folder is None:
                 where = " (relative to the working directory: the config has no folder)"
                 p = Path.cwd() / p
@@ -353,7 +362,7 @@ def load_config(path) -> Config:
         source, folder = str(p), p.absolute().parent
     else:
         source, folder = str(path), None
-    return resolve_files(parse_config(data, source=source), folder, source)
+    return resolve_files(parse_config(data, source=source, folder=folder), folder, source)
 
 
 def config_to_dict(cfg: Config) -> dict:

@@ -78,6 +78,9 @@ class LimitedActuatorConfig(BlockConfig):
             kw["frequency"] = joint_array(d.frequency, n)
             kw["phase"] = joint_array(d.phase, n)
         inf = float("inf")
-        return dict(n=n, torque_limit=inf if self.torque_limit is None else joint_array(self.torque_limit, n),
+        # no torque_limit: the arm's own effort limits (URDF <limit effort>; inf for the presets)
+        effort = getattr(ctx.nominal_arm, "effort_limit", None)
+        default = inf if effort is None else effort
+        return dict(n=n, torque_limit=default if self.torque_limit is None else joint_array(self.torque_limit, n),
                     rate_limit=inf if self.rate_limit is None else joint_array(self.rate_limit, n),
                     disturbance=d.kind, **kw)

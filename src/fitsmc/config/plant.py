@@ -5,19 +5,80 @@ from __future__ import annotations
 import math  # noqa: F401
 from typing import Annotated, ClassVar, Literal, Union  # noqa: F401
 
-from pydantic import Field, model_validator  # noqa: F401
+from pathlib import Path
+
+from pydantic import Field, ValidationInfo, model_validator  # noqa: F401
 
 from .types import *  # noqa: F401,F403
 from .types import BlockConfig, ControllerConfig, Variant, _J, _Table, _f, _vec, joint_array  # noqa: F401
 
 
 class ArmConfig(_Table):
-    """``[arm]``: the plant arm."""
+    """``[arm]``: the plant arm: the ``preset``, a DH TOML ``file`` or a ``urdf`` (relative paths
+    resolve against the config file's folder; ``urdf = "example-robot-data:ur5_robot.urdf"`` names
+    a URDF of the example-robot-data package).  ``joints`` defaults to all joints of the arm (a DH
+    arm may keep fewer: the trailing ones are locked at q = 0); a URDF chain is chosen with
+    ``base_link`` / ``tip_link`` instead."""
 
     preset: Literal["ed7220c"] = "ed7220c"
     file: str | None = None
-    joints: Annotated[int, Field(ge=1, le=MAX_JOINTS, strict=True)] = 5
+    urdf: str | None = None
+    base_link: str | None = None
+    tip_link: str | None = None
+    joints: Annotated[int, Field(ge=1, le=MAX_JOINTS, strict=True)] | None = None
     payload: Annotated[float, Field(ge=0, le=100, allow_inf_nan=False)] = 1.0
+
+    @model_validator(mode="after")
+    def _source(self, info: ValidationInfo):
+        if self.file is not None and self.urdf is not None:
+            raise ValueError("give at most one of arm.file and arm.urdf")
+        if self.urdf is None and (self.base_link is not None or self.tip_link is not None):
+            raise ValueError("arm.base_link and arm.tip_link need arm.urdf")
+        if self.joints is None:
+            # the arm's own joint count: the other tables' per-joint lists are checked against it
+            n = arm_joint_count(self, (info.context or {}).get("folder"))
+            if n is not None:
+                object.__setattr__(self, "joints", n)
+        elif self.urdf is not None:
+            n = arm_joint_count(self, (info.context or {}).get("folder"))
+            if n is not None and n != self.joints:
+                raise ValueError(f"arm.joints = {self.joints}, but the chain of arm.urdf has {n} joints "
+                                 "(choose the chain with arm.base_link / arm.tip_link)")
+        return self
+
+
+def arm_file_path(value: str, folder) -> Path:
+    """The path a ``[arm] file``/``urdf`` value names (``folder``: the config's, None = cwd)."""
+    from ..arm.urdf_import import ERD_SCHEME, resolve_urdf_path
+
+    if value.startswith(ERD_SCHEME):
+        return resolve_urdf_path(value)
+    p = Path(value)
+    if not p.is_absolute():
+        p = (Path(folder) if folder is not None else Path.cwd()) / p
+    return p
+
+
+def arm_joint_count(cfg: "ArmConfig", folder) -> int | None:
+    """Joints of the configured arm, None when its file is missing (:func:`resolve_files` reports
+    that, naming the key); a file that exists but is not a valid arm is an error here."""
+    if cfg.urdf is None and cfg.file is None:
+        return 5  # the ed7220c preset
+    key, value = ("urdf", cfg.urdf) if cfg.urdf is not None else ("file", cfg.file)
+    try:
+        p = arm_file_path(value, folder)
+    except ValueError as exc:
+        raise ValueError(f"arm.{key}: {exc}") from None
+    if not p.is_file():
+        return None
+    from ..arm import Arm, from_urdf
+
+    try:
+        if cfg.urdf is not None:
+            return from_urdf(p, base_link=cfg.base_link, tip_link=cfg.tip_link).n
+        return Arm.from_file(p).n
+    except ValueError as exc:
+        raise ValueError(f"arm.{key}: {exc}") from None
 
 
 class FrictionConfig(_Table):
