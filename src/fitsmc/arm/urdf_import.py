@@ -220,6 +220,13 @@ def from_urdf(path, *, base_link: str | None = None, tip_link: str | None = None
                 raise ValueError(f"{src}: link {ln!r} branches into joints {[j.name for j in branches]}; "
                                  "give tip_link to pick the chain")
             if not branches:
+                # past the last movable joint, a single line of fixed joints (a flange, a tool
+                # frame) is followed to its end: that link is the tip
+                only = children.get(ln, [])
+                if len(only) == 1:
+                    chain.append(only[0])
+                    ln = only[0].child
+                    continue
                 break
             chain.append(branches[0])
             ln = branches[0].child
