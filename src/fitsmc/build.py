@@ -37,6 +37,8 @@ class Run:
     nominal_arm: Arm
     nominal_friction: LuGre
     blocks: dict
+    #: (4, n) plant end stops (fitsmc.arm.stops.end_stops) or None ([plant] joint_limits)
+    joint_stops: object = None
 
     def simulate(self, *, throw: bool = True, **overrides) -> SimResult:
         s = self.config.sim
@@ -47,6 +49,7 @@ class Run:
             memory_budget_mb=s.memory_budget_mb,
         )
         kw.update(self.blocks)
+        kw["joint_stops"] = self.joint_stops
         kw.update(overrides)
         # simulate() logs an actuator's external disturbance beside res.tau
         return simulate(self.arm, self.friction, **kw)
@@ -268,7 +271,40 @@ def build(cfg: C.Config) -> Run:
     ctx = replace(ctx, estimator_adapts=getattr(estimator, "adapt_rate", 0.0) > 0)
     blocks = {kind: estimator if kind == "estimator" else build_block(kind, getattr(cfg, kind), ctx)
               for kind in BLOCK_ORDER}
-    return Run(cfg, arm, friction, nominal_arm, nominal_friction, blocks)
+    return Run(cfg, arm, friction, nominal_arm, nominal_friction, blocks, build_stops(cfg, arm))
+
+
+def joint_limits_on(cfg: C.Config) -> bool:
+    """``[plant] joint_limits``, whose default is on for a URDF arm and off for a DH arm."""
+    on = cfg.plant.joint_limits
+    return cfg.arm.urdf is not None if on is None else bool(on)
+
+
+def build_stops(cfg: C.Config, arm: Arm):
+    """The plant's end stops of ``[plant]`` (None when off); with stops on, a reference or an
+    initial pose outside the joint limits is refused (or warned about, ``reference_outside_limits``)."""
+    if not joint_limits_on(cfg):
+        return None
+    import warnings
+
+    from .arm.stops import end_stops, reference_outside
+
+    n, ref = arm.n, cfg.reference
+    points = {"sim.q0": _vec(cfg.sim.q0, n)}
+    if ref.kind in ("step", "quintic"):
+        points.update({"reference.initial": _vec(ref.initial, n), "reference.final": _vec(ref.final, n)})
+    elif ref.kind == "sine":
+        off, amp = _vec(ref.offset, n), np.abs(_vec(ref.amplitude, n))
+        points.update({"reference.offset - amplitude": off - amp, "reference.offset + amplitude": off + amp})
+    bad = reference_outside(arm, points)
+    if bad:
+        msg = (f"{bad[0]}" + (f" (and {len(bad) - 1} more)" if len(bad) > 1 else "")
+               + " with plant.joint_limits on; move the reference inside, set plant.joint_limits = false, or "
+               "plant.reference_outside_limits = \"warn\"")
+        if cfg.plant.reference_outside_limits == "error":
+            raise ValueError(msg)
+        warnings.warn(msg, stacklevel=2)
+    return end_stops(arm, cfg.plant.stop_time_constant, cfg.plant.stop_damping_ratio, _vec(cfg.sim.q0, n))
 
 
 def run_config(cfg: C.Config, *, throw: bool = True) -> SimResult:

@@ -45,19 +45,45 @@ NEWTON_ATOL = 1e-9
 
 
 class PlantWork(NamedTuple):
-    """Scratch of one plant step (allocated once per run)."""
+    """Scratch of one plant step (allocated once per run) and the end stops of the run."""
 
     arm: dyn.ArmWork
-    buf: np.ndarray    # (15, n) friction solves, RK4 stages, the new state
+    buf: np.ndarray    # (16, n) friction solves, RK4 stages, the new state
     mat: np.ndarray    # (3, n, n) M(q0), M(q0) + h diag(dT/dv) and its Cholesky factor
+    stop: np.ndarray   # (4, n) end stops: lower, upper [rad or m], stiffness, damping (0 = none)
 
 
 # rows of PlantWork.buf, named once
-(_ZNEW, _TF, _AFREE, _V, _DTDV, _RES, _KV, _SQ, _SV, _QS, _VS, _TMP, _QN, _VN, _TP) = range(15)
+(_ZNEW, _TF, _AFREE, _V, _DTDV, _RES, _KV, _SQ, _SV, _QS, _VS, _TMP, _QN, _VN, _TP, _TS) = range(16)
 
 
-def make_plant_work(n: int) -> PlantWork:
-    return PlantWork(dyn.make_work(n), np.zeros((15, n)), np.zeros((3, n, n)))
+def make_plant_work(n: int, stops=None) -> PlantWork:
+    """Plant scratch for ``n`` joints; ``stops`` (4, n) = :func:`fitsmc.arm.stops.end_stops` rows
+    (lower, upper, stiffness, damping), None = no end stops."""
+    stop = np.zeros((4, n))
+    stop[0], stop[1] = -np.inf, np.inf
+    if stops is not None:
+        stop[:] = np.asarray(stops, dtype=np.float64).reshape(4, n)
+    return PlantWork(dyn.make_work(n), np.zeros((16, n)), np.zeros((3, n, n)), stop)
+
+
+@kernel(inline="always", refcount=False)
+def stop_torque(stop, i, q, v):
+    """End-stop torque on joint ``i`` at position ``q``, velocity ``v`` [N m or N]: one-sided
+    penalty ``k p + c dp/dt`` on the penetration ``p`` past a limit, never pulling (>= 0 into the
+    range); exactly 0 inside the range and for ``k = 0``."""
+    k = stop[2, i]
+    if k == 0.0:
+        return 0.0
+    p = stop[0, i] - q
+    if p > 0.0:
+        f = k * p - stop[3, i] * v
+        return f if f > 0.0 else 0.0
+    p = q - stop[1, i]
+    if p > 0.0:
+        f = k * p + stop[3, i] * v
+        return -f if f > 0.0 else 0.0
+    return 0.0
 
 
 #: steps per time constant of the slowest pre-sliding mode that :func:`max_step` requires
@@ -86,7 +112,7 @@ def _inertia_range(arm, q) -> tuple[float, float]:
     return float(eig[:, 0].min()), float(eig[:, 1].max())
 
 
-def max_step(arm, friction, q=None) -> float:
+def max_step(arm, friction, q=None, stops=None) -> float:
     """The largest plant step [s] at which the plant stays accurate, computed from the model.
 
     The implicit friction keeps every step stable; what bounds accuracy is the pre-sliding mode
@@ -106,10 +132,11 @@ def max_step(arm, friction, q=None) -> float:
     Measured against LSODA (tests/test_plant.py, docs/paper-notes.md §3.4): a stuck joint within
     2e-4 rad and a sliding one within 1.5 % of its travel at 4 ms with Table 2.
     """
+    q = np.zeros(arm.n) if q is None else np.asarray(q, dtype=np.float64)
+    h_stop = stop_step(arm, stops, q)
     on = np.asarray(friction.enabled) != 0
     if not np.any(on):
-        return float("inf")
-    q = np.zeros(arm.n) if q is None else np.asarray(q, dtype=np.float64)
+        return h_stop
     m_lo, m_hi = _inertia_range(arm, q)
     s0 = np.asarray(friction.sigma0, dtype=np.float64)[on]
     c = (np.asarray(friction.sigma1, dtype=np.float64) + np.asarray(friction.sigma2, dtype=np.float64))[on]
@@ -128,12 +155,60 @@ def max_step(arm, friction, q=None) -> float:
                 hj = min(1.0 / (STEPS_PER_PRESLIDING_TIME * omega),
                          max(UNDERDAMPED_STEP_PER_ZETA * zeta, UNDERDAMPED_MIN_OMEGA_H) / omega)
             h = min(h, hj)
+    return float(min(h, h_stop))
+
+
+#: RK4 resolves an end stop's contact mode when omega h <= STOP_OMEGA_H and (c / m) h <=
+#: STOP_DAMPING_H (RK4 is stable to omega h = 2.8 and c h / m = 2.8; a quarter of that keeps
+#: the bounce within a few per cent of the exact one)
+STOP_OMEGA_H = 0.5
+STOP_DAMPING_H = 0.7
+
+
+def stop_step(arm, stops, q=None) -> float:
+    """The largest step [s] at which RK4 resolves the end stops ``stops`` (4, n): the stiffest
+    contact mode, ``omega^2 = lambda_max(M^-1 K)`` with ``K = diag(k)`` (every stop engaged at
+    once, over ``q`` and the poses of :func:`max_step`), with ``omega h <= STOP_OMEGA_H``, and the
+    fastest damping rate ``lambda_max(M^-1 C)`` with ``rate h <= STOP_DAMPING_H``.  ``inf``
+    without stops."""
+    if stops is None:
+        return float("inf")
+    st = np.asarray(stops, dtype=np.float64).reshape(4, arm.n)
+    k, c = st[2], st[3]
+    if not np.any(k > 0):
+        return float("inf")
+    lo, hi = np.asarray(arm.limits, dtype=np.float64).T
+    lo = np.where(np.isfinite(lo), lo, -np.pi)
+    hi = np.where(np.isfinite(hi), hi, np.pi)
+    rng = np.random.default_rng(0)
+    poses = [np.zeros(arm.n) if q is None else np.asarray(q, dtype=np.float64)]
+    poses += [lo + (hi - lo) * rng.random(arm.n) for _ in range(MAX_STEP_POSES)]
+    w2 = rate = 0.0
+    for pose in poses:
+        # M^-1 D is similar to the symmetric L^-1 D L^-T (M = L L^T): real eigenvalues
+        L = np.linalg.cholesky(arm.mass_matrix(pose))
+        for d, is_k in ((k, True), (c, False)):
+            A = np.linalg.solve(L, np.linalg.solve(L, np.diag(d)).T)
+            top = float(np.linalg.eigvalsh(0.5 * (A + A.T))[-1])
+            if is_k:
+                w2 = max(w2, top)
+            else:
+                rate = max(rate, top)
+    h = STOP_OMEGA_H / np.sqrt(w2)
+    if rate > 0:
+        h = min(h, STOP_DAMPING_H / rate)
     return float(h)
 
 
-def check_step(arm, friction, dt: float, q=None) -> None:
+def check_step(arm, friction, dt: float, q=None, stops=None) -> None:
     """Refuse a plant step beyond :func:`max_step` with a one-line ValueError that quotes the bound."""
-    h = max_step(arm, friction, q)
+    h = max_step(arm, friction, q, stops)
+    hs = stop_step(arm, stops, q)
+    if dt > h * (1.0 + 1e-12) and hs <= h:
+        raise ValueError(
+            f"sim.dt_plant = {dt:g} s is beyond the largest step {h:.3g} s that resolves the joint end stops "
+            f"(omega h <= {STOP_OMEGA_H:g} for the stiffest stop, see fitsmc.plant.stop_step); choose "
+            f"sim.dt_plant <= {h:.3g} s, a longer plant.stop_time_constant or plant.joint_limits = false")
     if dt > h * (1.0 + 1e-12):
         raise ValueError(
             f"sim.dt_plant = {dt:g} s is beyond the largest accurate plant step {h:.3g} s for this arm and "
@@ -142,11 +217,11 @@ def check_step(arm, friction, dt: float, q=None) -> None:
 
 
 @kernel(inline="always", refcount=False)
-def _accel(arm, work, q, qd, tau, tf, qdd, tmp):
-    """qdd for applied torque tau and held friction torque tf."""
+def _accel(arm, work, q, qd, tau, tf, qdd, tmp, stop):
+    """qdd for applied torque tau, held friction torque tf and the end stops at (q, qd)."""
     n = q.shape[0]
     for i in range(n):
-        tmp[i] = tau[i] - tf[i]
+        tmp[i] = tau[i] - tf[i] + stop_torque(stop, i, q[i], qd[i])
     return dyn.forward_dynamics(arm, work, q, qd, tmp, qdd)
 
 
@@ -208,8 +283,12 @@ def plant_solve(arm, fric, pw, q, qd, z, tau, dt, tf_out):
         b[_QN, i] = q[i]
         b[_VN, i] = qd[i]
         b[_ZNEW, i] = z[i]
-    # M(q0) (kept), w.L = its Cholesky factor, w.h = tau - C qd0 - G, a_free = M^-1 w.h
-    if dyn.forward_dynamics(arm, w, q, qd, tau, b[_AFREE]) != 0:
+    # M(q0) (kept), w.L = its Cholesky factor, w.h = tau + stops - C qd0 - G, a_free = M^-1 w.h;
+    # the end stops are a smooth force of (q, qd), integrated by RK4 with the rigid body
+    ts = b[_TS]
+    for i in range(n):
+        ts[i] = tau[i] + stop_torque(pw.stop, i, q[i], qd[i])
+    if dyn.forward_dynamics(arm, w, q, qd, ts, b[_AFREE]) != 0:
         return 1
     for i in range(n):
         v[i] = qd[i]
@@ -246,7 +325,7 @@ def plant_solve(arm, fric, pw, q, qd, z, tau, dt, tf_out):
     st = 0
     for stage in range(4):
         if stage > 0:
-            st += _accel(arm, w, qs, vs, tau, tp, kv, tmp)
+            st += _accel(arm, w, qs, vs, tau, tp, kv, tmp, pw.stop)
         wgt = 1.0 if (stage == 0 or stage == 3) else 2.0
         c = 0.5 * dt if stage < 2 else dt
         for i in range(n):

@@ -212,7 +212,7 @@ def simulate(arm, friction, *, reference, controller, observer=None, estimator=N
              log_period: float | None = None, q0=None, qd0=None, z0=None, t0: float = 0.0,
              throw: bool = True, config: dict | None = None, seed: int | None = None,
              progress: bool = False, memory_budget_mb: float | None = None,
-             chunk_wall_time: float = CHUNK_WALL_TIME) -> SimResult:
+             chunk_wall_time: float = CHUNK_WALL_TIME, joint_stops=None) -> SimResult:
     """Simulate the sampled-data closed loop of Fig. 2.
 
     Parameters
@@ -244,6 +244,9 @@ def simulate(arm, friction, *, reference, controller, observer=None, estimator=N
         Wall time [s] each kernel call aims at (sized from the measured rate), so that Ctrl-C
         is honoured between calls; ``math.inf`` runs the loop in one call.  Chunked and single
         calls give bitwise identical results.
+    joint_stops : (4, n) array, optional
+        End stops of the plant (:func:`fitsmc.arm.stops.end_stops`: lower, upper, stiffness,
+        damping); None = the limits are not enforced.
 
     Notes
     -----
@@ -297,7 +300,11 @@ def simulate(arm, friction, *, reference, controller, observer=None, estimator=N
 
     q = vec("q0", q0)
     qd = vec("qd0", qd0)
-    check_step(arm, friction, dt_plant, q)     # the plant's accuracy bound, from the model
+    if joint_stops is not None:
+        joint_stops = np.asarray(joint_stops, dtype=np.float64)
+        if joint_stops.shape != (4, n) or np.any(np.isnan(joint_stops)) or np.any(joint_stops[2:] < 0):
+            raise ValueError(f"joint_stops must be fitsmc.arm.stops.end_stops rows (4, {n}) with k, c >= 0")
+    check_step(arm, friction, dt_plant, q, joint_stops)     # the plant's accuracy bound, from the model
     z = vec("z0", z0)
     zb = friction.z_bound()
     if np.any(np.abs(z) > zb * (1 + 1e-12)):
@@ -338,7 +345,7 @@ def simulate(arm, friction, *, reference, controller, observer=None, estimator=N
     bus = make_bus(n, len(sig_names))
     fconf = np.array([dt_plant, float(t0), DIVERGENCE_LIMIT])
     status = np.zeros(STATUS_SIZE, dtype=np.int64)
-    pw = make_plant_work(n)
+    pw = make_plant_work(n, joint_stops)
     bar = None
     if progress:
         from tqdm.auto import tqdm

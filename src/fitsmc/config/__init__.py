@@ -42,7 +42,7 @@ from .experiments import (SAMPLE_FORBIDDEN, MAX_SAMPLE_KEYS, TARGET_METRICS, Cho
                           Distribution, LogUniformDist, NormalDist, UniformDist, make_compare_config,
                           make_montecarlo_config, variant_table)
 from .observer import BackwardDifferenceConfig, LevantConfig, REDConfig, TrueStateConfig  # noqa: F401
-from .plant import ArmConfig, FrictionConfig, NominalConfig, SimConfig, horizon_error  # noqa: F401
+from .plant import ArmConfig, FrictionConfig, NominalConfig, PlantConfig, SimConfig, horizon_error  # noqa: F401
 from .reference import QuinticReferenceConfig, SineReferenceConfig, StepReferenceConfig  # noqa: F401
 from .sensor import EncoderConfig, IdealSensorConfig  # noqa: F401
 from .types import *  # noqa: F401,F403
@@ -64,6 +64,7 @@ class _ConfigChecks(_Table):
     name: str = "run"
     description: str = ""
     arm: ArmConfig = ArmConfig()
+    plant: PlantConfig = PlantConfig()
     friction: FrictionConfig = FrictionConfig()
     sim: SimConfig = SimConfig()
 

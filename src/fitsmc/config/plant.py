@@ -81,6 +81,21 @@ def arm_joint_count(cfg: "ArmConfig", folder) -> int | None:
         raise ValueError(f"arm.{key}: {exc}") from None
 
 
+class PlantConfig(_Table):
+    """``[plant]``: the true plant's own options.
+
+    ``joint_limits`` enforces the arm's position limits as end stops (:mod:`fitsmc.arm.stops`):
+    default on for a URDF arm, off for the DH presets and files (the paper's model has none,
+    and its results stay as they were).  ``stop_time_constant`` [s] and ``stop_damping_ratio``
+    set the stops' stiffness and damping; with stops on, a reference or initial pose outside the
+    limits is refused before the run (``reference_outside_limits = "warn"``: warned about)."""
+
+    joint_limits: bool | None = None
+    stop_time_constant: Annotated[float, Field(ge=1e-4, le=10, allow_inf_nan=False)] = 0.01
+    stop_damping_ratio: Annotated[float, Field(ge=0, le=100, allow_inf_nan=False)] = 1.0
+    reference_outside_limits: Literal["error", "warn"] = "error"
+
+
 class FrictionConfig(_Table):
     """``[friction]``: LuGre (Eqs. 6-9); defaults are Table 2."""
 

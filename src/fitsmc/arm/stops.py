@@ -1,0 +1,73 @@
+"""Joint end stops of the plant (issue 11 item 4): the arm's position limits as stiff, damped,
+one-sided springs.
+
+Model (per joint, applied by :func:`fitsmc.plant.stop_torque` inside every RK4 stage)::
+
+    p = lower - q  (below)  or  q - upper  (above),   tau_stop = -+ max(0, k p + c dp/dt)
+
+zero inside the range and never pulling (a stop pushes, it does not hold the joint).  Defaults:
+a critically damped stop with time constant ``T`` = 0.01 s on the joint's largest diagonal
+inertia ``m_j = max M_jj`` (over the poses :func:`fitsmc.plant.max_step` samples)::
+
+    k_j = m_j / T^2,   c_j = 2 zeta m_j / T,   zeta = 1
+
+MuJoCo's joint limit is the same kind of one-sided, damped spring, written as a reference
+acceleration ``a_ref = -b v - k' p`` with ``solref = (timeconst, dampratio)`` (default 0.02 s, 1),
+``b = 2 / (d_max timeconst)``, ``k' = 1 / (d_max^2 timeconst^2 dampratio^2)`` and an impedance
+``d`` in ``solimp`` (default 0.9..0.95) that blends it with the unconstrained motion; in joint
+space that is ``k = m_eff k'``, ``c = m_eff b`` with the constraint's effective inertia.  So
+fitsmc's default ``T = 0.01`` s is twice as stiff per unit inertia as MuJoCo's default, and
+``stop_time_constant = 0.02 * 0.95`` reproduces MuJoCo's spring (docs/robots.md gives the
+measured difference).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+#: default end-stop time constant [s] and damping ratio
+STOP_TIME_CONSTANT = 0.01
+STOP_DAMPING_RATIO = 1.0
+#: poses sampled for each joint's largest diagonal inertia
+STOP_POSES = 16
+
+
+def end_stops(arm, time_constant: float = STOP_TIME_CONSTANT, damping_ratio: float = STOP_DAMPING_RATIO,
+              q=None) -> np.ndarray:
+    """(4, n) rows lower, upper, stiffness k [N m/rad], damping c [N m s/rad] of the arm's stops.
+
+    A joint with no finite limit (continuous) gets ``k = c = 0`` (no stop)."""
+    if not (isinstance(time_constant, (int, float)) and math.isfinite(time_constant) and time_constant > 0):
+        raise ValueError(f"plant.stop_time_constant must be a finite time > 0 s, got {time_constant!r}")
+    if not (isinstance(damping_ratio, (int, float)) and math.isfinite(damping_ratio) and damping_ratio >= 0):
+        raise ValueError(f"plant.stop_damping_ratio must be a finite value >= 0, got {damping_ratio!r}")
+    n = arm.n
+    lo, hi = np.asarray(arm.limits, dtype=np.float64).T
+    finite_lo = np.where(np.isfinite(lo), lo, -np.pi)
+    finite_hi = np.where(np.isfinite(hi), hi, np.pi)
+    rng = np.random.default_rng(0)
+    poses = [np.zeros(n) if q is None else np.asarray(q, dtype=np.float64)]
+    poses += [finite_lo + (finite_hi - finite_lo) * rng.random(n) for _ in range(STOP_POSES)]
+    m = np.max([np.diag(arm.mass_matrix(p)) for p in poses], axis=0)
+    out = np.zeros((4, n))
+    out[0], out[1] = lo, hi
+    has = np.isfinite(lo) | np.isfinite(hi)
+    out[2] = np.where(has, m / time_constant**2, 0.0)
+    out[3] = np.where(has, 2.0 * damping_ratio * m / time_constant, 0.0)
+    return out
+
+
+def reference_outside(arm, points: dict) -> list[str]:
+    """Problems of reference/initial positions outside the arm's limits: ``points`` maps a
+    config key (``reference.final``) to an (n,) array; one message per joint outside."""
+    out = []
+    lo, hi = np.asarray(arm.limits, dtype=np.float64).T
+    for key, val in points.items():
+        v = np.broadcast_to(np.asarray(val, dtype=np.float64), (arm.n,))
+        for j in range(arm.n):
+            if not (lo[j] <= v[j] <= hi[j]):
+                out.append(f"{key}[{j}] = {v[j]:.6g} ({arm.joint_names[j]}) is outside the joint range "
+                           f"[{lo[j]:.6g}, {hi[j]:.6g}]")
+    return out
