@@ -396,3 +396,180 @@ def test_continuous_and_urdf_friction(tmp_path):
     assert arm.limits[0].tolist() == [-math.inf, math.inf]
     assert arm.damping[0] == 0.7 and arm.friction[0] == 2.5
     assert arm.mass[0] == pytest.approx(1.5)
+
+
+# ---------------------------------------------------------------------------- end stops (item 4)
+from fitsmc import plant as pl  # noqa: E402
+from fitsmc.arm.stops import end_stops  # noqa: E402
+from fitsmc.friction import LuGre  # noqa: E402
+
+TWO = """<robot name="two"><link name="b"/>
+<link name="l1"><inertial><origin xyz="0.2 0 0"/><mass value="2"/><inertia ixx="0.002" ixy="0" ixz="0" iyy="0.03" iyz="0" izz="0.03"/></inertial></link>
+<link name="l2"><inertial><origin xyz="0.15 0 0"/><mass value="1"/><inertia ixx="0.001" ixy="0" ixz="0" iyy="0.01" iyz="0" izz="0.01"/></inertial></link>
+<joint name="j1" type="revolute"><parent link="b"/><child link="l1"/><axis xyz="0 1 0"/><limit lower="-1" upper="0.6" effort="100" velocity="10"/></joint>
+<joint name="j2" type="revolute"><parent link="l1"/><child link="l2"/><origin xyz="0.4 0 0"/><axis xyz="0 1 0"/><limit lower="-0.8" upper="0.8" effort="100" velocity="10"/></joint>
+</robot>"""
+
+
+def _two(tmp_path) -> Arm:
+    p = tmp_path / "two.urdf"
+    p.write_text(TWO)
+    return from_urdf(p)
+
+
+def _passive(arm, stops, T=1.0, dt=1e-4):
+    fr = LuGre(arm.n, enabled=False)
+    pw = pl.make_plant_work(arm.n, stops)
+    q, qd, z, tau, tf = (np.zeros(arm.n) for _ in range(5))
+    out = [q.copy()]
+    for _ in range(int(round(T / dt))):
+        pl.plant_step(arm.model, fr.model, pw, q, qd, z, tau, dt, tf)
+        out.append(q.copy())
+    return np.array(out)
+
+
+@settings(max_examples=60, deadline=None, derandomize=True)
+@given(st.floats(-3, 3), st.floats(-20, 20))
+def test_stop_torque_one_sided_and_never_pulling(q, v):
+    stop = np.array([[-1.0], [0.5], [1e4], [50.0]])
+    t = pl.stop_torque(stop, 0, q, v)
+    if -1.0 <= q <= 0.5:
+        assert t == 0.0
+    elif q < -1.0:
+        assert t >= 0.0 and t == pytest.approx(max(0.0, 1e4 * (-1.0 - q) - 50.0 * v))
+    else:
+        assert t <= 0.0 and t == pytest.approx(-max(0.0, 1e4 * (q - 0.5) + 50.0 * v))
+    stop[2] = 0.0
+    assert pl.stop_torque(stop, 0, q, v) == 0.0
+
+
+def test_passive_fall_into_the_limit_against_mujoco(tmp_path):
+    """The two-link arm falls from horizontal onto its stops (j1 upper 0.6, j2 upper 0.8 rad)."""
+    mujoco = pytest.importorskip("mujoco")
+    arm = _two(tmp_path)
+    ours = _passive(arm, end_stops(arm))
+    m = mujoco.MjModel.from_xml_string(TWO)
+    m.opt.timestep = 1e-4
+    m.opt.integrator = mujoco.mjtIntegrator.mjINT_RK4
+    d = mujoco.MjData(m)
+    theirs = [d.qpos.copy()]
+    for _ in range(len(ours) - 1):
+        mujoco.mj_step(m, d)
+        theirs.append(d.qpos.copy())
+    theirs = np.array(theirs)
+    free = _passive(arm, None)
+    assert np.abs(free - theirs).max() > 1.0          # without stops: the 2 rad of issue 11
+    assert np.abs(ours - theirs).max() < 0.1          # measured 0.083 rad, in the impact transient
+    np.testing.assert_allclose(ours[-1], theirs[-1], atol=0.01)   # resting on the stops
+    assert ours[:, 0].max() < 0.6 + 0.02 and ours[:, 1].max() < 0.8 + 0.06   # measured 0.011, 0.045 rad
+
+
+def test_stops_in_max_step(tmp_path):
+    arm = _two(tmp_path)
+    fr = LuGre(arm.n)
+    soft, stiff = end_stops(arm, 0.01), end_stops(arm, 1e-4)
+    assert pl.max_step(arm, fr, None, soft) == min(pl.max_step(arm, fr), pl.stop_step(arm, soft))
+    assert pl.stop_step(arm, soft) > 1e-4 and pl.stop_step(arm, None) == math.inf
+    h = pl.stop_step(arm, stiff)
+    assert h < 1e-4 and pl.max_step(arm, fr, None, stiff) == h
+    with pytest.raises(ValueError, match=r"resolves the joint end stops"):
+        pl.check_step(arm, fr, 1e-4, None, stiff)
+    # at the bound the contact stays stable and bounded (RK4 stable to omega h = 2.8)
+    q = _passive(arm, stiff, T=0.3, dt=h)
+    assert np.all(np.isfinite(q)) and q[:, 0].max() < 0.61
+
+
+def test_continuous_joint_has_no_stop(tmp_path):
+    p = tmp_path / "c.urdf"
+    p.write_text(_robot(GOOD_JOINT.replace('type="revolute"', 'type="continuous"') + GOOD_LINK))
+    s = end_stops(from_urdf(p))
+    assert s[2, 0] == 0.0 and s[3, 0] == 0.0
+
+
+# ---------------------------------------------------------------------------- config and CLI
+from fitsmc import config as C  # noqa: E402
+from fitsmc.build import build  # noqa: E402
+from fitsmc.cli import main  # noqa: E402
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def _cfg(tmp_path, text: str) -> Path:
+    p = tmp_path / "c.toml"
+    p.write_text(text)
+    return p
+
+
+def test_config_urdf_relative_path_and_joint_count(tmp_path):
+    (tmp_path / "robots").mkdir()
+    (tmp_path / "robots" / "two.urdf").write_text(TWO)
+    cfg = C.load_config(_cfg(tmp_path, '[arm]\nurdf = "robots/two.urdf"\npayload = 0.0\n'
+                                       '[reference]\nfinal = [0.5, 0.5]\n'))
+    assert cfg.arm.joints == 2 and Path(cfg.arm.urdf).is_absolute()
+    run = build(cfg)
+    assert run.arm.n == 2 and run.joint_stops is not None      # stops on by default for a URDF arm
+    with pytest.raises(C.ConfigError, match=r"reference\.final must have length 2"):
+        C.load_config(_cfg(tmp_path, '[arm]\nurdf = "robots/two.urdf"\n[reference]\nfinal = [0.1, 0.1, 0.1]\n'))
+    with pytest.raises(C.ConfigError, match=r"arm\.joints = 3, but the chain of arm\.urdf has 2 joints"):
+        C.load_config(_cfg(tmp_path, '[arm]\nurdf = "robots/two.urdf"\njoints = 3\n'))
+    with pytest.raises(C.ConfigError, match=r"at most one of arm\.file and arm\.urdf"):
+        C.load_config(_cfg(tmp_path, '[arm]\nurdf = "robots/two.urdf"\nfile = "x.toml"\n'))
+    with pytest.raises(C.ConfigError, match=r"base_link and arm\.tip_link need arm\.urdf"):
+        C.load_config(_cfg(tmp_path, '[arm]\ntip_link = "l1"\n'))
+    with pytest.raises(C.ConfigError, match=r"arm\.urdf = .*no such file"):
+        C.load_config(_cfg(tmp_path, '[arm]\nurdf = "robots/none.urdf"\n'))
+    with pytest.raises(C.ConfigError, match=r"arm\.urdf: .*tip_link = 'zz' is not a link"):
+        C.load_config(_cfg(tmp_path, '[arm]\nurdf = "robots/two.urdf"\ntip_link = "zz"\n'))
+
+
+def test_reference_outside_limits_refused_or_warned(tmp_path):
+    (tmp_path / "two.urdf").write_text(TWO)
+    base = '[arm]\nurdf = "two.urdf"\npayload = 0.0\n[reference]\nfinal = [0.5, 1.2]\n'
+    with pytest.raises(ValueError, match=r"reference\.final\[1\] = 1\.2 \(j2\) is outside the joint range "
+                                         r"\[-0\.8, 0\.8\]"):
+        build(C.load_config(_cfg(tmp_path, base)))
+    with pytest.warns(UserWarning, match=r"reference\.final\[1\]"):
+        build(C.load_config(_cfg(tmp_path, base + '[plant]\nreference_outside_limits = "warn"\n')))
+    assert build(C.load_config(_cfg(tmp_path, base + "[plant]\njoint_limits = false\n"))).joint_stops is None
+    # the DH preset keeps its old plant (no stops) unless asked
+    assert build(C.load_config(_cfg(tmp_path, "[reference]\nfinal = 0.5\n"))).joint_stops is None
+    on = build(C.load_config(_cfg(tmp_path, "[plant]\njoint_limits = true\n[reference]\nfinal = 0.5\n")))
+    assert on.joint_stops.shape == (4, 5)
+
+
+def test_cli_bad_urdf_is_one_line_exit_2(tmp_path, capsys):
+    (tmp_path / "bad.urdf").write_text("<robot name='x'><link name='a'/><joint name='j' type='revolute'>"
+                                       "<parent link='a'/><child link='nope'/></joint></robot>")
+    p = _cfg(tmp_path, '[arm]\nurdf = "bad.urdf"\n')
+    assert main(["simulate", str(p), "--out", str(tmp_path / "o"), "--quiet", "--no-plots"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and "bad.urdf" in err and "'nope'" in err
+
+
+def _ur5_text(**sim) -> str:
+    import re
+
+    text = (ROOT / "configs" / "ur5.toml").read_text()
+    for k, v in sim.items():
+        text = re.sub(rf"(?m)^{k} = .*$", f"{k} = {v!r}", text)
+    return text
+
+
+def test_ur5_config_paper_stack_short(tmp_path):
+    _erd(ROBOTS["ur5"][0])
+    p = _cfg(tmp_path, _ur5_text(t_final=0.05, train_duration=2.0))
+    assert main(["simulate", str(p), "--out", str(tmp_path / "o"), "--quiet", "--no-plots"]) == 0
+    import json
+
+    m = json.loads((tmp_path / "o" / "metrics.json").read_text())
+    assert m["status"] == "ok" and len(m["joints"]) == 6
+
+
+@pytest.mark.slow
+def test_ur5_config_paper_stack_full(tmp_path):
+    _erd(ROBOTS["ur5"][0])
+    run = build(C.load_config(ROOT / "configs" / "ur5.toml"))
+    res = run.simulate()
+    assert res.status == "ok"
+    q_ref = np.asarray(run.config.reference.final)
+    assert np.abs(res.q[-1] - q_ref).max() < 0.01
