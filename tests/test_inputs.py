@@ -102,32 +102,38 @@ def test_block_constructors_check_the_same_bounds(make, pattern):
 def _arm_text(joints: int) -> str:
     one = PRESET.read_text().split("[[joint]]")
     head, rows = one[0], one[1:]
-    rows = (rows * 2)[:joints]
+    rows = (rows * (joints // len(rows) + 1))[:joints]
     return head + "".join("[[joint]]" + r.replace('name = "', f'name = "j{i}_', 1) for i, r in enumerate(rows))
 
 
 def test_max_joints_agree():
-    le = [m.le for m in C.ArmConfig.model_fields["joints"].metadata if hasattr(m, "le")]
+    from typing import get_args
+
+    # joints is Optional (None = all joints of the arm): the bound sits on the int branch
+    inner = get_args(C.ArmConfig.model_fields["joints"].annotation)[0]
+    le = [m.le for m in get_args(inner)[1:] if hasattr(m, "le")] + \
+        [m.le for m in getattr(get_args(inner)[1], "metadata", []) if hasattr(m, "le")]
     assert C.MAX_JOINTS == MAX_JOINTS == le[0]
 
 
-def test_a_six_joint_arm_file_is_refused_not_cut(tmp_path):
+def test_a_six_joint_arm_file_loads_whole_and_a_huge_one_is_refused(tmp_path):
+    # issue 11: the DH file was capped at 5 joints; a 6-joint file now loads with all 6
     (tmp_path / "arm6.toml").write_text(_arm_text(6))
-    with pytest.raises(ValueError, match=r"arm6\.toml: the arm file has 6 joints; fitsmc supports at most 5"):
-        Arm.from_file(tmp_path / "arm6.toml")
+    assert Arm.from_file(tmp_path / "arm6.toml").n == 6
     cfg = tmp_path / "c.toml"
-    cfg.write_text('[arm]\nfile = "arm6.toml"\n')
-    with pytest.raises(ValueError, match="has 6 joints; fitsmc supports at most 5"):
-        build(load_config(cfg))
+    cfg.write_text('[arm]\nfile = "arm6.toml"\n[reference]\nfinal = 0.5\n')
+    assert load_config(cfg).arm.joints == 6
+    assert build(load_config(cfg)).arm.n == 6
+    (tmp_path / "big.toml").write_text(_arm_text(MAX_JOINTS + 1))
+    with pytest.raises(ValueError, match=rf"big\.toml: the arm file has {MAX_JOINTS + 1} joints; fitsmc supports at most {MAX_JOINTS}"):
+        Arm.from_file(tmp_path / "big.toml")
 
 
 def test_joints_beyond_the_file_are_refused(tmp_path):
     (tmp_path / "arm3.toml").write_text(_arm_text(3))
     cfg = tmp_path / "c.toml"
     cfg.write_text('[arm]\nfile = "arm3.toml"\n')
-    with pytest.raises(ValueError, match=r"^arm\.joints = 5 \(the default\) is more than the 3 joints of arm\.file "
-                                         r".*arm3\.toml; set arm\.joints to at most 3$"):
-        build(load_config(cfg))
+    assert build(load_config(cfg)).arm.n == 3      # the default: all joints of the file
     cfg.write_text('[arm]\nfile = "arm3.toml"\njoints = 4\n')
     with pytest.raises(ValueError, match=r"^arm\.joints = 4 is more than the 3 joints"):
         build(load_config(cfg))
@@ -206,7 +212,7 @@ def test_a_huge_bad_list_is_refused_fast_with_a_short_message(tmp_path):
 
 
 @pytest.mark.parametrize("data, key", [
-    ({"controller": {"kind": "fitsmc", "alpha": [-1.0] * 900}}, "controller.alpha: must have at most 5 items (one per joint), got 900"),
+    ({"controller": {"kind": "fitsmc", "alpha": [-1.0] * 900}}, f"controller.alpha: must have at most {MAX_JOINTS} items (one per joint), got 900"),
     ({"controller": {"kind": "fitsmc", "alpha": "x" * 100_000}}, "controller.alpha"),
     ({"controller": {"kind": "f" * 100_000}}, "controller.kind: must be one of"),
     ({"controller": {"kind": "fitsmc", "k" * 100_000: 1}}, "unknown key"),

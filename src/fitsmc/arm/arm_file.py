@@ -11,7 +11,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .model import MAX_JOINTS, MAX_MASS_KG, combine_bodies
+from .model import MAX_ARM_FILE_BYTES, MAX_JOINTS, MAX_MASS_KG, combine_bodies
 
 def _dh_transform(a: float, alpha: float, d: float, theta: float) -> np.ndarray:
     ct, st, ca, sa = math.cos(theta), math.sin(theta), math.cos(alpha), math.sin(alpha)
@@ -43,8 +43,6 @@ def _check_file_links(source: str, names, mass, inertia, armature) -> None:
         if ev.min() < -1e-12:
             raise ValueError(f"{where}: inertia must be positive semi-definite, eigenvalues {ev.tolist()}")
 
-
-MAX_ARM_FILE_BYTES = 1 << 20
 
 # arm data file schema: key -> (shape or kind, unit); shapes are nested lists of finite numbers
 _ARM_KEYS = {"name": ("string", ""), "description": ("string", ""), "gravity": ((3,), "m/s^2"),

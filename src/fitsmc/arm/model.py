@@ -51,6 +51,8 @@ def _skew_sq(r: np.ndarray) -> np.ndarray:
 #: joints of the largest chain fitsmc takes (``arm.joints`` and per-joint config lists have the
 #: same bound); a bigger file is refused with the count, never cut
 MAX_JOINTS = 32
+#: largest arm data file read [bytes]
+MAX_ARM_FILE_BYTES = 1 << 20
 #: physical magnitude bounds of an arm (see Arm.__post_init__)
 MAX_LENGTH_M = 100.0
 MAX_MASS_KG = 1e5
@@ -214,9 +216,9 @@ class Arm:
             big = np.abs(np.asarray(arr))
             if np.any(big > bound):
                 raise ValueError(f"arm.{key} must be within +-{bound:g} {unit}, got a value of {float(big.max()):.3g} {unit}")
-        for key in ("mass", "armature", "damping", "friction"):
+        for key, unit in (("mass", " kg"), ("armature", " kg m^2"), ("damping", " N m s/rad"), ("friction", " N m")):
             if np.any(getattr(self, key) < 0):
-                raise ValueError(f"arm.{key} must be >= 0, got {getattr(self, key).tolist()}")
+                raise ValueError(f"arm.{key} must be >= 0{unit}, got {getattr(self, key).tolist()}")
         for key in ("effort_limit", "velocity_limit"):
             if np.any(~(getattr(self, key) > 0)):
                 raise ValueError(f"arm.{key} must be > 0 (inf = none), got {getattr(self, key).tolist()}")
@@ -233,7 +235,7 @@ class Arm:
         for i in range(n):
             if not self.limits[i, 0] < self.limits[i, 1]:
                 raise ValueError(f"arm.limits[{i}] ({self.joint_names[i]}) must have lower < upper, got "
-                                 f"{self.limits[i].tolist()}")
+                                 f"{self.limits[i].tolist()} {'m' if types[i] == 'prismatic' else 'rad'}")
         jtype = np.array([dyn.PRISMATIC if t == "prismatic" else dyn.REVOLUTE for t in types])
         T = self.link_transforms
         object.__setattr__(
