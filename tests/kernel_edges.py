@@ -216,7 +216,7 @@ def arm_dynamics_ordinary_configurations():
     return out
 
 
-@case("dynamics.unpack_model", "dynamics.work_from_buffer")
+@case("chain.unpack_model", "chain.work_from_buffer")
 def arm_packing():
     arm = arm4()
     p = dyn.pack_model(arm.model)
@@ -251,6 +251,21 @@ def plant_edges():
             for dt in (0.0, TINY, 1e-4):
                 out += _plant(arm, fric, np.zeros(4), qd, z, np.zeros(4), dt)
     return out
+
+
+@case("plant.stop_torque", "plant.plant_solve", "plant.plant_step", "plant._accel")
+def plant_end_stops():
+    # positions at, inside and past the limits, edge velocities, zero/huge stiffness, inf limits
+    stop = np.array([[-1.0, -np.inf, -1.0, 0.0], [1.0, np.inf, 1.0, 0.0], [1e4, 1e4, 0.0, HUGE], [50.0, 0.0, 0.0, 0.0]])
+    out = []
+    for qv in (-2.0, -1.0, -1.0 - TINY, 0.0, 1.0, 1.0 + SUB, 2.0, HUGE, -HUGE):
+        for v in V_EDGE:
+            out += [pl.stop_torque(stop, i, qv, v) for i in range(4)]
+    arm = arm4()
+    pw = pl.make_plant_work(4, stop)
+    q, qd, z, tf = np.array([-1.5, 0.0, 2.0, 0.0]), np.zeros(4), np.zeros(4), np.zeros(4)
+    out.append(pl.plant_step(arm.model, LuGre(4).model, pw, q, qd, z, np.zeros(4), 1e-4, tf))
+    return out + flat(q, qd)
 
 
 @case("plant.plant_solve", "plant.plant_step", "plant._accel")
