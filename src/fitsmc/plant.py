@@ -166,10 +166,14 @@ STOP_DAMPING_H = 0.7
 
 
 def stop_step(arm, stops, q=None) -> float:
-    """The largest step [s] at which RK4 resolves the end stops ``stops`` (4, n): the stiffest
-    contact mode, ``omega^2 = lambda_max(M^-1 K)`` with ``K = diag(k)`` (every stop engaged at
-    once, over ``q`` and the poses of :func:`max_step`), with ``omega h <= STOP_OMEGA_H``, and the
-    fastest damping rate ``lambda_max(M^-1 C)`` with ``rate h <= STOP_DAMPING_H``.  ``inf``
+    """The largest step [s] at which RK4 resolves the end stops ``stops`` (4, n).
+
+    One engaged stop ``j`` rings at ``omega_j^2 = k_j (M^-1)_jj`` and decays at ``c_j (M^-1)_jj``
+    (the constraint-space inertia, as MuJoCo's ``1 / A_jj``); over ``q`` and the poses of
+    :func:`max_step` the step keeps ``omega h <= STOP_OMEGA_H`` and ``rate h <= STOP_DAMPING_H``.
+    Several stops engaged at once ring at most at ``lambda_max(M^-1 K) <= sum_j k_j (M^-1)_jj <= n
+    max omega_j^2``: ``sqrt(n) STOP_OMEGA_H`` stays inside RK4's stability limit 2.8 for n <= 31
+    joints, so the bound is for accuracy with one contact and stability with any.  ``inf``
     without stops."""
     if stops is None:
         return float("inf")
@@ -183,18 +187,9 @@ def stop_step(arm, stops, q=None) -> float:
     rng = np.random.default_rng(0)
     poses = [np.zeros(arm.n) if q is None else np.asarray(q, dtype=np.float64)]
     poses += [lo + (hi - lo) * rng.random(arm.n) for _ in range(MAX_STEP_POSES)]
-    w2 = rate = 0.0
-    for pose in poses:
-        # M^-1 D is similar to the symmetric L^-1 D L^-T (M = L L^T): real eigenvalues
-        L = np.linalg.cholesky(arm.mass_matrix(pose))
-        for d, is_k in ((k, True), (c, False)):
-            A = np.linalg.solve(L, np.linalg.solve(L, np.diag(d)).T)
-            top = float(np.linalg.eigvalsh(0.5 * (A + A.T))[-1])
-            if is_k:
-                w2 = max(w2, top)
-            else:
-                rate = max(rate, top)
-    h = STOP_OMEGA_H / np.sqrt(w2)
+    ainv = np.max([np.diag(np.linalg.inv(arm.mass_matrix(p))) for p in poses], axis=0)
+    h = STOP_OMEGA_H / np.sqrt(float(np.max(k * ainv)))
+    rate = float(np.max(c * ainv))
     if rate > 0:
         h = min(h, STOP_DAMPING_H / rate)
     return float(h)

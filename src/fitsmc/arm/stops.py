@@ -6,17 +6,21 @@ Model (per joint, applied by :func:`fitsmc.plant.stop_torque` inside every RK4 s
     p = lower - q  (below)  or  q - upper  (above),   tau_stop = -+ max(0, k p + c dp/dt)
 
 zero inside the range and never pulling (a stop pushes, it does not hold the joint).  Defaults:
-a critically damped stop with time constant ``T`` = 0.01 s on the joint's largest diagonal
-inertia ``m_j = max M_jj`` (over the poses :func:`fitsmc.plant.max_step` samples)::
+time constant ``T`` = 0.01 s on the joint's effective inertia ``1 / (M^-1)_jj`` (what the stop
+pushes against while the other joints move freely; MuJoCo's constraint mass ``1 / A_jj``), with
+``m_lo``/``m_hi`` its smallest/largest value over q0 and the poses :func:`fitsmc.plant.max_step`
+samples::
 
-    k_j = m_j / T^2,   c_j = 2 zeta m_j / T,   zeta = 1
+    k_j = m_lo / T^2,   c_j = 2 zeta sqrt(m_lo m_hi) / T,   zeta = 1
+
+so one stop rings at most at 1/T and is at least critically damped at every pose.
 
 MuJoCo's joint limit is the same kind of one-sided, damped spring, written as a reference
 acceleration ``a_ref = -b v - k' p`` with ``solref = (timeconst, dampratio)`` (default 0.02 s, 1),
 ``b = 2 / (d_max timeconst)``, ``k' = 1 / (d_max^2 timeconst^2 dampratio^2)`` and an impedance
 ``d`` in ``solimp`` (default 0.9..0.95) that blends it with the unconstrained motion; in joint
 space that is ``k = m_eff k'``, ``c = m_eff b`` with the constraint's effective inertia.  So
-fitsmc's default ``T = 0.01`` s is twice as stiff per unit inertia as MuJoCo's default, and
+fitsmc's default ``T = 0.01`` s is about twice as stiff as MuJoCo's default, and
 ``stop_time_constant = 0.02 * 0.95`` reproduces MuJoCo's spring (docs/robots.md gives the
 measured difference).
 """
@@ -50,12 +54,16 @@ def end_stops(arm, time_constant: float = STOP_TIME_CONSTANT, damping_ratio: flo
     rng = np.random.default_rng(0)
     poses = [np.zeros(n) if q is None else np.asarray(q, dtype=np.float64)]
     poses += [finite_lo + (finite_hi - finite_lo) * rng.random(n) for _ in range(STOP_POSES)]
-    m = np.max([np.diag(arm.mass_matrix(p)) for p in poses], axis=0)
+    # the stop's effective inertia, as MuJoCo's constraint mass 1 / A_jj with A = M^-1: the
+    # smallest over the poses, so that a stop alone rings at most at 1 / T
+    meff = np.array([1.0 / np.diag(np.linalg.inv(arm.mass_matrix(p))) for p in poses])
+    m, m_hi = meff.min(axis=0), meff.max(axis=0)
     out = np.zeros((4, n))
     out[0], out[1] = lo, hi
     has = np.isfinite(lo) | np.isfinite(hi)
     out[2] = np.where(has, m / time_constant**2, 0.0)
-    out[3] = np.where(has, 2.0 * damping_ratio * m / time_constant, 0.0)
+    # damping for the heaviest pose: the stop is at least damping_ratio-damped at every pose
+    out[3] = np.where(has, 2.0 * damping_ratio * np.sqrt(m * m_hi) / time_constant, 0.0)
     return out
 
 

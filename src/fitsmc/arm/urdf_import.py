@@ -20,6 +20,7 @@ rotor inertia: ``armature`` is 0.
 
 from __future__ import annotations
 
+import logging
 import math
 from pathlib import Path
 
@@ -116,12 +117,18 @@ def _load(path: Path, src: str):
     size = path.stat().st_size
     if size > MAX_URDF_BYTES:
         raise ValueError(f"{src}: {size} bytes is larger than the {MAX_URDF_BYTES >> 20} MiB a URDF may have")
+    # yourdfpy logs parse problems (and mesh paths it cannot resolve) itself: fitsmc's error is the
+    # one line below, so its logger is quiet while it parses
+    log = logging.getLogger("yourdfpy.urdf")
+    level, log.disabled = log.disabled, True
     try:
         u = yourdfpy.URDF.load(str(path), build_scene_graph=False, load_meshes=False,
                                build_collision_scene_graph=False, load_collision_meshes=False)
     except Exception as exc:  # lxml, KeyError, ValueError...: one line naming the file
         msg = " ".join(str(exc).split()) or type(exc).__name__
         raise ValueError(f"{src}: not a readable URDF ({type(exc).__name__}: {msg[:160]})") from None
+    finally:
+        log.disabled = level
     return u.robot
 
 
