@@ -40,7 +40,7 @@ def write(tmp_path: Path, text, name="c.toml") -> Path:
 def test_shipped_configs_load(path):
     cfg = load_config(path)
     assert isinstance(cfg, C.Config)
-    assert cfg.name in ("ctc-step", "paper", "realistic")
+    assert cfg.name in ("ctc-step", "paper", "realistic", "ur5")
     if cfg.name == "paper":
         assert (cfg.arm.joints, cfg.controller.kind, cfg.observer.kind, cfg.estimator.kind) == (4, "fitsmc", "red", "nn")
         # the paper's setting: exact sensors and actuators, nominal model = plant
@@ -48,6 +48,10 @@ def test_shipped_configs_load(path):
     elif cfg.name == "realistic":
         assert (cfg.arm.joints, cfg.controller.kind, cfg.sensor.kind, cfg.actuator.kind, cfg.reference.kind) == (
             4, "fitsmc", "encoder", "limited", "quintic")
+    elif cfg.name == "ur5":
+        # issue 11: the paper's stack on a URDF arm with its end stops
+        assert (cfg.arm.joints, cfg.controller.kind, cfg.observer.kind, cfg.estimator.kind, cfg.plant.joint_limits) == (
+            6, "fitsmc", "red", "nn", True)
     else:
         assert (cfg.arm.joints, cfg.controller.kind, cfg.observer.kind) == (5, "ctc", "true_state")
     # a validated config survives its JSON dump unchanged
@@ -65,7 +69,7 @@ BAD = [
     # (TOML text, dotted key, allowed range / value that must appear)
     ('[arm]\njoints = "five"\n', "arm.joints", "valid integer"),
     ("[arm]\njoints = true\n", "arm.joints", "valid integer"),
-    ("[arm]\njoints = 6\n", "arm.joints", "less than or equal to 5"),
+    ("[arm]\njoints = 33\n", "arm.joints", "less than or equal to 32"),
     ("[arm]\npayload = -1.0\n", "arm.payload", "greater than or equal to 0"),
     ('[controller]\nkind = "fitsmc"\nexponent = 1.5\n', "controller.exponent", "less than 1"),
     ('[controller]\nkind = "fitsmc"\nexponent = [0.5, 0.5, 1.5, 0.5, 0.5]\n', "controller.exponent.2", "less than 1"),
@@ -272,7 +276,8 @@ def test_generated_configs_raise_only_config_error_and_accepted_ones_build(data)
     if cfg.estimator.kind == "nn":
         event("accepted: nn (not built)")
         return                                # training a net per example is the big fuzz's job
-    files = [(k, f) for k, f in (("arm.file", cfg.arm.file), ("estimator.file", getattr(cfg.estimator, "file", None)))
+    files = [(k, f) for k, f in (("arm.file", cfg.arm.file), ("arm.urdf", cfg.arm.urdf),
+                                 ("estimator.file", getattr(cfg.estimator, "file", None)))
              if f is not None]
     if files:
         event("accepted: missing file")
