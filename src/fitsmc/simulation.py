@@ -212,7 +212,8 @@ def simulate(arm, friction, *, reference, controller, observer=None, estimator=N
              log_period: float | None = None, q0=None, qd0=None, z0=None, t0: float = 0.0,
              throw: bool = True, config: dict | None = None, seed: int | None = None,
              progress: bool = False, memory_budget_mb: float | None = None,
-             chunk_wall_time: float = CHUNK_WALL_TIME, engine: str = "fitsmc") -> SimResult:
+             chunk_wall_time: float = CHUNK_WALL_TIME, engine: str = "fitsmc",
+             joint_stops=None) -> SimResult:
     """Simulate the sampled-data closed loop of Fig. 2.
 
     Parameters
@@ -247,6 +248,9 @@ def simulate(arm, friction, *, reference, controller, observer=None, estimator=N
     engine : {"fitsmc", "mujoco"}
         The plant: fitsmc's (:mod:`fitsmc.plant`) or MuJoCo's integrator on the arm's URDF with
         LuGre as a generalised force (:mod:`fitsmc.plant_mujoco`; the optional ``[mujoco]`` extra).
+    joint_stops : (4, n) array, optional
+        End stops of the plant (:func:`fitsmc.arm.stops.end_stops`: lower, upper, stiffness,
+        damping); None = the limits are not enforced.
 
     Notes
     -----
@@ -302,7 +306,11 @@ def simulate(arm, friction, *, reference, controller, observer=None, estimator=N
 
     q = vec("q0", q0)
     qd = vec("qd0", qd0)
-    check_step(arm, friction, dt_plant, q)     # the plant's accuracy bound, from the model
+    if joint_stops is not None:
+        joint_stops = np.asarray(joint_stops, dtype=np.float64)
+        if joint_stops.shape != (4, n) or np.any(np.isnan(joint_stops)) or np.any(joint_stops[2:] < 0):
+            raise ValueError(f"joint_stops must be fitsmc.arm.stops.end_stops rows (4, {n}) with k, c >= 0")
+    check_step(arm, friction, dt_plant, q, joint_stops)     # the plant's accuracy bound, from the model
     z = vec("z0", z0)
     zb = friction.z_bound()
     if np.any(np.abs(z) > zb * (1 + 1e-12)):
@@ -343,7 +351,7 @@ def simulate(arm, friction, *, reference, controller, observer=None, estimator=N
     bus = make_bus(n, len(sig_names))
     fconf = np.array([dt_plant, float(t0), DIVERGENCE_LIMIT])
     status = np.zeros(STATUS_SIZE, dtype=np.int64)
-    pw = make_plant_work(n)
+    pw = make_plant_work(n, joint_stops)
     bar = None
     if progress:
         from tqdm.auto import tqdm
@@ -366,7 +374,10 @@ def simulate(arm, friction, *, reference, controller, observer=None, estimator=N
         mj_warnings: list = []
         run_mujoco(arm, friction, q, qd, z, steps, params, states, bus, n_sub=n_sub, n_ctl=n_ctl,
                    log_every=log_every, dt=dt_plant, t0=float(t0), log=log, status=status, bar=bar,
-                   chunk_wall_time=chunk_wall_time, warnings=mj_warnings)
+                   chunk_wall_time=chunk_wall_time, warnings=mj_warnings,
+                   # [plant] joint_limits on MuJoCo: MuJoCo's own limit constraint (default solref/solimp),
+                   # not fitsmc's end stops (docs/robots.md compares the two)
+                   joint_limits=joint_stops is not None)
         n_calls = 1
         done = n_ctl
     while done < n_ctl:
