@@ -41,6 +41,10 @@ def kernel(fn=None, *, refcount: bool = True, **kw):
     # divergence check) instead of raising, which inside a block cfunc numba could only print
     # and ignore; the pure-Python path (NUMBA_DISABLE_JIT) guards every such division itself
     opts = dict(cache=True, nogil=True, error_model="numpy")
+    # no C-callable wrapper per kernel: numba builds one for every njit function so that it can
+    # be passed as a first-class function value, and no kernel is (blocks are passed as the
+    # cfuncs of LazyComponent, which make their own); measured: about 0.5 s of the first JIT
+    opts["no_cfunc_wrapper"] = True
     if not refcount:
         opts["_nrt"] = False
     opts.update(kw)

@@ -73,16 +73,44 @@ UNDERDAMPED_MIN_OMEGA_H = 0.01
 MAX_STEP_POSES = 16
 
 
+def kernel_model(model):
+    """A model tuple (:class:`~fitsmc.arm.dynamics.ArmModel`, :class:`~fitsmc.friction.LuGreModel`)
+    as the plant kernels take it: writable C-contiguous float64 copies of its arrays.
+
+    A block's nominal model reaches its kernel as writable views of its packed parameters
+    (:func:`fitsmc.arm.dynamics.unpack_model`, the estimators' LuGre rows); an
+    :class:`~fitsmc.arm.Arm`'s or a :class:`~fitsmc.friction.LuGre`'s own model is read-only.
+    numba compiles a kernel once per argument type, and read-only differs from writable, so
+    giving the plant writable arrays too makes the plant and the blocks share one compiled
+    forward kinematics, CRBA, RNEA, Cholesky solve and Stribeck curve (measured: about 4 s of
+    the first JIT).  The kernels never write a model.
+    """
+    return type(model)._make(np.array(a, dtype=np.float64, order="C") for a in model)
+
+
 def _inertia_range(arm, q) -> tuple[float, float]:
     """(smallest, largest) eigenvalue of M over ``q`` and :data:`MAX_STEP_POSES` seeded poses inside
-    the joint limits (the stick modes of identical joint friction are M's eigenvectors)."""
+    the joint limits (the stick modes of identical joint friction are M's eigenvectors).
+
+    M comes from :func:`fitsmc.arm.dynamics.forward_dynamics` on :func:`kernel_model`, the very
+    function and types the plant step compiles, so this check compiles nothing of its own
+    (``arm.mass_matrix`` computes the same matrix by the same CRBA, with other argument types)."""
     lo, hi = np.asarray(arm.limits, dtype=np.float64).T
     lo = np.where(np.isfinite(lo), lo, -np.pi)
     hi = np.where(np.isfinite(hi), hi, np.pi)
     poses = [np.asarray(q, dtype=np.float64)]
     rng = np.random.default_rng(0)
     poses += [lo + (hi - lo) * rng.random(arm.n) for _ in range(MAX_STEP_POSES)]
-    eig = np.array([np.linalg.eigvalsh(arm.mass_matrix(p))[[0, -1]] for p in poses])
+    model = kernel_model(arm.model)
+    work = dyn.make_work(arm.n)
+    zero = np.zeros(arm.n)
+    qdd = np.zeros(arm.n)
+    eig = []
+    for p in poses:
+        # M (with the rotor inertia) is left in work.M whether or not it is positive definite
+        dyn.forward_dynamics(model, work, np.ascontiguousarray(p, dtype=np.float64), zero, zero, qdd)
+        eig.append(np.linalg.eigvalsh(work.M)[[0, -1]])
+    eig = np.array(eig)
     return float(eig[:, 0].min()), float(eig[:, 1].max())
 
 

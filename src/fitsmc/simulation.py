@@ -20,7 +20,7 @@ from .blocks import BLOCK_ORDER
 from .control import make_bus
 from .loop import (DIVERGENCE_LIMIT, ST_BCODE, ST_BLOCK, ST_CODE, ST_JOINT, ST_NLOG, ST_STEP, STATUS_SIZE,
                    _check_state, _log_sample, make_log, run_loop)
-from .plant import check_step, make_plant_work
+from .plant import check_step, kernel_model, make_plant_work
 from .result import (ESTIMATE_RATIO, FRICTION_FLOOR, RANGE_MARGIN, STATUS_BLOCK_ERROR, STATUS_DIVERGED,
                      STATUS_NAMES, STATUS_OK, STATUS_SINGULAR, VELOCITY_FLOOR, RunStatus, SanityCheck, SimResult,
                      _json_default, config_hash, environment_meta, sanity_checks, to_jsonable)
@@ -339,6 +339,9 @@ def simulate(arm, friction, *, reference, controller, observer=None, estimator=N
     fconf = np.array([dt_plant, float(t0), DIVERGENCE_LIMIT])
     status = np.zeros(STATUS_SIZE, dtype=np.int64)
     pw = make_plant_work(n)
+    # writable copies, so that the plant shares the blocks' compiled kernels (kernel_model)
+    model = kernel_model(arm.model)
+    fmodel = kernel_model(friction.model)
     bar = None
     if progress:
         from tqdm.auto import tqdm
@@ -358,7 +361,7 @@ def simulate(arm, friction, *, reference, controller, observer=None, estimator=N
         last = done + k >= n_ctl
         iconf = np.array([n_sub, k, log_every, step0, 1 if last else 0], dtype=np.int64)
         c0 = _time.perf_counter()
-        code = run_loop(arm.model, friction.model, pw, q, qd, z, steps, params, states, bus, iconf,
+        code = run_loop(model, fmodel, pw, q, qd, z, steps, params, states, bus, iconf,
                         fconf, log, status)
         n_calls += 1
         done += k

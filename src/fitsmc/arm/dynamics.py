@@ -125,7 +125,7 @@ def _dot3(a, b):
 
 
 # ----------------------------------------------------------------------------- kinematics
-@kernel(inline="always", refcount=False)
+@kernel(forceinline=True, refcount=False)
 def forward_kinematics(model, work, q):
     """Frames, link COMs and world inertias for joint angles ``q`` (fills ``work``)."""
     dh = model.dh
@@ -193,7 +193,7 @@ def forward_kinematics(model, work, q):
 
 
 # ----------------------------------------------------------------------------- CRBA
-@kernel(inline="always", refcount=False)
+@kernel(forceinline=True, refcount=False)
 def crba(model, work, M, include_actuator=True):
     """Joint-space mass matrix ``M(q)`` by the composite-rigid-body algorithm (Eq. 1, Property I).
 
@@ -274,7 +274,7 @@ def crba(model, work, M, include_actuator=True):
 
 
 # ----------------------------------------------------------------------------- RNEA
-@kernel(inline="always", refcount=False)
+@kernel(forceinline=True, refcount=False)
 def rnea(model, work, qd, qdd, gravity_scale, tau, include_actuator=True):
     """Inverse dynamics ``tau = M qdd + C(q, qd) qd + gravity_scale * G(q)`` (Eq. 1 without T_F).
 
@@ -376,7 +376,7 @@ def rnea(model, work, qd, qdd, gravity_scale, tau, include_actuator=True):
 
 
 # ----------------------------------------------------------------------------- linear solve
-@kernel(inline="always", refcount=False)
+@kernel(forceinline=True, refcount=False)
 def cholesky_solve(A, b, L, x):
     """Solve ``A x = b`` for symmetric positive definite ``A`` (n small); returns 0 or 1 if not SPD.
 
@@ -402,7 +402,7 @@ def cholesky_solve(A, b, L, x):
     return 0
 
 
-@kernel(inline="always", refcount=False)
+@kernel(forceinline=True, refcount=False)
 def cholesky_substitute(L, b, x):
     """Solve ``L L^T x = b`` with a Cholesky factor ``L`` (lower triangle used): forward then
     backward substitution (the second half of :func:`cholesky_solve`, reused by the plant's
