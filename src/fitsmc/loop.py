@@ -111,15 +111,16 @@ def run_loop(arm, fric, pw, q, qd, z, steps, params, states, bus, iconf, fconf, 
     limit = fconf[2]
     n_log_max = log.time.shape[0]
     k_log = status[ST_NLOG]
-    if step == 0:
-        plant_truth(fric, q, qd, z, truth)
-        for i in range(n):
-            tf[i] = truth[4, i]
     code = 0
     for kc in range(n_ctl):
         t = t0 + step * dt
         # sample the plant, then one control update: every block once, in Fig. 2's order
         plant_truth(fric, q, qd, z, truth)
+        if step == 0:
+            # the friction signal starts as the plant's friction at t0 (one plant_truth call
+            # site: each call site of a kernel with model tuples costs compile time)
+            for i in range(n):
+                tf[i] = truth[4, i]
         blk, bc = control_update(t, steps, params, states, bus)
         if blk >= 0:
             status[ST_CODE] = STATUS_BLOCK_ERROR

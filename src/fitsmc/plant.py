@@ -169,7 +169,9 @@ def check_step(arm, friction, dt: float, q=None) -> None:
             f"see fitsmc.plant.max_step); choose sim.dt_plant <= {h:.3g} s")
 
 
-@kernel(inline="always", refcount=False)
+# the plant's helpers are inlined by LLVM (forceinline), not at numba-IR level: the same machine
+# code, but numba types and lowers each once instead of once per call site
+@kernel(forceinline=True, refcount=False)
 def _accel(arm, work, q, qd, tau, tf, qdd, tmp):
     """qdd for applied torque tau and held friction torque tf."""
     n = q.shape[0]
@@ -178,7 +180,7 @@ def _accel(arm, work, q, qd, tau, tf, qdd, tmp):
     return dyn.forward_dynamics(arm, work, q, qd, tmp, qdd)
 
 
-@kernel(inline="always", refcount=False)
+@kernel(forceinline=True, refcount=False)
 def _residual(pw, base, force, dt, out):
     """``out = -(M0 (v - base) + h (T - force))`` with v, T from ``pw``."""
     b = pw.buf
@@ -191,7 +193,7 @@ def _residual(pw, base, force, dt, out):
         out[i] = -s
 
 
-@kernel(inline="always", refcount=False)
+@kernel(forceinline=True, refcount=False)
 def _factor_solve(pw, dt, rhs, x):
     """Factor ``M0 + h diag(dT/dv)`` (dT/dv from ``pw``, already >= 0) and solve it for ``x``."""
     M = pw.mat[0]
