@@ -67,7 +67,7 @@ def make_plant_work(n: int, stops=None) -> PlantWork:
     return PlantWork(dyn.make_work(n), np.zeros((16, n)), np.zeros((3, n, n)), stop)
 
 
-@kernel(inline="always", refcount=False)
+@kernel(forceinline=True, refcount=False)
 def stop_torque(stop, i, q, v):
     """End-stop torque on joint ``i`` at position ``q``, velocity ``v`` [N m or N]: one-sided
     penalty ``k p + c dp/dt`` on the penetration ``p`` past a limit, never pulling (>= 0 into the
@@ -99,16 +99,56 @@ UNDERDAMPED_MIN_OMEGA_H = 0.01
 MAX_STEP_POSES = 16
 
 
-def _inertia_range(arm, q) -> tuple[float, float]:
-    """(smallest, largest) eigenvalue of M over ``q`` and :data:`MAX_STEP_POSES` seeded poses inside
-    the joint limits (the stick modes of identical joint friction are M's eigenvectors)."""
+def kernel_model(model):
+    """A model tuple (:class:`~fitsmc.arm.dynamics.ArmModel`, :class:`~fitsmc.friction.LuGreModel`)
+    as the plant kernels take it: writable C-contiguous float64 copies of its arrays.
+
+    A block's nominal model reaches its kernel as writable views of its packed parameters
+    (:func:`fitsmc.arm.dynamics.unpack_model`, the estimators' LuGre rows); an
+    :class:`~fitsmc.arm.Arm`'s or a :class:`~fitsmc.friction.LuGre`'s own model is read-only.
+    numba compiles a kernel once per argument type, and read-only differs from writable, so
+    giving the plant writable arrays too makes the plant and the blocks share one compiled
+    forward kinematics, CRBA, RNEA, Cholesky solve and Stribeck curve (measured: about 4 s of
+    the first JIT).  The kernels never write a model.
+    """
+    return type(model)._make(np.array(a, dtype=np.float64, order="C") for a in model)
+
+
+def _check_poses(arm, q) -> list:
+    """``q`` (default 0) and :data:`MAX_STEP_POSES` poses drawn inside the joint limits (seed 0)."""
     lo, hi = np.asarray(arm.limits, dtype=np.float64).T
     lo = np.where(np.isfinite(lo), lo, -np.pi)
     hi = np.where(np.isfinite(hi), hi, np.pi)
-    poses = [np.asarray(q, dtype=np.float64)]
     rng = np.random.default_rng(0)
-    poses += [lo + (hi - lo) * rng.random(arm.n) for _ in range(MAX_STEP_POSES)]
-    eig = np.array([np.linalg.eigvalsh(arm.mass_matrix(p))[[0, -1]] for p in poses])
+    poses = [np.zeros(arm.n) if q is None else np.asarray(q, dtype=np.float64)]
+    return poses + [lo + (hi - lo) * rng.random(arm.n) for _ in range(MAX_STEP_POSES)]
+
+
+def _mass_matrices(arm, poses) -> list:
+    """M (with the rotor inertia) at each pose, from :func:`fitsmc.arm.dynamics.forward_dynamics`
+    on :func:`kernel_model`: the very function and types the plant step compiles, so the step
+    checks compile nothing of their own."""
+    model = kernel_model(arm.model)
+    work = dyn.make_work(arm.n)
+    zero = np.zeros(arm.n)
+    qdd = np.zeros(arm.n)
+    out = []
+    for p in poses:
+        # M is left in work.M whether or not it is positive definite
+        dyn.forward_dynamics(model, work, np.ascontiguousarray(p, dtype=np.float64), zero, zero, qdd)
+        out.append(work.M.copy())
+    return out
+
+
+def _inertia_range(arm, q) -> tuple[float, float]:
+    """(smallest, largest) eigenvalue of M over ``q`` and :data:`MAX_STEP_POSES` seeded poses inside
+    the joint limits (the stick modes of identical joint friction are M's eigenvectors).
+
+    M comes from :func:`fitsmc.arm.dynamics.forward_dynamics` on :func:`kernel_model`, the very
+    function and types the plant step compiles, so this check compiles nothing of its own
+    (``arm.mass_matrix`` computes the same matrix by the same CRBA, with other argument types)."""
+    eig = [np.linalg.eigvalsh(M)[[0, -1]] for M in _mass_matrices(arm, _check_poses(arm, q))]
+    eig = np.array(eig)
     return float(eig[:, 0].min()), float(eig[:, 1].max())
 
 
@@ -181,13 +221,7 @@ def stop_step(arm, stops, q=None) -> float:
     k, c = st[2], st[3]
     if not np.any(k > 0):
         return float("inf")
-    lo, hi = np.asarray(arm.limits, dtype=np.float64).T
-    lo = np.where(np.isfinite(lo), lo, -np.pi)
-    hi = np.where(np.isfinite(hi), hi, np.pi)
-    rng = np.random.default_rng(0)
-    poses = [np.zeros(arm.n) if q is None else np.asarray(q, dtype=np.float64)]
-    poses += [lo + (hi - lo) * rng.random(arm.n) for _ in range(MAX_STEP_POSES)]
-    ainv = np.max([np.diag(np.linalg.inv(arm.mass_matrix(p))) for p in poses], axis=0)
+    ainv = np.max([np.diag(np.linalg.inv(M)) for M in _mass_matrices(arm, _check_poses(arm, q))], axis=0)
     h = STOP_OMEGA_H / np.sqrt(float(np.max(k * ainv)))
     rate = float(np.max(c * ainv))
     if rate > 0:
@@ -211,7 +245,9 @@ def check_step(arm, friction, dt: float, q=None, stops=None) -> None:
             f"see fitsmc.plant.max_step); choose sim.dt_plant <= {h:.3g} s")
 
 
-@kernel(inline="always", refcount=False)
+# the plant's helpers are inlined by LLVM (forceinline), not at numba-IR level: the same machine
+# code, but numba types and lowers each once instead of once per call site
+@kernel(forceinline=True, refcount=False)
 def _accel(arm, work, q, qd, tau, tf, qdd, tmp, stop):
     """qdd for applied torque tau, held friction torque tf and the end stops at (q, qd)."""
     n = q.shape[0]
@@ -220,7 +256,7 @@ def _accel(arm, work, q, qd, tau, tf, qdd, tmp, stop):
     return dyn.forward_dynamics(arm, work, q, qd, tmp, qdd)
 
 
-@kernel(inline="always", refcount=False)
+@kernel(forceinline=True, refcount=False)
 def _residual(pw, base, force, dt, out):
     """``out = -(M0 (v - base) + h (T - force))`` with v, T from ``pw``."""
     b = pw.buf
@@ -233,7 +269,7 @@ def _residual(pw, base, force, dt, out):
         out[i] = -s
 
 
-@kernel(inline="always", refcount=False)
+@kernel(forceinline=True, refcount=False)
 def _factor_solve(pw, dt, rhs, x):
     """Factor ``M0 + h diag(dT/dv)`` (dT/dv from ``pw``, already >= 0) and solve it for ``x``."""
     M = pw.mat[0]
