@@ -14,7 +14,12 @@ Scenarios (each figure the median of ``repeats`` >= 5 timed runs after a warm-up
 * **batch** - 64 runs (the kernel scenario, 1 s simulated each) on 1 and on 2 worker
   processes, a few runs per task message: the speed-up;
 * **step** - latency of one :meth:`fitsmc.deploy.DeployedController.step` (observer, estimator
-  and controller) for the 5-joint arm.
+  and controller) for the 5-joint arm;
+* **peers** (``--peers``) - the kernel scenario stepped from Python by NumPy, Pinocchio, MuJoCo
+  and scipy's solve_ivp (:mod:`fitsmc.bench_peers`); a peer's ratio counts only when its
+  trajectory agrees with fitsmc's to 1e-6 rad;
+* **montecarlo** (``--montecarlo``) - ``fitsmc montecarlo`` on configs/realistic.toml (three
+  controllers) for 200 and 1,000 runs on every core (:func:`bench_montecarlo`).
 
 Timed figures are reported, never asserted: targets are listed beside them.
 """
@@ -290,6 +295,49 @@ def bench_step(repeats: int, n_calls: int = 20000) -> dict:
     return {"joints": 5, "stack": "reference + RED + FFNN + FIT-SMC", "latency_us": _stats(per)}
 
 
+def _cpu_s() -> float:
+    """CPU seconds (user + system) of this process and of its reaped children (the workers)."""
+    import resource
+
+    me, kids = resource.getrusage(resource.RUSAGE_SELF), resource.getrusage(resource.RUSAGE_CHILDREN)
+    return me.ru_utime + me.ru_stime + kids.ru_utime + kids.ru_stime
+
+
+def bench_montecarlo(quick: bool = False, sizes=None, workers: int | None = None) -> dict:
+    """``fitsmc montecarlo configs/realistic.toml`` (three controllers) for 200 and 1,000 runs.
+
+    Each batch starts fresh worker processes on every core (as the CLI does), into a temporary
+    folder, without plots or progress; reported: wall time and CPU seconds per run (this process
+    plus its workers, so a shared machine's load does not inflate it).  ``--quick``: 8 and 16 runs.
+    """
+    from . import config as C
+    from .montecarlo import run_montecarlo
+    from .montecarlo.execution import _cores
+
+    cfg = C.load_config(Path(__file__).resolve().parent / "configs" / "realistic.toml")
+    sizes = tuple(sizes or ((8, 16) if quick else (200, 1000)))
+    workers = workers or _cores()
+    batches = []
+    for runs in sizes:
+        with tempfile.TemporaryDirectory(prefix="fitsmc-bench-mc-") as d:
+            c0, t0 = _cpu_s(), time.perf_counter()
+            s = run_montecarlo(cfg, runs, d, workers=workers, progress=False, plots=False, report=_log)
+            wall, cpu = time.perf_counter() - t0, _cpu_s() - c0
+        batches.append({"runs": runs, "workers": workers, "wall_s": wall, "cpu_s": cpu, "cpu_s_per_run": cpu / runs,
+                        "failed": s["failed_count"]})
+        _log(f"montecarlo {runs} runs on {workers} workers: {wall:.1f} s wall, {cpu / runs:.3f} CPU s/run")
+    return {"config": "configs/realistic.toml", "controllers": list(cfg.montecarlo.controllers), "batches": batches,
+            "cpu_s_per_run": batches[-1]["cpu_s_per_run"],
+            "targets_s": {"200": 12.0, "1000": 60.0}}
+
+
+def montecarlo_lines(mc: dict) -> str:
+    parts = [f"{b['runs']:,} runs: {b['wall_s']:.1f} s wall on {b['workers']} workers, {b['cpu_s_per_run']:.3f} CPU s/run"
+             + (f", {b['failed']} failed" if b["failed"] else "") for b in mc["batches"]]
+    return (f"Monte Carlo ({mc['config']}, controllers {', '.join(mc['controllers'])}; targets: 200 runs <= 12 s, "
+            f"1,000 <= 60 s on 2 cores): " + "; ".join(parts) + ".")
+
+
 # ------------------------------------------------------------------------------ driver
 def _met(key, value):
     op, target = TARGETS[key]
@@ -348,10 +396,54 @@ def markdown_table(result: dict) -> str:
                  "of the inlined dynamics) dominates, not LLVM (`NUMBA_OPT=0` saves under 10 %).  `make install` "
                  "ends with `fitsmc warmup`, which puts every block and the loop into the on-disk cache once "
                  "(~30 s), so users and the test suite start from the cold-start figure above."]
+    if d.get("peers"):
+        from .bench_peers import FAIRNESS_NOTE
+
+        tail += ["", "## Peers", "", FAIRNESS_NOTE]
+        head = head[:4] + peer_table(d["peers"], d["kernel"]["steps_per_s"]["median"]) + [
+            "", "How the peers are made comparable: see *Peers* below.", "", "## fitsmc's own figures", ""] + head[4:]
+    if d.get("montecarlo"):
+        tail += ["", montecarlo_lines(d["montecarlo"])]
     return "\n".join(head + rows + tail) + "\n"
 
 
-def run_bench(*, json_out: bool = False, markdown: str | None = None, quick: bool = False, repeats: int = 5) -> int:
+def bench_peer_section(repeats: int, quick: bool, kernel_steps_per_s: float) -> dict:
+    """The peers (:func:`fitsmc.bench_peers.run_peers`) on the kernel scenario, ratios against the kernel figure."""
+    from .bench_peers import run_peers
+
+    return run_peers(t_final=0.01 if quick else 0.2, repeats=1 if quick else max(1, min(repeats, 3)),
+                     kernel_steps_per_s=kernel_steps_per_s, log=_log)
+
+
+def peer_keys(peers: dict) -> dict:
+    """``peer_ratios`` and ``peer_agreement_rad`` by peer (None for a skipped or disagreeing peer)."""
+    p = peers["peers"]
+    return {"peer_ratios": {k: v["ratio"] for k, v in p.items()},
+            "peer_agreement_rad": {k: v["agreement_rad"] for k, v in p.items()},
+            "peer_status": {k: v["status"] for k, v in p.items()}}
+
+
+def peer_table(peers: dict, kernel_steps_per_s: float) -> list[str]:
+    """Markdown lines: the peer table that leads docs/benchmarks.md."""
+    rows = [f"fitsmc's kernel against what a user would pick instead, on the same scenario (the kernel figure: 4 joints, "
+            f"LuGre, FIT-SMC on the true state, 0.1 ms), each peer stepped from Python over {peers['steps']:,} steps "
+            f"and its trajectory checked against fitsmc's at every step (max |dq| <= "
+            f"{peers['agreement_limit_rad']:g} rad) before its time counts.", "",
+            "| peer | steps/s (median) | min | max | max abs dq vs fitsmc [rad] | fitsmc / peer |",
+            "|---|---|---|---|---|---|",
+            f"| fitsmc kernel (numba) | {kernel_steps_per_s:,.0f} | | | | 1 |"]
+    for name, e in peers["peers"].items():
+        if e["status"] in ("skipped", "failed"):
+            rows.append(f"| {name} | {e['status']}: {e['note']} | | | | n/a |")
+            continue
+        sp = e["steps_per_s"]
+        ratio = f"{e['ratio']:,.0f}" if e["ratio"] is not None else "n/a (disagrees)"
+        rows.append(f"| {name} | {sp['median']:,.0f} | {sp['min']:,.0f} | {sp['max']:,.0f} | {e['agreement_rad']:.1e} | {ratio} |")
+    return rows
+
+
+def run_bench(*, json_out: bool = False, markdown: str | None = None, quick: bool = False, repeats: int = 5,
+              peers: bool = False, montecarlo: bool = False) -> int:
     if isinstance(repeats, bool) or repeats < 1:
         raise ValueError(f"--repeats must be an integer >= 1, got {repeats!r}")
     if quick:
@@ -372,6 +464,12 @@ def run_bench(*, json_out: bool = False, markdown: str | None = None, quick: boo
     _log("deployment step latency")
     details["step"] = bench_step(repeats, n_calls=2000 if quick else 20000)
     ksps = details["kernel"]["steps_per_s"]["median"]
+    if peers:
+        _log("peers: NumPy, Pinocchio, MuJoCo, solve_ivp on the kernel scenario")
+        details["peers"] = bench_peer_section(repeats, quick, ksps)
+    if montecarlo:
+        _log("Monte Carlo batches (configs/realistic.toml, three controllers)")
+        details["montecarlo"] = bench_montecarlo(quick=quick)
     result = {
         "kernel_steps_per_s": ksps,
         "numpy_ratio": ksps / details["numpy"]["steps_per_s"]["median"] if details["numpy"] else None,
@@ -389,6 +487,11 @@ def run_bench(*, json_out: bool = False, markdown: str | None = None, quick: boo
     }
     for k in TARGETS:
         result["targets"][k]["met"] = _met(k, result[k])
+    if peers:
+        result.update(peer_keys(details["peers"]))
+    if montecarlo:
+        result["montecarlo_cpu_s_per_run"] = details["montecarlo"]["cpu_s_per_run"]
+        result["montecarlo_wall_s"] = {str(r["runs"]): r["wall_s"] for r in details["montecarlo"]["batches"]}
     if markdown:
         p = Path(markdown)
         p.parent.mkdir(parents=True, exist_ok=True)
@@ -406,4 +509,11 @@ def run_bench(*, json_out: bool = False, markdown: str | None = None, quick: boo
             op, tgt = TARGETS[k]
             print(f"{k:20s} {v if v is None else round(v, 4)!s:>14}   target {op} {tgt:g}   {'met' if result['targets'][k]['met'] else 'NOT met'}")
         print(f"{'paper_converged':20s} {result['paper_converged']!s:>14}")
+        if peers:
+            for k, e in details["peers"]["peers"].items():
+                val = f"{e['ratio']:.4g}" if e["ratio"] is not None else e["status"]
+                print(f"{'peer_ratios.' + k:20s} {val:>14}   {e['note']}")
+        if montecarlo:
+            for r in details["montecarlo"]["batches"]:
+                print(f"{'montecarlo_' + str(r['runs']):20s} {r['wall_s']:>14.2f}   s wall, {r['cpu_s_per_run']:.4f} CPU s/run")
     return 0

@@ -44,6 +44,25 @@ AGREEMENT_RAD = 1e-6
 SOLVE_IVP_RTOL = 1e-10
 SOLVE_IVP_ATOL = 1e-12
 
+#: the paragraph under docs/benchmarks.md's peer table
+FAIRNESS_NOTE = (
+    "Every peer steps the same closed loop one 0.1 ms period at a time from Python: FIT-SMC on the true state "
+    "(computed torque from the peer's own M and C qd + G), then one plant step.  fitsmc's plant is a discrete map "
+    "(`fitsmc.plant`: implicit friction with the exact bristle update around RK4), first order in the step: at "
+    "0.1 ms it lies about 1e-4 rad from the continuous solution (measured against a 1/32 step), so a peer that "
+    "integrated the continuous LuGre ODE could never agree to 1e-6 rad, and the agreement check would time "
+    "different work.  Each peer therefore runs the same map: the friction part (bristle update, linearly implicit "
+    "predictor, Newton corrector) is shared NumPy code (`fitsmc.bench_peers.plant_step`), and the peers differ in "
+    "the rigid body, the part a user hands to the library: **numpy** its own vectorised dynamics (every link's "
+    "Jacobian at once, M and C qd + G by projected Newton-Euler) and RK4; **pinocchio** `crba` + `nle` at the step's "
+    "start and `aba` at the RK4 stages; **mujoco** `mj_forward` (M, qfrc_bias) and `mj_step` with its RK4 "
+    "integrator, the LuGre torque applied per joint as `qfrc_applied`; **solve_ivp** RK45 at rtol 1e-10 over each "
+    "step for the rigid body (NumPy right-hand side).  A peer's ratio counts only if its trajectory agrees with "
+    "fitsmc's at every step to 1e-6 rad; a peer whose library is missing is listed as skipped.  The ratio is "
+    "fitsmc's kernel figure (the table below) over the peer's median steps/s; the plain NumPy loop of the table "
+    "below (`benchmarks/numpy_loop.py`, per-link RNEA calls) is the kernel's correctness twin, not a peer."
+)
+
 _FRICTION_FIELDS = ("sigma0", "sigma1", "sigma2", "tau_coulomb", "tau_static", "omega_stribeck", "exponent", "enabled")
 
 

@@ -213,7 +213,8 @@ def cmd_montecarlo(args) -> int:
 def cmd_bench(args) -> int:
     from .bench import run_bench
 
-    return run_bench(json_out=args.json, markdown=args.markdown, quick=args.quick, repeats=args.repeats)
+    return run_bench(json_out=args.json, markdown=args.markdown, quick=args.quick, repeats=args.repeats,
+                     peers=args.peers, montecarlo=args.montecarlo)
 
 
 def warmup_modules() -> list:
@@ -380,6 +381,10 @@ def make_parser() -> argparse.ArgumentParser:
     b.add_argument("--markdown", metavar="FILE", default=None, help="write the Markdown table (docs/benchmarks.md)")
     b.add_argument("--quick", action="store_true", help="short horizons and few repeats (smoke test)")
     b.add_argument("--repeats", type=int, default=5, help="timed runs per figure (default 5, at least 1)")
+    b.add_argument("--peers", action="store_true", help="also step the kernel scenario with NumPy, Pinocchio, MuJoCo and "
+                                                        "solve_ivp and report fitsmc / peer (peer_ratios in --json)")
+    b.add_argument("--montecarlo", action="store_true", help="also time fitsmc montecarlo on configs/realistic.toml "
+                                                             "(200 and 1,000 runs; --quick: 8 and 16)")
     b.set_defaults(func=cmd_bench)
 
     w = sub.add_parser("warmup", help="compile the kernels of the bundled configs into numba's cache",
