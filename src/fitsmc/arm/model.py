@@ -9,6 +9,7 @@ return new arrays.  Inside the simulation the kernels are called directly on :at
 from __future__ import annotations
 
 import math
+import os
 from dataclasses import dataclass, field
 from importlib import resources
 from pathlib import Path
@@ -98,11 +99,36 @@ _JOINT_OPTIONAL = {"offset_deg": ("number", "deg"), "armature": ("number", "kg m
                    "inertia_diag": ((3,), "kg m^2"), "provenance": ("table", "")}
 
 
+_ARM_FILE_CACHE: dict = {}
+_ARM_FILE_CACHE_SIZE = 16
+
+
 def _read_arm_file(path) -> dict:
-    """Read and parse an arm TOML file; every failure is a ValueError naming the file."""
+    """Read and parse an arm TOML file; every failure is a ValueError naming the file.
+
+    A parse is kept per (path, mtime, size) and handed out as a deep copy: a Monte Carlo run
+    builds the true and the nominal arm for each controller, and parsing the preset was ~7 % of
+    its CPU time; a changed file has a new mtime or size and is parsed again.
+    """
+    import copy
+
     from ..io import read_toml
 
-    return read_toml(path, kind="arm", limit=MAX_ARM_FILE_BYTES)
+    key = None
+    if isinstance(path, (str, os.PathLike)):
+        try:
+            st = os.stat(path)
+            key = (os.path.abspath(os.fspath(path)), st.st_mtime_ns, st.st_size)
+        except (OSError, ValueError, TypeError):
+            key = None                      # read_toml names the problem
+    if key is not None and key in _ARM_FILE_CACHE:
+        return copy.deepcopy(_ARM_FILE_CACHE[key])
+    data = read_toml(path, kind="arm", limit=MAX_ARM_FILE_BYTES)
+    if key is not None:
+        if len(_ARM_FILE_CACHE) >= _ARM_FILE_CACHE_SIZE:
+            _ARM_FILE_CACHE.pop(next(iter(_ARM_FILE_CACHE)))
+        _ARM_FILE_CACHE[key] = copy.deepcopy(data)
+    return data
 
 
 def _finite_number(v) -> bool:

@@ -92,9 +92,7 @@ def _friction_key(f, j: int):
 
 @functools.lru_cache(maxsize=32)
 def _trained_net(key, hidden_units, seed, duration, v_max):
-    from ..estimator.nn import train_default
-    from ..friction import LuGre
+    # in this process by lru_cache, across processes by the on-disk content-hash cache
+    from ..estimator.nn.cache import trained_net
 
-    f = LuGre(1, sigma0=key[0], sigma1=key[1], sigma2=key[2], tau_coulomb=key[3], tau_static=key[4],
-              omega_stribeck=key[5], exponent=key[6])
-    return train_default(f, joint=0, seed=seed, duration=duration, v_max=v_max, hidden_units=hidden_units)
+    return trained_net(key, hidden_units, seed, duration, v_max)

@@ -1,0 +1,31 @@
+"""The parsed-arm-file cache (fitsmc.arm.model._read_arm_file): a changed file is read again."""
+
+import os
+
+import numpy as np
+
+from fitsmc.arm import model as am
+
+
+def test_changed_file_is_parsed_again(tmp_path):
+    src = am.preset_path("ed7220c")
+    p = tmp_path / "arm.toml"
+    text = src.read_text()
+    p.write_text(text)
+    a = am.Arm.from_file(p, joints=4)
+    assert "mass = " in text
+    first = next(line for line in text.splitlines() if line.strip().startswith("mass = "))
+    p.write_text(text.replace(first, first.split("=")[0] + "= 9.5", 1))
+    st = os.stat(p)
+    os.utime(p, ns=(st.st_atime_ns, st.st_mtime_ns + 1))   # even within one clock tick
+    b = am.Arm.from_file(p, joints=4)
+    assert 9.5 in np.asarray(b.mass) or not np.array_equal(a.mass, b.mass)
+
+
+def test_callers_cannot_corrupt_the_cache(tmp_path):
+    p = tmp_path / "arm.toml"
+    p.write_text(am.preset_path("ed7220c").read_text())
+    d = am._read_arm_file(p)
+    d["joint"].clear()
+    assert am._read_arm_file(p)["joint"]
+    np.testing.assert_array_equal(am.Arm.from_file(p).mass, am.Arm.from_file(am.preset_path("ed7220c")).mass)
