@@ -1,0 +1,35 @@
+"""``fitsmc bench --montecarlo``: the Monte Carlo batch figure runs and reports (its speed is never asserted)."""
+
+import pytest
+
+from fitsmc import bench
+
+
+@pytest.fixture(scope="module")
+def small():
+    return bench.bench_montecarlo(sizes=(2, 3), workers=1)
+
+
+def test_batches_reported(small):
+    assert small["config"] == "configs/realistic.toml"
+    assert small["controllers"] == ["fitsmc", "smc", "pid"]
+    assert [b["runs"] for b in small["batches"]] == [2, 3]
+    for b in small["batches"]:
+        assert b["failed"] == 0
+        assert b["wall_s"] > 0 and b["cpu_s"] > 0 and b["cpu_s_per_run"] == pytest.approx(b["cpu_s"] / b["runs"])
+    assert small["cpu_s_per_run"] == small["batches"][-1]["cpu_s_per_run"]
+
+
+def test_markdown_line(small):
+    line = bench.montecarlo_lines(small)
+    assert line.startswith("Monte Carlo (configs/realistic.toml, controllers fitsmc, smc, pid")
+    assert "2 runs:" in line and "3 runs:" in line and "CPU s/run" in line
+
+
+def test_cpu_counter_counts_children():
+    import subprocess
+    import sys
+
+    c0 = bench._cpu_s()
+    subprocess.run([sys.executable, "-c", "s = 0\nfor i in range(3_000_000): s += i"], check=True)
+    assert bench._cpu_s() - c0 > 0.05
