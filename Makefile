@@ -40,7 +40,7 @@ test-fast: $(VENV)/.installed-test
 	MPLBACKEND=Agg $(BIN)/python -m pytest -n 2 -q -m "not slow and not fuzz"
 
 bench: $(VENV)/.installed
-	$(BIN)/fitsmc bench --markdown docs/benchmarks.md
+	$(BIN)/fitsmc bench --peers --montecarlo --markdown docs/benchmarks.md
 
 # numba's cache only tracks each kernel's own file: after editing a kernel that others inline,
 # drop the cache so nothing stale is loaded

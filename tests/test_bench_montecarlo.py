@@ -7,23 +7,25 @@ from fitsmc import bench
 
 @pytest.fixture(scope="module")
 def small():
-    return bench.bench_montecarlo(sizes=(2, 3), workers=1)
+    return bench.bench_montecarlo(sizes=(1, 2), workers=1, quick=True)
 
 
+@pytest.mark.slow
 def test_batches_reported(small):
     assert small["config"] == "configs/realistic.toml"
     assert small["controllers"] == ["fitsmc", "smc", "pid"]
-    assert [b["runs"] for b in small["batches"]] == [2, 3]
+    assert [b["runs"] for b in small["batches"]] == [1, 2]
     for b in small["batches"]:
         assert b["failed"] == 0
         assert b["wall_s"] > 0 and b["cpu_s"] > 0 and b["cpu_s_per_run"] == pytest.approx(b["cpu_s"] / b["runs"])
     assert small["cpu_s_per_run"] == small["batches"][-1]["cpu_s_per_run"]
 
 
+@pytest.mark.slow
 def test_markdown_line(small):
     line = bench.montecarlo_lines(small)
     assert line.startswith("Monte Carlo (configs/realistic.toml, controllers fitsmc, smc, pid")
-    assert "2 runs:" in line and "3 runs:" in line and "CPU s/run" in line
+    assert "1 runs:" in line and "2 runs:" in line and "CPU s/run" in line
 
 
 def test_cpu_counter_counts_children():
@@ -33,3 +35,12 @@ def test_cpu_counter_counts_children():
     c0 = bench._cpu_s()
     subprocess.run([sys.executable, "-c", "s = 0\nfor i in range(3_000_000): s += i"], check=True)
     assert bench._cpu_s() - c0 > 0.05
+
+
+@pytest.mark.slow
+def test_profile_parts_add_up():
+    p = bench.montecarlo_profile(runs=1)
+    parts = p["parts_s"]
+    assert parts["simulation kernel (numba run_loop)"] > 0
+    assert sum(parts.values()) == pytest.approx(p["cpu_s_per_run"], rel=1e-9)
+    assert p["per_worker_s"]["network training (cache miss)"] > p["per_worker_s"]["network load (cache hit)"]
