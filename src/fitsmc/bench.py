@@ -395,7 +395,7 @@ def montecarlo_profile(runs: int = 10) -> dict:
     for i in range(1, runs + 1):
         run_one(base, i, 0)
     pr.disable()
-    st = pstats.Stats(pr).stats
+    st = pstats.Stats(pr).stats  # type: ignore[attr-defined]
     total = sum(v[2] for v in st.values())
     parts = {}
     for label, kind, fname, func in _MC_PARTS:

@@ -407,12 +407,12 @@ def run_peers(names=PEERS, *, t_final: float = 0.2, dt: float = 1e-4, repeats: i
     steps = q_ref.shape[0] - 1
     own = steps / wall_fitsmc
     base = kernel_steps_per_s if kernel_steps_per_s else own
-    out = {"horizon_s": float(t_final), "steps": int(steps), "dt_s": float(dt), "agreement_limit_rad": AGREEMENT_RAD,
+    out: dict = {"horizon_s": float(t_final), "steps": int(steps), "dt_s": float(dt), "agreement_limit_rad": AGREEMENT_RAD,
            "fitsmc_steps_per_s": float(base), "fitsmc_horizon_steps_per_s": float(own), "peers": {}}
     for name in names:
         if log:
             log(f"peer {name} ({steps} steps, {repeats} runs)")
-        entry = {"status": None, "note": "", "agreement_rad": None, "steps_per_s": None, "ratio": None}
+        entry: dict = {"status": None, "note": "", "agreement_rad": None, "steps_per_s": None, "ratio": None}
         try:
             peer = make_peer(name, arm, dt)
         except PeerUnavailable as exc:

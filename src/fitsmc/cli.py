@@ -373,7 +373,7 @@ def make_parser() -> argparse.ArgumentParser:
     r.add_argument("--quiet", action="store_true", help="no progress output")
     r.set_defaults(func=cmd_reproduce)
 
-    b = sub.add_parser("bench", help="measure fitsmc's speed against a plain NumPy loop",
+    b = sub.add_parser("bench", help="measure fitsmc's speed (against NumPy, Pinocchio, MuJoCo, solve_ivp with --peers)",
                        description="Benchmark the simulation kernel, the NumPy reference loop, the paper run, JIT and "
                                    "cold-start times, batch scaling and the deployment step latency (median of >= 5 runs "
                                    "after a warm-up, with min and max).")

@@ -42,7 +42,7 @@ def _code_digest() -> str:
     h = hashlib.sha256()
     for mod in (estimator, packed, training, training_data, friction):
         try:
-            h.update(Path(mod.__file__).read_bytes())
+            h.update(Path(str(mod.__file__)).read_bytes())
         except (OSError, TypeError):            # frozen / zipped: the versions still key it
             h.update(mod.__name__.encode())
     return h.hexdigest()
