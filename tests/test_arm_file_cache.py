@@ -29,3 +29,13 @@ def test_callers_cannot_corrupt_the_cache(tmp_path):
     d["joint"].clear()
     assert am._read_arm_file(p)["joint"]
     np.testing.assert_array_equal(am.Arm.from_file(p).mass, am.Arm.from_file(am.preset_path("ed7220c")).mass)
+
+
+def test_unchanged_file_gives_the_same_immutable_arm(tmp_path):
+    p = tmp_path / "arm.toml"
+    p.write_text(am.preset_path("ed7220c").read_text())
+    a, b = am.Arm.from_file(p, joints=4, payload=1.0), am.Arm.from_file(p, joints=4, payload=1.0)
+    assert a is b
+    assert not a.mass.flags.writeable                      # shared, so it must be read-only
+    assert am.Arm.from_file(p, joints=4, payload=0.5) is not a
+    assert am.Arm.from_file(p, joints=3, payload=1.0).n == 3

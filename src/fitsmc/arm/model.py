@@ -100,7 +100,19 @@ _JOINT_OPTIONAL = {"offset_deg": ("number", "deg"), "armature": ("number", "kg m
 
 
 _ARM_FILE_CACHE: dict = {}
+_ARM_CACHE: dict = {}
 _ARM_FILE_CACHE_SIZE = 16
+
+
+def _file_key(path):
+    """(absolute path, mtime, size) of a file on disk, or None (not a path, or unreadable)."""
+    if not isinstance(path, (str, os.PathLike)):
+        return None
+    try:
+        st = os.stat(path)
+        return (os.path.abspath(os.fspath(path)), st.st_mtime_ns, st.st_size)
+    except (OSError, ValueError, TypeError):
+        return None
 
 
 def _read_arm_file(path) -> dict:
@@ -114,13 +126,7 @@ def _read_arm_file(path) -> dict:
 
     from ..io import read_toml
 
-    key = None
-    if isinstance(path, (str, os.PathLike)):
-        try:
-            st = os.stat(path)
-            key = (os.path.abspath(os.fspath(path)), st.st_mtime_ns, st.st_size)
-        except (OSError, ValueError, TypeError):
-            key = None                      # read_toml names the problem
+    key = _file_key(path)                   # None: read_toml names the problem
     if key is not None and key in _ARM_FILE_CACHE:
         return copy.deepcopy(_ARM_FILE_CACHE[key])
     data = read_toml(path, kind="arm", limit=MAX_ARM_FILE_BYTES)
@@ -328,7 +334,23 @@ class Arm:
         payload : float, optional
             Point mass at the tool point [kg]; default from the file (``payload_default``).
         """
-        return cls._from_toml(_read_arm_file(path), joints=joints, payload=payload, source=str(path))
+        # an Arm is immutable (frozen, read-only arrays): one built from an unchanged file is reused
+        # (a Monte Carlo run builds the plant's and the nominal arm for each of its controllers)
+        fk = _file_key(path)
+        key = None if fk is None or cls is not Arm else (fk, joints, payload)
+        if key is not None:
+            try:
+                hit = _ARM_CACHE.get(key)
+            except TypeError:                   # an unhashable joints/payload: _from_toml names it
+                key, hit = None, None
+            if hit is not None:
+                return hit
+        arm = cls._from_toml(_read_arm_file(path), joints=joints, payload=payload, source=str(path))
+        if key is not None:
+            if len(_ARM_CACHE) >= _ARM_FILE_CACHE_SIZE:
+                _ARM_CACHE.pop(next(iter(_ARM_CACHE)))
+            _ARM_CACHE[key] = arm
+        return arm
 
     @classmethod
     def _from_toml(cls, data: dict, *, joints, payload, source: str) -> "Arm":
