@@ -99,6 +99,7 @@ def test_skipped_peer_in_table():
 
 @pytest.mark.parametrize("kw,match", [
     (dict(names=["matlab"]), "peer must be one of"),
+    (dict(names="matlab"), "got .matlab."),
     (dict(t_final=float("nan")), "peer horizon"),
     (dict(t_final=0.0), "peer horizon"),
     (dict(repeats=0), "peer repeats"),

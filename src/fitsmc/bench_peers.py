@@ -154,7 +154,7 @@ class NumpyPeer:
     Forward kinematics is the one loop (a product of n rotations); then every link's Jacobian at
     once, ``M = sum Jv^T m Jv + Jw^T I Jw + diag(armature)`` and the bias ``C qd + G`` as the
     projection ``sum Jv^T m a_c + Jw^T (I alpha + w x I w)`` of the link accelerations at zero
-    joint acceleration (Newton-Euler, Eqs. 1-3 of the paper's model, :mod:`fitsmc.arm.dynamics`).
+    joint acceleration (Newton-Euler for Eq. 1's M, C qd and G; fitsmc's own is :mod:`fitsmc.arm.dynamics`).
     """
 
     name = "numpy"
@@ -399,6 +399,7 @@ def run_peers(names=PEERS, *, t_final: float = 0.2, dt: float = 1e-4, repeats: i
         raise ValueError(f"peer horizon must be a finite number >= dt = {dt:g} s, got {t_final!r}")
     if isinstance(repeats, bool) or not isinstance(repeats, int) or repeats < 1:
         raise ValueError(f"peer repeats must be an integer >= 1, got {repeats!r}")
+    names = (names,) if isinstance(names, str) else tuple(names)
     unknown = [p for p in names if p not in PEERS]
     if unknown:
         raise ValueError(f"peer must be one of {', '.join(PEERS)}, got {unknown[0]!r}")
