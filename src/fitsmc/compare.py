@@ -97,12 +97,15 @@ def run_metrics(res, arm, drive_torque=None) -> dict:
     return evaluate_run(res, arm, drive_torque=drive_torque)
 
 
-def evaluate(cfg: C.Config, name: str) -> dict:
-    """Build and simulate variant ``name``; returns a JSON-ready record and the result."""
+def evaluate(cfg: C.Config, name: str, **sim_options) -> dict:
+    """Build and simulate variant ``name``; returns a JSON-ready record and the result.
+
+    ``sim_options`` go to :func:`fitsmc.simulation.simulate` (a Monte Carlo worker passes
+    ``chunk_wall_time=math.inf``: one kernel call, bitwise the same result)."""
     vc = variant_config(cfg, name)
     t0 = time.perf_counter()
     run = build(vc)
-    res = run.simulate(throw=False)
+    res = run.simulate(throw=False, **sim_options)
     wall = time.perf_counter() - t0
     ev = run_metrics(res, run.arm, run.drive_torque(res))
     rec = {

@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import hashlib
 import json
+import math
 import os
 import socket
 import time
@@ -133,7 +134,9 @@ def run_one(base: dict, i: int, seed: int, expect: dict | None = None) -> dict:
     if rcfg is not None:
         for name in cfg.montecarlo.controllers:
             try:
-                r = evaluate(rcfg, name)["record"]
+                # one kernel call per simulation: the chunks exist so that Ctrl-C is seen between them,
+                # and a batch is stopped by its parent; each call re-types ~20 arguments (~1.5 ms)
+                r = evaluate(rcfg, name, chunk_wall_time=math.inf)["record"]
                 # an ok run's message only carries its wall time: keep records deterministic
                 entry = {"status": r["status"], "message": "" if r["status"] == "ok" else r["message"],
                          "metrics": r["metrics"]}
