@@ -444,7 +444,7 @@ def montecarlo_lines(mc: dict) -> str:
             rows.append(f"| {k} | {v:.4f} | {v / prof['cpu_s_per_run']:.0%} |")
         for k, v in prof["per_worker_s"].items():
             rows.append(f"| once per worker: {k} | {v:.3f} | |")
-        text += "\n".join(rows)
+        text += "\n" + "\n".join(rows)
     return text + "\n\n" + MONTECARLO_NOTE
 
 
@@ -506,7 +506,8 @@ def markdown_table(result: dict) -> str:
     m = result["machine"]
     head = [
         "# Benchmarks", "",
-        f"Measured by `fitsmc bench --markdown docs/benchmarks.md` ({'quick' if result['quick'] else 'full'} mode) on "
+        f"Measured by `fitsmc bench{' --peers' if d.get('peers') else ''}{' --montecarlo' if d.get('montecarlo') else ''} "
+        f"--markdown docs/benchmarks.md` ({'quick' if result['quick'] else 'full'} mode) on "
         f"{m['cpu']}, {m['cores']} cores, Python {m['python']}, numpy {m['numpy']}, numba {m['numba']}, fitsmc {m['fitsmc']}. "
         "Each figure is the median of the timed runs after a warm-up, with min and max; targets are from issue 4 "
         "and are never asserted by tests.", "",

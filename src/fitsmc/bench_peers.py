@@ -59,8 +59,8 @@ FAIRNESS_NOTE = (
     "integrator, the LuGre torque applied per joint as `qfrc_applied`; **solve_ivp** RK45 at rtol 1e-10 over each "
     "step for the rigid body (NumPy right-hand side).  A peer's ratio counts only if its trajectory agrees with "
     "fitsmc's at every step to 1e-6 rad; a peer whose library is missing is listed as skipped.  The ratio is "
-    "fitsmc's kernel figure (the table below) over the peer's median steps/s; the plain NumPy loop of the table "
-    "below (`benchmarks/numpy_loop.py`, per-link RNEA calls) is the kernel's correctness twin, not a peer."
+    "fitsmc's kernel figure (the kernel row of fitsmc's own figures) over the peer's median steps/s; the plain "
+    "NumPy loop of that table (`benchmarks/numpy_loop.py`, per-link RNEA calls) is the kernel's correctness twin, not a peer."
 )
 
 _FRICTION_FIELDS = ("sigma0", "sigma1", "sigma2", "tau_coulomb", "tau_static", "omega_stribeck", "exponent", "enabled")
