@@ -54,7 +54,7 @@ constraints: $(VENV)/.installed-test
 	  | grep -v -i -E '^(fitsmc|pip|setuptools|wheel)=='; } > constraints.txt.new && mv constraints.txt.new constraints.txt
 
 bench: $(VENV)/.installed
-	$(BIN)/fitsmc bench --markdown docs/benchmarks.md
+	$(BIN)/fitsmc bench --peers --montecarlo --markdown docs/benchmarks.md
 
 # numba's cache only tracks each kernel's own file: after editing a kernel that others inline,
 # drop the cache so nothing stale is loaded

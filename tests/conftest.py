@@ -3,6 +3,11 @@
 import os
 
 os.environ.setdefault("MPLBACKEND", "Agg")
+# the trained-network cache of the suite lives in the temp folder, not in the user's ~/.cache
+# (shared by the xdist workers: its writes are atomic)
+import tempfile  # noqa: E402
+
+os.environ.setdefault("FITSMC_CACHE_DIR", os.path.join(tempfile.gettempdir(), f"fitsmc-test-cache-{os.getuid()}"))
 
 from hypothesis import settings  # noqa: E402
 

@@ -14,7 +14,12 @@ Scenarios (each figure the median of ``repeats`` >= 5 timed runs after a warm-up
 * **batch** - 64 runs (the kernel scenario, 1 s simulated each) on 1 and on 2 worker
   processes, a few runs per task message: the speed-up;
 * **step** - latency of one :meth:`fitsmc.deploy.DeployedController.step` (observer, estimator
-  and controller) for the 5-joint arm.
+  and controller) for the 5-joint arm;
+* **peers** (``--peers``) - the kernel scenario stepped from Python by NumPy, Pinocchio, MuJoCo
+  and scipy's solve_ivp (:mod:`fitsmc.bench_peers`); a peer's ratio counts only when its
+  trajectory agrees with fitsmc's to 1e-6 rad;
+* **montecarlo** (``--montecarlo``) - ``fitsmc montecarlo`` on configs/realistic.toml (three
+  controllers) for 200 and 1,000 runs on every core (:func:`bench_montecarlo`).
 
 Timed figures are reported, never asserted: targets are listed beside them.
 """
@@ -290,6 +295,177 @@ def bench_step(repeats: int, n_calls: int = 20000) -> dict:
     return {"joints": 5, "stack": "reference + RED + FFNN + FIT-SMC", "latency_us": _stats(per)}
 
 
+def _cpu_s() -> float:
+    """CPU seconds (user + system) of this process and of its reaped children (the workers)."""
+    import resource
+
+    me, kids = resource.getrusage(resource.RUSAGE_SELF), resource.getrusage(resource.RUSAGE_CHILDREN)
+    return me.ru_utime + me.ru_stime + kids.ru_utime + kids.ru_stime
+
+
+def bench_montecarlo(quick: bool = False, sizes=None, workers: int | None = None) -> dict:
+    """``fitsmc montecarlo configs/realistic.toml`` (three controllers) for 200 and 1,000 runs.
+
+    Each batch starts fresh worker processes on every core (as the CLI does), into a temporary
+    folder, without plots or progress; reported: wall time and CPU seconds per run (this process
+    plus its workers, so a shared machine's load does not inflate it).  ``--quick``: 8 and 16 runs.
+    """
+    from . import config as C
+    from .montecarlo import run_montecarlo
+    from .montecarlo.execution import _cores
+
+    cfg = C.load_config(Path(__file__).resolve().parent / "configs" / "realistic.toml")
+    sizes = tuple(sizes or ((8, 16) if quick else (200, 1000)))
+    workers = workers or _cores()
+    batches = []
+    for runs in sizes:
+        with tempfile.TemporaryDirectory(prefix="fitsmc-bench-mc-") as d:
+            c0, t0 = _cpu_s(), time.perf_counter()
+            s = run_montecarlo(cfg, runs, d, workers=workers, progress=False, plots=False, report=_log)
+            wall, cpu = time.perf_counter() - t0, _cpu_s() - c0
+        batches.append({"runs": runs, "workers": workers, "wall_s": wall, "cpu_s": cpu, "cpu_s_per_run": cpu / runs,
+                        "failed": s["failed_count"]})
+        _log(f"montecarlo {runs} runs on {workers} workers: {wall:.1f} s wall, {cpu / runs:.3f} CPU s/run")
+    _log("Monte Carlo profile (one warm process)")
+    profile = montecarlo_profile(runs=2 if quick else 10)
+    return {"config": "configs/realistic.toml", "controllers": list(cfg.montecarlo.controllers), "batches": batches,
+            "profile": profile,
+            "cpu_s_per_run": batches[-1]["cpu_s_per_run"],
+            "targets_s": {"200": 12.0, "1000": 60.0}}
+
+
+#: (label, how to find it in a cProfile of run_one): "tot" = own time of that function, "cum" = with callees
+_MC_PARTS = (
+    ("simulation kernel (numba run_loop)", "tot", "loop.py", "run_loop"),
+    ("build (arms, blocks, plant checks)", "cum", "build.py", "build"),
+    ("JIT dispatch (numba argument typing)", "cum", "dispatcher.py", "typeof_pyval"),
+    ("metrics", "cum", "compare.py", "run_metrics"),
+    ("config parsing (run, sample, variants)", "cum", "config/__init__.py", "parse_config"),
+)
+
+
+def montecarlo_profile(runs: int = 10) -> dict:
+    """CPU seconds per Monte Carlo run of configs/realistic.toml by part, in one warm process.
+
+    A cProfile (process-time clock) of :func:`fitsmc.montecarlo.experiment.run_one`; the
+    profiler inflates Python-heavy parts, so the shares are scaled to the run's CPU time measured
+    without it.  Per worker, once: importing fitsmc, and training the friction network (the
+    on-disk cache's miss, :mod:`fitsmc.estimator.nn.cache`) against loading it (its hit).
+    Transport = pickling the record there and back (what a worker sends); file write = appending
+    it to runs.jsonl.
+    """
+    import cProfile
+    import pickle
+    import pstats
+
+    from . import config as C
+    from .estimator.nn import cache as nn_cache
+    from .montecarlo.experiment import run_one
+    from .montecarlo.records import _Appender
+
+    cfg = C.load_config(Path(__file__).resolve().parent / "configs" / "realistic.toml")
+    base = C.config_to_dict(cfg)
+    est = cfg.estimator
+    from .config.estimator import _friction_key
+    from .friction import LuGre
+
+    key = _friction_key(LuGre(1), 0)
+    c0 = time.process_time()
+    nn_cache._train(key, est.hidden_units, est.train_seed, est.train_duration, est.train_v_max)
+    train = time.process_time() - c0
+    with tempfile.TemporaryDirectory(prefix="fitsmc-bench-nn-") as d:
+        old = os.environ.get(nn_cache.CACHE_ENV)
+        os.environ[nn_cache.CACHE_ENV] = d
+        try:
+            nn_cache.trained_net(key, est.hidden_units, est.train_seed, est.train_duration, est.train_v_max)
+            c0 = time.process_time()
+            nn_cache.trained_net(key, est.hidden_units, est.train_seed, est.train_duration, est.train_v_max)
+            load = time.process_time() - c0
+        finally:
+            if old is None:
+                os.environ.pop(nn_cache.CACHE_ENV, None)
+            else:
+                os.environ[nn_cache.CACHE_ENV] = old
+    run_one(base, 0, 0)                                   # warm (JIT cache, nets)
+    c0 = time.process_time()
+    recs = [run_one(base, i, 0) for i in range(1, runs + 1)]
+    per_run = (time.process_time() - c0) / runs
+    pr = cProfile.Profile(time.process_time)
+    pr.enable()
+    for i in range(1, runs + 1):
+        run_one(base, i, 0)
+    pr.disable()
+    st = pstats.Stats(pr).stats  # type: ignore[attr-defined]
+    total = sum(v[2] for v in st.values())
+    parts = {}
+    for label, kind, fname, func in _MC_PARTS:
+        idx = 2 if kind == "tot" else 3
+        parts[label] = sum(v[idx] for k, v in st.items() if k[0].endswith(fname) and k[2] == func) / total * per_run
+    parts["other Python (result assembly, checks, records)"] = per_run - sum(parts.values())
+    c0 = time.process_time()
+    for r in recs:
+        pickle.loads(pickle.dumps(r))
+    transport = (time.process_time() - c0) / runs
+    with tempfile.TemporaryDirectory(prefix="fitsmc-bench-mc-") as d:
+        app = _Appender(Path(d) / "runs.jsonl")
+        c0 = time.process_time()
+        for r in recs:
+            app.write(r)
+        app.close()
+        writes = (time.process_time() - c0) / runs
+    parts["result transport (pickle)"] = transport
+    parts["file writes (runs.jsonl)"] = writes
+    return {"runs": runs, "cpu_s_per_run": per_run + transport + writes, "parts_s": parts,
+            "per_worker_s": {"network training (cache miss)": train, "network load (cache hit)": load}}
+
+
+def montecarlo_lines(mc: dict) -> str:
+    tg = mc.get("targets_s", {})
+
+    def one(b):
+        txt = f"{b['runs']:,} runs: {b['wall_s']:.1f} s wall on {b['workers']} workers, {b['cpu_s_per_run']:.3f} CPU s/run"
+        # what idle cores would take: the CPU time spread over the workers
+        idle = b["cpu_s"] / b["workers"]
+        txt += f" (CPU / workers = {idle:.1f} s"
+        if str(b["runs"]) in tg:
+            t = tg[str(b["runs"])]
+            txt += f"; target {t:g} s: {'met' if idle <= t else f'missed by {idle / t:.1f}x'}"
+        txt += ")"
+        return txt + (f", {b['failed']} failed" if b["failed"] else "")
+
+    parts = [one(b) for b in mc["batches"]]
+    text = (f"Monte Carlo ({mc['config']}, controllers {', '.join(mc['controllers'])}; targets: 200 runs <= 12 s, "
+            f"1,000 <= 60 s on 2 cores): " + "; ".join(parts) + ".")
+    prof = mc.get("profile")
+    if prof:
+        rows = ["", f"Where a Monte Carlo run's CPU time goes (one warm worker, {prof['runs']} runs, "
+                    f"{prof['cpu_s_per_run']:.3f} CPU s per run):", "", "| part | CPU s per run | share |", "|---|---|---|"]
+        for k, v in prof["parts_s"].items():
+            rows.append(f"| {k} | {v:.4f} | {v / prof['cpu_s_per_run']:.0%} |")
+        for k, v in prof["per_worker_s"].items():
+            rows.append(f"| once per worker: {k} | {v:.3f} | |")
+        text += "\n" + "\n".join(rows)
+    return text + "\n\n" + MONTECARLO_NOTE
+
+
+#: the measured findings under the Monte Carlo figure (issue 14 item 2)
+MONTECARLO_NOTE = (
+    "The simulation kernel is most of a run: each run simulates 3 controllers x 3 s at the plant step 0.1 ms, "
+    "90,000 plant steps, and a plant step (implicit friction around RK4, 4 mass-matrix factorisations) costs about "
+    "as much as the kernel figure above says.  Fixed per-run work (building arms and blocks, plant checks, metrics, "
+    "config parsing) is most of the rest; result transport and file writes are negligible.  Levers taken: the friction "
+    "network is trained once per machine, not once per worker (an on-disk cache by content hash, "
+    "`fitsmc.estimator.nn.cache`, ~2.5 CPU s per worker per batch and per `fitsmc compare`), and a parsed arm file is "
+    "reused.  Lever refused after checking: the plant step at the control period (1 ms) is inside `plant.max_step` "
+    "(2.1 ms) but fails the convergence check at half the step: per-run final tool errors move by up to 10x between "
+    "1 ms and 0.5 ms (e.g. FIT-SMC 0.10 -> 1.03 mm), and even 0.1 ms against 0.05 ms moves them by up to 2.7x "
+    "(FIT-SMC 1.17 -> 3.11 mm; the stick-slip end of the move is sensitive to the step), so a coarser step would "
+    "change the Monte Carlo's answer, not only its speed.  What would close the gap: a plant step 3x cheaper (the "
+    "kernel work of issue 14 items 3-4), or several runs advanced in lockstep in one kernel so the per-step work "
+    "vectorises across runs."
+)
+
+
 # ------------------------------------------------------------------------------ driver
 def _met(key, value):
     op, target = TARGETS[key]
@@ -330,7 +506,8 @@ def markdown_table(result: dict) -> str:
     m = result["machine"]
     head = [
         "# Benchmarks", "",
-        f"Measured by `fitsmc bench --markdown docs/benchmarks.md` ({'quick' if result['quick'] else 'full'} mode) on "
+        f"Measured by `fitsmc bench{' --peers' if d.get('peers') else ''}{' --montecarlo' if d.get('montecarlo') else ''} "
+        f"--markdown docs/benchmarks.md` ({'quick' if result['quick'] else 'full'} mode) on "
         f"{m['cpu']}, {m['cores']} cores, Python {m['python']}, numpy {m['numpy']}, numba {m['numba']}, fitsmc {m['fitsmc']}. "
         "Each figure is the median of the timed runs after a warm-up, with min and max; targets are from issue 4 "
         "and are never asserted by tests.", "",
@@ -348,10 +525,54 @@ def markdown_table(result: dict) -> str:
                  "of the inlined dynamics) dominates, not LLVM (`NUMBA_OPT=0` saves under 10 %).  `make install` "
                  "ends with `fitsmc warmup`, which puts every block and the loop into the on-disk cache once "
                  "(~30 s), so users and the test suite start from the cold-start figure above."]
+    if d.get("peers"):
+        from .bench_peers import FAIRNESS_NOTE
+
+        tail += ["", "## Peers", "", FAIRNESS_NOTE]
+        head = head[:4] + peer_table(d["peers"], d["kernel"]["steps_per_s"]["median"]) + [
+            "", "How the peers are made comparable: see *Peers* below.", "", "## fitsmc's own figures", ""] + head[4:]
+    if d.get("montecarlo"):
+        tail += ["", montecarlo_lines(d["montecarlo"])]
     return "\n".join(head + rows + tail) + "\n"
 
 
-def run_bench(*, json_out: bool = False, markdown: str | None = None, quick: bool = False, repeats: int = 5) -> int:
+def bench_peer_section(repeats: int, quick: bool, kernel_steps_per_s: float) -> dict:
+    """The peers (:func:`fitsmc.bench_peers.run_peers`) on the kernel scenario, ratios against the kernel figure."""
+    from .bench_peers import run_peers
+
+    return run_peers(t_final=0.01 if quick else 0.2, repeats=1 if quick else max(1, min(repeats, 3)),
+                     kernel_steps_per_s=kernel_steps_per_s, log=_log)
+
+
+def peer_keys(peers: dict) -> dict:
+    """``peer_ratios`` and ``peer_agreement_rad`` by peer (None for a skipped or disagreeing peer)."""
+    p = peers["peers"]
+    return {"peer_ratios": {k: v["ratio"] for k, v in p.items()},
+            "peer_agreement_rad": {k: v["agreement_rad"] for k, v in p.items()},
+            "peer_status": {k: v["status"] for k, v in p.items()}}
+
+
+def peer_table(peers: dict, kernel_steps_per_s: float) -> list[str]:
+    """Markdown lines: the peer table that leads docs/benchmarks.md."""
+    rows = [f"fitsmc's kernel against what a user would pick instead, on the same scenario (the kernel figure: 4 joints, "
+            f"LuGre, FIT-SMC on the true state, 0.1 ms), each peer stepped from Python over {peers['steps']:,} steps "
+            f"and its trajectory checked against fitsmc's at every step (max |dq| <= "
+            f"{peers['agreement_limit_rad']:g} rad) before its time counts.", "",
+            "| peer | steps/s (median) | min | max | max abs dq vs fitsmc [rad] | fitsmc / peer |",
+            "|---|---|---|---|---|---|",
+            f"| fitsmc kernel (numba) | {kernel_steps_per_s:,.0f} | | | | 1 |"]
+    for name, e in peers["peers"].items():
+        if e["status"] in ("skipped", "failed"):
+            rows.append(f"| {name} | {e['status']}: {e['note']} | | | | n/a |")
+            continue
+        sp = e["steps_per_s"]
+        ratio = f"{e['ratio']:,.0f}" if e["ratio"] is not None else "n/a (disagrees)"
+        rows.append(f"| {name} | {sp['median']:,.0f} | {sp['min']:,.0f} | {sp['max']:,.0f} | {e['agreement_rad']:.1e} | {ratio} |")
+    return rows
+
+
+def run_bench(*, json_out: bool = False, markdown: str | None = None, quick: bool = False, repeats: int = 5,
+              peers: bool = False, montecarlo: bool = False) -> int:
     if isinstance(repeats, bool) or repeats < 1:
         raise ValueError(f"--repeats must be an integer >= 1, got {repeats!r}")
     if quick:
@@ -372,6 +593,12 @@ def run_bench(*, json_out: bool = False, markdown: str | None = None, quick: boo
     _log("deployment step latency")
     details["step"] = bench_step(repeats, n_calls=2000 if quick else 20000)
     ksps = details["kernel"]["steps_per_s"]["median"]
+    if peers:
+        _log("peers: NumPy, Pinocchio, MuJoCo, solve_ivp on the kernel scenario")
+        details["peers"] = bench_peer_section(repeats, quick, ksps)
+    if montecarlo:
+        _log("Monte Carlo batches (configs/realistic.toml, three controllers)")
+        details["montecarlo"] = bench_montecarlo(quick=quick)
     result = {
         "kernel_steps_per_s": ksps,
         "numpy_ratio": ksps / details["numpy"]["steps_per_s"]["median"] if details["numpy"] else None,
@@ -389,6 +616,11 @@ def run_bench(*, json_out: bool = False, markdown: str | None = None, quick: boo
     }
     for k in TARGETS:
         result["targets"][k]["met"] = _met(k, result[k])
+    if peers:
+        result.update(peer_keys(details["peers"]))
+    if montecarlo:
+        result["montecarlo_cpu_s_per_run"] = details["montecarlo"]["cpu_s_per_run"]
+        result["montecarlo_wall_s"] = {str(r["runs"]): r["wall_s"] for r in details["montecarlo"]["batches"]}
     if markdown:
         p = Path(markdown)
         p.parent.mkdir(parents=True, exist_ok=True)
@@ -406,4 +638,11 @@ def run_bench(*, json_out: bool = False, markdown: str | None = None, quick: boo
             op, tgt = TARGETS[k]
             print(f"{k:20s} {v if v is None else round(v, 4)!s:>14}   target {op} {tgt:g}   {'met' if result['targets'][k]['met'] else 'NOT met'}")
         print(f"{'paper_converged':20s} {result['paper_converged']!s:>14}")
+        if peers:
+            for k, e in details["peers"]["peers"].items():
+                val = f"{e['ratio']:.4g}" if e["ratio"] is not None else e["status"]
+                print(f"{'peer_ratios.' + k:20s} {val:>14}   {e['note']}")
+        if montecarlo:
+            for r in details["montecarlo"]["batches"]:
+                print(f"{'montecarlo_' + str(r['runs']):20s} {r['wall_s']:>14.2f}   s wall, {r['cpu_s_per_run']:.4f} CPU s/run")
     return 0

@@ -100,13 +100,16 @@ def run_metrics(res, arm, drive_torque=None) -> dict:
     return evaluate_run(res, arm, drive_torque=drive_torque)
 
 
-def evaluate(cfg: C.Config, name: str, engine: str | None = None) -> dict:
+def evaluate(cfg: C.Config, name: str, engine: str | None = None, **sim_options) -> dict:
     """Build and simulate variant ``name`` (on the plant ``engine``, default the config's);
-    returns a JSON-ready record and the result."""
+    returns a JSON-ready record and the result.
+
+    ``sim_options`` go to :func:`fitsmc.simulation.simulate` (a Monte Carlo worker passes
+    ``chunk_wall_time=math.inf``: one kernel call, bitwise the same result)."""
     vc = variant_config(cfg, name, engine)
     t0 = time.perf_counter()
     run = build(vc)
-    res = run.simulate(throw=False)
+    res = run.simulate(throw=False, **sim_options)
     wall = time.perf_counter() - t0
     ev = run_metrics(res, run.arm, run.drive_torque(res))
     rec = {

@@ -9,6 +9,7 @@ return new arrays.  Inside the simulation the kernels are called directly on :at
 from __future__ import annotations
 
 import math
+import os
 from dataclasses import dataclass, field
 from importlib import resources
 from pathlib import Path
@@ -259,9 +260,26 @@ class Arm:
         payload : float, optional
             Point mass at the tool point [kg]; default from the file (``payload_default``).
         """
-        from .arm_file import _read_arm_file, arm_from_toml
+        from .arm_file import _ARM_CACHE, _ARM_FILE_CACHE_SIZE, _file_key, _read_arm_file, arm_from_toml
 
-        return arm_from_toml(cls, _read_arm_file(path), joints=joints, payload=payload, source=str(path))
+        # an Arm is immutable (frozen, read-only arrays): one built from an unchanged file is reused
+        # (a Monte Carlo run builds the plant's and the nominal arm for each of its controllers)
+        fk = _file_key(path)
+        key = None if fk is None or cls is not Arm else (fk, joints, payload)
+        if key is not None:
+            try:
+                hit = _ARM_CACHE.get(key)
+            except TypeError:                   # an unhashable joints/payload: arm_from_toml names it
+                key, hit = None, None
+            if hit is not None:
+                return hit
+
+        arm = arm_from_toml(cls, _read_arm_file(path), joints=joints, payload=payload, source=str(path))
+        if key is not None:
+            if len(_ARM_CACHE) >= _ARM_FILE_CACHE_SIZE:
+                _ARM_CACHE.pop(next(iter(_ARM_CACHE)))
+            _ARM_CACHE[key] = arm
+        return arm
 
     def replace(self, **changes) -> "Arm":
         """A copy with some fields changed (e.g. a nominal model that differs from the plant).
