@@ -1,9 +1,10 @@
-"""The parsed-arm-file cache (fitsmc.arm.model._read_arm_file): a changed file is read again."""
+"""The parsed-arm-file cache (fitsmc.arm.arm_file._read_arm_file): a changed file is read again."""
 
 import os
 
 import numpy as np
 
+from fitsmc.arm import arm_file as af
 from fitsmc.arm import model as am
 
 
@@ -25,9 +26,9 @@ def test_changed_file_is_parsed_again(tmp_path):
 def test_callers_cannot_corrupt_the_cache(tmp_path):
     p = tmp_path / "arm.toml"
     p.write_text(am.preset_path("ed7220c").read_text())
-    d = am._read_arm_file(p)
+    d = af._read_arm_file(p)
     d["joint"].clear()
-    assert am._read_arm_file(p)["joint"]
+    assert af._read_arm_file(p)["joint"]
     np.testing.assert_array_equal(am.Arm.from_file(p).mass, am.Arm.from_file(am.preset_path("ed7220c")).mass)
 
 
