@@ -311,6 +311,11 @@ def cmd_config(args) -> int:
     return EXIT_OK
 
 
+def cmd_tune(args) -> int:
+    from .tune.cli import run
+    return run(args, _out_dir, _note, UsageError)
+
+
 def make_parser() -> argparse.ArgumentParser:
     p = _Parser(prog="fitsmc", description=(
         "FIT-SMC lab: simulate n-DoF arms with LuGre friction under sliding-mode control with "
@@ -362,6 +367,21 @@ def make_parser() -> argparse.ArgumentParser:
     m.add_argument("--quiet", action="store_true", help="no progress bar")
     m.add_argument("--no-plots", action="store_true", help="skip the PNG figures")
     m.set_defaults(func=cmd_montecarlo)
+
+    t = sub.add_parser("tune", help="tune a controller's gains with Optuna on a config's scenario",
+                       description="Optuna study over [tune.space.<kind>] of the config; SQLite storage in --out "
+                                   "(or --storage URL), --resume continues it; writes trials/, trials.csv, trials.json, "
+                                   "best.toml, best.json, history.png, importances.png (pareto.png).  See docs/tuning.md.")
+    t.add_argument("config", help="TOML config file with a [tune] table (e.g. configs/realistic.toml)")
+    t.add_argument("--controller", required=True, help="controller variant to tune (pid, ctc, smc, fitsmc, ...)")
+    t.add_argument("--trials", type=int, required=True, help="finished trials the study must hold (budget)")
+    t.add_argument("--out", required=True, help="output directory (holds study.db by default)")
+    t.add_argument("--storage", default=None, help="Optuna RDB URL, e.g. postgresql://user@host/db (default: sqlite in --out)")
+    t.add_argument("--resume", action="store_true", help="continue the study in --out / --storage")
+    t.add_argument("--workers", type=int, default=1, help="worker processes (default 1: deterministic)")
+    t.add_argument("--seed", type=int, default=0, help="sampler seed (default 0)")
+    t.add_argument("--quiet", action="store_true", help="no progress bar")
+    t.set_defaults(func=cmd_tune)
 
     r = sub.add_parser("reproduce", help="reproduce the paper's Tables 3-4 and Figs. 4-10",
                        description="Run the paper's experiment (configs/paper.toml): FIT-SMC + RED + FFNN on the "

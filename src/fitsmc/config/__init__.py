@@ -3,7 +3,7 @@
 Tables: ``[arm]``, ``[friction]``, ``[sim]``, ``[reference]``, ``[sensor]``, ``[observer]``,
 ``[estimator]``, ``[controller]``, ``[actuator]`` (with ``[actuator.disturbance]``), ``[nominal]``
 (the controller's model when it differs from the plant), and for the experiments ``[compare]``
-(``fitsmc compare``) and ``[montecarlo]`` (``fitsmc montecarlo``).  A missing table means the
+(``fitsmc compare``), ``[montecarlo]`` (``fitsmc montecarlo``) and ``[tune]`` (``fitsmc tune``).  A missing table means the
 paper's setting: exact sensors and actuators, nominal model = plant.  Every field has a type and
 a range; unknown keys, NaN/inf and wrong types are errors.  :func:`load_config` raises
 :class:`ConfigError` (a ``ValueError``) whose message is one line per problem naming the key, the
@@ -44,6 +44,7 @@ from .observer import BackwardDifferenceConfig, LevantConfig, REDConfig, TrueSta
 from .plant import ArmConfig, FrictionConfig, NominalConfig, SimConfig, horizon_error  # noqa: F401
 from .reference import QuinticReferenceConfig, SineReferenceConfig, StepReferenceConfig  # noqa: F401
 from .sensor import EncoderConfig, IdealSensorConfig  # noqa: F401
+from .tune import GainRange, TuneConfig, check_tune  # noqa: F401
 from .types import *  # noqa: F401,F403
 from .types import (ECHO_CHARS, MAX_CONFIG_BYTES, MAX_ERRORS_SHOWN, MAX_ITEMS, MAX_JOINTS,  # noqa: F401
                     MAX_RED_GAIN, MIN_COUNTS_PER_REV, BlockConfig, ConfigError, ControllerConfig, Variant,
@@ -93,6 +94,7 @@ class _ConfigChecks(_Table):
         self._check_blocks()
         self._check_sample_keys()
         self._check_reference_time()
+        check_tune(self, _gain_tables())
         return self
 
     def _check_reference_time(self):
@@ -259,6 +261,7 @@ def schema() -> SimpleNamespace:
     fields["nominal"] = (NominalConfig, NominalConfig())
     fields["compare"] = (compare_model, compare_model())
     fields["montecarlo"] = (montecarlo_model, montecarlo_model())
+    fields["tune"] = (TuneConfig, TuneConfig())
     config_model = create_model("Config", __base__=_ConfigChecks, __module__=__name__, __doc__="A whole run.",
                                 **fields)
     out = SimpleNamespace(Config=config_model, CompareConfig=compare_model, MonteCarloConfig=montecarlo_model,
