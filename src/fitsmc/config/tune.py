@@ -119,7 +119,7 @@ def check_tune(cfg, gain_tables: dict) -> None:
             if gain not in fields:
                 raise ValueError(f"{where}.{gain}: not a gain of controller {kind!r}; its keys: {', '.join(sorted(fields))}")
             default = fields[gain].default
-            if isinstance(default, bool) or not isinstance(default, (int, float, list)):
+            if isinstance(default, (bool, str)):
                 raise ValueError(f"{where}.{gain}: is not a number (default {default!r}) and cannot be tuned")
             for end in ("low", "high"):
                 v = getattr(rng, end)

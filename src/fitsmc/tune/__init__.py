@@ -22,9 +22,10 @@ Storage: ``sqlite:///<out>/study.db`` unless ``--storage URL`` (any SQLAlchemy U
 (``user_attrs["fail_reason"]``) and their parameters enqueued again, so the study ends with exactly
 ``--trials`` finished (complete + pruned) trials whose numbers are unique.
 
-Determinism: the trial with number ``k`` is sampled by ``TPESampler(seed=hash(seed, k))`` from the
-trials finished before it, so with one worker the same seed gives the same trials, whether the run
-was interrupted and resumed or not.  With ``--workers K > 1`` each trial is still a deterministic
+Determinism: the k-th finished trial is sampled by ``TPESampler(seed=hash(seed, k))`` from the k
+trials finished before it (failed ones are ignored by TPE), so with one worker the same seed gives
+the same sequence of finished trials, whether the run was interrupted and resumed or not (only the
+trial numbers shift by the failed ones).  With ``--workers K > 1`` each trial is still a deterministic
 function of (seed, its number, the trials finished when it was asked), but which trials have
 finished then depends on timing: the set of trials is not reproducible; each trial's config is
 (``trials/trial_NNNN.toml`` re-runs with ``fitsmc simulate``).
@@ -243,12 +244,10 @@ def _run_trials(cfg, controller: str, storage_url: str, out: Path, seed: int, co
     baseline = study.user_attrs.get("baseline_metrics")
     trial_dir = out / "trials"
     for _ in range(count):
-        # the sampler of trial k is seeded by (seed, k): the same history gives the same trial
-        number_guess = len(study.get_trials(deepcopy=False))
-        study.sampler = _sampler(cfg.tune, seed, number_guess)
+        # the sampler is seeded by (seed, trials finished so far): the same history gives the same
+        # trial, and a trial failed by a kill (ignored by TPE) shifts neither seeds nor history
+        study.sampler = _sampler(cfg.tune, seed, len(_finished(study)))
         trial = study.ask()
-        if trial.number != number_guess:
-            study.sampler = _sampler(cfg.tune, seed, trial.number)
         params = _suggest(trial, space, n)
         try:
             d = trial_config(cfg, controller, params)
