@@ -316,6 +316,17 @@ def cmd_tune(args) -> int:
     return run(args, _out_dir, _note, UsageError)
 
 
+def cmd_study(args) -> int:
+    from . import config as C
+    from .study import run_study
+
+    cfg = C.load_config(args.config)
+    out = _out_dir(args.out)
+    s = run_study(cfg, out, runs=args.runs, workers=args.workers, progress=not args.quiet)
+    print(f"wrote {s['report']} (+ sweep.csv, sweep.json, sweep.png, study.json, montecarlo/)")
+    return EXIT_OK
+
+
 def make_parser() -> argparse.ArgumentParser:
     p = _Parser(prog="fitsmc", description=(
         "FIT-SMC lab: simulate n-DoF arms with LuGre friction under sliding-mode control with "
@@ -382,6 +393,17 @@ def make_parser() -> argparse.ArgumentParser:
     t.add_argument("--seed", type=int, default=0, help="sampler seed (default 0)")
     t.add_argument("--quiet", action="store_true", help="no progress bar")
     t.set_defaults(func=cmd_tune)
+
+    y = sub.add_parser("study", help="Monte Carlo of the tuned controllers + a sensing sweep, as report.md",
+                       description="Issue 12's study: montecarlo/ (the config's [montecarlo] batch) and a sensing sweep "
+                                   "(encoder resolution x noise x delay, RED vs differences vs true velocity); writes "
+                                   "report.md, sweep.csv, sweep.json, sweep.png, study.json into --out.")
+    y.add_argument("config", help="TOML config (e.g. configs/realistic.toml)")
+    y.add_argument("--out", required=True, help="output directory")
+    y.add_argument("--runs", type=int, default=40, help="Monte Carlo runs (0: sweep only; default 40)")
+    y.add_argument("--workers", type=int, default=None, help="Monte Carlo worker processes")
+    y.add_argument("--quiet", action="store_true", help="no progress bar")
+    y.set_defaults(func=cmd_study)
 
     r = sub.add_parser("reproduce", help="reproduce the paper's Tables 3-4 and Figs. 4-10",
                        description="Run the paper's experiment (configs/paper.toml): FIT-SMC + RED + FFNN on the "

@@ -1,0 +1,64 @@
+"""``fitsmc study`` (issue 12, item 4): the sensing sweep's cases are plain configs, and the smallest
+case's numbers are those of a direct ``fitsmc simulate`` of it."""
+
+from __future__ import annotations
+
+import csv
+import json
+import tomllib
+
+import pytest
+
+from fitsmc import config as C
+from fitsmc.cli import main
+from fitsmc.study import OBSERVERS, run_sweep, sweep_cases, write_report
+
+from helpers import ROOT
+
+GRID = {"counts_per_rev": [51200.0], "noise_std": [0.0], "delay": [0]}
+
+
+def _short_realistic():
+    d = tomllib.loads((ROOT / "configs" / "realistic.toml").read_text())
+    d["sim"]["t_final"] = 0.05
+    d["reference"]["duration"] = 0.04
+    d["actuator"]["disturbance"]["t_start"] = 0.02
+    d["estimator"] = {"kind": "none"}            # no network training in a unit test
+    d["montecarlo"]["controllers"] = ["fitsmc", "pid"]
+    return C.parse_config(d)
+
+
+def test_sweep_cases_cover_the_grid_smallest_first():
+    cfg = _short_realistic()
+    cases = sweep_cases(cfg, {"counts_per_rev": [51200.0, 6400.0], "noise_std": [0.0, 1e-4], "delay": [0, 2]})
+    assert len(cases) == 2 * 2 * 2 * len(OBSERVERS)
+    first = cases[0]
+    assert (first["counts_per_rev"], first["noise_std"], first["delay"], first["observer"]) == (51200.0, 0.0, 0, "red")
+    kinds = {c["observer"]: C.parse_config(c["config"]).observer.kind for c in cases[:len(OBSERVERS)]}
+    assert kinds == {"red": "red", "backward_difference": "backward_difference",
+                     "filtered_difference": "backward_difference", "true_velocity": "true_state"}
+    assert C.parse_config(cases[2]["config"]).observer.filter_time_constant == 0.005
+
+
+def test_sweep_smallest_case_equals_a_direct_simulate(tmp_path):
+    cfg = _short_realistic()
+    rows = run_sweep(cfg, tmp_path / "s", GRID, progress=False)
+    assert [r["observer"] for r in rows] == list(OBSERVERS)
+    with open(tmp_path / "s" / "sweep.csv") as fh:
+        csv_rows = list(csv.DictReader(fh))
+    assert len(csv_rows) == len(rows)
+    r0 = rows[0]
+    out = tmp_path / "sim"
+    assert main(["simulate", str(tmp_path / "s" / r0["config_file"]), "--out", str(out), "--quiet", "--no-plots"]) == 0
+    m = json.loads((out / "metrics.json").read_text())["aggregate"]
+    for k in ("rms_error_rad", "itae_rad_s2", "final_tool_error_mm"):
+        assert m[k] == pytest.approx(r0[k], rel=1e-12), k
+    rep = write_report(cfg, tmp_path / "s", None, rows)
+    text = rep.read_text()
+    assert "where does the RED earn its keep" in text and "| 51200 | 0 | 0 |" in text
+
+
+def test_study_cli_bad_input_is_one_line(tmp_path, capsys):
+    assert main(["study", str(tmp_path / "missing.toml"), "--out", str(tmp_path / "o")]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "missing.toml" in err[0]
