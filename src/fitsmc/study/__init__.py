@@ -117,7 +117,7 @@ def _plot_sweep(rows, out: Path) -> str:
 
 def _answer(rows) -> list[str]:
     """Per sensing case: the observer ranking by RMS error and where RED beats the differences."""
-    lines, wins, total = [], 0, 0
+    lines, wins, total, raw_wins = [], 0, 0, []
     sens = sorted({(r["counts_per_rev"], r["noise_std"], r["delay"]) for r in rows}, key=lambda s: (-s[0], s[1], s[2]))
     for s in sens:
         rs = {r["observer"]: r for r in rows if (r["counts_per_rev"], r["noise_std"], r["delay"]) == s}
@@ -128,9 +128,10 @@ def _answer(rows) -> list[str]:
         ratio = v("red") / best_diff if best_diff > 0 and math.isfinite(best_diff) else math.nan
         total += 1
         wins += ratio < 0.95
+        raw_wins.append(v("red") < 0.95 * v("backward_difference"))
         lines.append(f"| {int(s[0])} | {s[1]:g} | {s[2]} | " + " | ".join(f"{v(o):.3g}" for o in OBSERVERS)
                      + f" | {ratio:.2f} | " + " | ".join(f"{v(o, 'final_tool_error_mm'):.3g}" for o in OBSERVERS) + " |")
-    return lines, wins, total
+    return lines, wins, total, sum(raw_wins)
 
 
 def write_report(cfg, out: Path, mc: dict | None, rows: list) -> Path:
@@ -164,7 +165,7 @@ def write_report(cfg, out: Path, mc: dict | None, rows: list) -> Path:
     L.append("## (b) Sensing sweep: where does the RED earn its keep?\n")
     L.append("FIT-SMC with the config's gains, estimator and plant; only the encoder and the velocity source change. "
              "Each case's config is in `sweep/` (re-runs with `fitsmc simulate`), all numbers in `sweep.csv`.\n")
-    lines, wins, total = _answer(rows)
+    lines, wins, total, raw = _answer(rows)
     obs = list(OBSERVERS)
     L.append("| counts/rev | noise [rad] | delay [samples] | " + " | ".join(f"RMS {o}" for o in obs)
              + " | RED / best difference (RMS) | " + " | ".join(f"tool mm {o}" for o in obs) + " |")
@@ -172,7 +173,9 @@ def write_report(cfg, out: Path, mc: dict | None, rows: list) -> Path:
     L += lines
     L.append("")
     L.append(f"RED's RMS error is at least 5 % below the better of the two differences in {wins} of {total} sensing cases "
-             "(ratio < 0.95 in the table).\n")
+             f"(ratio < 0.95 in the table); it is at least 5 % below the raw backward difference in {raw} of {total} "
+             "(a failed run counts as infinite error).  Where it does not win, a first-order filtered difference "
+             "(5 ms) does as well or better at this control rate.\n")
     L.append("![sweep](sweep.png)\n")
     text = "\n".join(L)
     write_text_atomic(out / "report.md", text)
