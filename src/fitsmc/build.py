@@ -6,8 +6,9 @@ registry (:func:`fitsmc.blocks.build_block`: the table's ``kind`` names the regi
 implementation, whose config model maps its fields onto the constructor); an unregistered kind
 is an error, never a fallback to a default class.
 
-The plant is the configured ``[arm]`` and ``[friction]``; the controller and the estimators get
-the *nominal* model of ``[nominal]`` (:func:`build_nominal`).  Without a ``[nominal]`` table (or
+The plant is the configured ``[arm]`` and ``[friction]`` (times ``[plant.friction_scale]``, the
+true friction around the identified one); the controller and the estimators get the *nominal*
+model of ``[nominal]`` on the identified friction (:func:`build_nominal`).  Without a ``[nominal]`` table (or
 with every factor 1 and the plant's payload) the nominal model is the plant's own object, as in
 the paper.
 """
@@ -126,8 +127,30 @@ def build_nominal_friction(friction: LuGre, nom: C.NominalConfig) -> LuGre:
                  exponent=friction.exponent, enabled=friction.enabled.astype(bool))
 
 
-def build_nominal(cfg: C.Config, arm: Arm, friction: LuGre) -> tuple[Arm, LuGre]:
-    """(nominal arm, nominal friction): the plant's own objects unless ``[nominal]`` changes them."""
+FRICTION_PARAMS = ("sigma0", "sigma1", "sigma2", "tau_coulomb", "tau_static", "omega_stribeck")
+
+
+def build_plant_friction(identified: LuGre, scale: C.FrictionScaleConfig) -> LuGre:
+    """The plant's true LuGre model: the identified ``[friction]`` parameters times the
+    ``[plant.friction_scale]`` factors (the same object when every factor is 1).
+
+    The nominal model (:func:`build_nominal`) is built from ``identified``, not from this, so
+    sampling these factors changes the plant only: the controller, the estimators and the
+    network trained on the nominal friction (cached by content) stay the same."""
+    n = identified.n
+    if all(np.all(_scale(getattr(scale, k), n) == 1.0) for k in FRICTION_PARAMS):
+        return identified
+    return LuGre(n, **{k: getattr(identified, k) * _scale(getattr(scale, k), n) for k in FRICTION_PARAMS},
+                 exponent=identified.exponent, enabled=identified.enabled.astype(bool))
+
+
+def build_nominal(cfg: C.Config, arm: Arm, friction: LuGre, identified: LuGre | None = None) -> tuple[Arm, LuGre]:
+    """(nominal arm, nominal friction): the plant's own objects unless ``[nominal]`` changes them.
+
+    ``identified``: the ``[friction]`` model before the plant's ``[plant.friction_scale]``
+    (default ``friction``); the nominal friction is ``identified`` times the ``[nominal]``
+    friction factors, so it never sees the plant's true friction."""
+    identified = friction if identified is None else identified
     nom = cfg.nominal
     n = arm.n
 
@@ -138,10 +161,10 @@ def build_nominal(cfg: C.Config, arm: Arm, friction: LuGre) -> tuple[Arm, LuGre]
     if not (ones(("mass_scale", "com_scale", "inertia_scale", "armature_scale"))
             and (nom.payload is None or nom.payload == cfg.arm.payload)):
         nominal_arm = build_nominal_arm(cfg.arm, nom)
-    nominal_friction = friction
+    nominal_friction = identified
     if not ones(("sigma0_scale", "sigma1_scale", "sigma2_scale", "tau_coulomb_scale", "tau_static_scale",
                  "omega_stribeck_scale")):
-        nominal_friction = build_nominal_friction(friction, nom)
+        nominal_friction = build_nominal_friction(identified, nom)
     return nominal_arm, nominal_friction
 
 
@@ -227,9 +250,11 @@ def build(cfg: C.Config) -> Run:
         estimate = None
     if estimate is not None:
         check_memory(estimate, cfg.sim.memory_budget_mb)
-    friction = build_friction(cfg.friction, n)
+    identified = build_friction(cfg.friction, n)
+    # the plant's true friction varies around the identified one; the controller keeps the latter
+    friction = build_plant_friction(identified, cfg.plant.friction_scale)
     # the paper's controller knows the plant exactly; [nominal] makes it differ
-    nominal_arm, nominal_friction = build_nominal(cfg, arm, friction)
+    nominal_arm, nominal_friction = build_nominal(cfg, arm, friction, identified)
     ctx = BuildContext(n=n, nominal_arm=nominal_arm, nominal_friction=nominal_friction, sim_seed=cfg.sim.seed,
                        q0=cfg.sim.q0)
     estimator = build_block("estimator", cfg.estimator, ctx)

@@ -1,6 +1,6 @@
 """TOML configuration: one table per block of Fig. 2, validated by pydantic.
 
-Tables: ``[arm]``, ``[friction]``, ``[sim]``, ``[reference]``, ``[sensor]``, ``[observer]``,
+Tables: ``[arm]``, ``[friction]``, ``[plant]``, ``[sim]``, ``[reference]``, ``[sensor]``, ``[observer]``,
 ``[estimator]``, ``[controller]``, ``[actuator]`` (with ``[actuator.disturbance]``), ``[nominal]``
 (the controller's model when it differs from the plant), and for the experiments ``[compare]``
 (``fitsmc compare``), ``[montecarlo]`` (``fitsmc montecarlo``) and ``[tune]`` (``fitsmc tune``).  A missing table means the
@@ -41,7 +41,7 @@ from .experiments import (SAMPLE_FORBIDDEN, MAX_SAMPLE_KEYS, TARGET_METRICS, Cho
                           Distribution, LogUniformDist, NormalDist, UniformDist, make_compare_config,
                           make_montecarlo_config, variant_table)
 from .observer import BackwardDifferenceConfig, LevantConfig, REDConfig, TrueStateConfig  # noqa: F401
-from .plant import ArmConfig, FrictionConfig, NominalConfig, SimConfig, horizon_error  # noqa: F401
+from .plant import ArmConfig, FrictionConfig, FrictionScaleConfig, NominalConfig, PlantConfig, SimConfig, horizon_error  # noqa: F401
 from .reference import QuinticReferenceConfig, SineReferenceConfig, StepReferenceConfig  # noqa: F401
 from .sensor import EncoderConfig, IdealSensorConfig  # noqa: F401
 from .tune import GainRange, TuneConfig, check_tune  # noqa: F401
@@ -65,6 +65,7 @@ class _ConfigChecks(_Table):
     description: str = ""
     arm: ArmConfig = ArmConfig()
     friction: FrictionConfig = FrictionConfig()
+    plant: PlantConfig = PlantConfig()
     sim: SimConfig = SimConfig()
 
     @model_validator(mode="before")
@@ -81,6 +82,7 @@ class _ConfigChecks(_Table):
         n = self.arm.joints
         tables = [(t, getattr(self, t)) for t in ("friction", "sim", "reference", "sensor", "controller", "observer",
                                                   "estimator", "actuator", "nominal")]
+        tables.append(("plant.friction_scale", self.plant.friction_scale))
         if self.actuator.kind == "limited":
             tables.append(("actuator.disturbance", self.actuator.disturbance))
         for key in _gain_tables():
@@ -91,6 +93,7 @@ class _ConfigChecks(_Table):
                 if isinstance(val, list) and len(val) != n:
                     raise ValueError(f"{table}.{key} must have length {n} (arm.joints), got {len(val)}")
         self._check_nominal_friction()
+        self._check_plant_friction()
         self._check_blocks()
         self._check_sample_keys()
         self._check_reference_time()
@@ -168,6 +171,18 @@ class _ConfigChecks(_Table):
             if a < b:
                 raise ValueError(f"nominal.tau_static_scale: the nominal tau_static ({a:g} N m) must be >= the nominal "
                                  f"tau_coulomb ({b:g} N m) on joint {i}")
+
+    def _check_plant_friction(self):
+        # the plant's true friction must be a LuGre model too: static >= Coulomb on every joint
+        n = self.arm.joints
+        f, s = self.friction, self.plant.friction_scale
+        ts = [a * b for a, b in zip(_vec(f.tau_static, n), _vec(s.tau_static, n))]
+        tc = [a * b for a, b in zip(_vec(f.tau_coulomb, n), _vec(s.tau_coulomb, n))]
+        for i, (a, b) in enumerate(zip(ts, tc)):
+            if a < b:
+                raise ValueError(f"plant.friction_scale.tau_static: the plant's tau_static ({a:g} N m) must be >= its "
+                                 f"tau_coulomb ({b:g} N m) on joint {i} (friction.tau_static x friction_scale.tau_static "
+                                 ">= friction.tau_coulomb x friction_scale.tau_coulomb)")
 
     def _check_sample_keys(self):
         variants = schema().variants

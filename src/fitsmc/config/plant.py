@@ -1,4 +1,4 @@
-"""The plant and the run: ``[arm]``, ``[friction]``, ``[sim]`` and ``[nominal]``."""
+"""The plant and the run: ``[arm]``, ``[friction]``, ``[plant]``, ``[sim]`` and ``[nominal]``."""
 
 from __future__ import annotations
 
@@ -45,6 +45,37 @@ class FrictionConfig(_Table):
             if a < b:
                 raise ValueError(f"friction.tau_static ({a}) must be >= friction.tau_coulomb ({b})" + (f" on joint {i}" if k > 1 else ""))
         return self
+
+
+#: a factor on a model parameter (the [nominal] model's and the [plant] friction's)
+Scale = Annotated[float, Field(ge=1e-3, le=100, allow_inf_nan=False)]
+ScaleJ = _J(Scale)
+
+
+class FrictionScaleConfig(_Table):
+    """``[plant.friction_scale]``: the plant's true LuGre parameters as factors on ``[friction]``.
+
+    ``[friction]`` is the identified model (Table 2): what the controller and the estimators
+    know (times the ``[nominal]`` friction factors, default 1).  These factors make the plant's
+    *true* friction differ from it, per parameter (scalar or one value per joint), so a Monte
+    Carlo can sample the real friction around the identification while the nominal model, and
+    hence the trained network (cached by its content), stays the same.  All defaults 1: the
+    plant's friction is ``[friction]``, as in the paper.
+    """
+
+    sigma0: ScaleJ = 1.0
+    sigma1: ScaleJ = 1.0
+    sigma2: ScaleJ = 1.0
+    tau_coulomb: ScaleJ = 1.0
+    tau_static: ScaleJ = 1.0
+    omega_stribeck: ScaleJ = 1.0
+
+
+class PlantConfig(_Table):
+    """``[plant]``: the simulated plant beyond the arm's data: ``friction_scale``
+    (:class:`FrictionScaleConfig`, the true friction around the identified ``[friction]``)."""
+
+    friction_scale: FrictionScaleConfig = FrictionScaleConfig()
 
 
 def horizon_error(t_final: float, period: float, period_key: str, what: str) -> str | None:
@@ -104,8 +135,6 @@ class SimConfig(_Table):
 
 
 # ============================================================================ nominal model
-Scale = Annotated[float, Field(ge=1e-3, le=100, allow_inf_nan=False)]
-ScaleJ = _J(Scale)
 
 
 class NominalConfig(_Table):
@@ -114,8 +143,9 @@ class NominalConfig(_Table):
     Link ``mass``, ``com`` (centre-of-mass vector), ``inertia`` (tensor about the COM) and
     rotor ``armature`` are scaled per joint (scalar or one value per joint); ``payload`` [kg]
     is the payload the controller assumes (default: the plant's ``arm.payload``), merged at
-    the tool point after scaling.  The friction factors scale the plant's LuGre parameters
-    for the nominal copy used by the estimators.  All defaults: nominal = plant.
+    the tool point after scaling.  The friction factors scale the identified ``[friction]``
+    parameters for the nominal copy used by the estimators (the plant's true friction is
+    ``[friction]`` times ``[plant.friction_scale]``).  All defaults: nominal = plant.
     """
 
     mass_scale: ScaleJ = 1.0
