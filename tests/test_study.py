@@ -51,11 +51,34 @@ def test_sweep_smallest_case_equals_a_direct_simulate(tmp_path):
     out = tmp_path / "sim"
     assert main(["simulate", str(tmp_path / "s" / r0["config_file"]), "--out", str(out), "--quiet", "--no-plots"]) == 0
     m = json.loads((out / "metrics.json").read_text())["aggregate"]
-    for k in ("rms_error_rad", "itae_rad_s2", "final_tool_error_mm"):
+    for k in ("rms_error_rad", "itae_rad_s2", "final_tool_error_mm", "max_final_error_counts"):
         assert m[k] == pytest.approx(r0[k], rel=1e-12), k
     rep = write_report(cfg, tmp_path / "s", None, rows)
     text = rep.read_text()
     assert "where does the RED earn its keep" in text and "| 51200 | 0 | 0 |" in text
+    # final errors in mm and in counts of the case's encoder
+    assert "tool mm red" in text and "counts red" in text
+    assert f"{r0['max_final_error_counts']:.3g}" in text.split("| 51200 | 0 | 0 |")[1].splitlines()[0]
+
+
+def test_report_monte_carlo_table_has_mm_and_counts(tmp_path):
+    cfg = _short_realistic()
+    stats = lambda p50, p95: {"n": 3, "p50": p50, "p95": p95}
+    mc = {"runs": 3, "seed": 0, "controllers": {
+        "fitsmc": {"targets": {"final_tool_error_mm": {"fraction": 1.0}}, "failed_runs": 0,
+                   "metrics": {"itae_rad_s2": stats(0.002, 0.003), "final_tool_error_mm": stats(0.0412, 0.09),
+                               "max_final_error_counts": stats(1.234, 2.5)}},
+        "pid": {"targets": {"final_tool_error_mm": {"fraction": 0.5}}, "failed_runs": 0,
+                "metrics": {"itae_rad_s2": stats(0.004, 0.005), "final_tool_error_mm": stats(0.3, 0.6),
+                            "max_final_error_counts": {"n": 0}}}}}
+    rows = run_sweep(cfg, tmp_path / "s", GRID, progress=False)
+    text = write_report(cfg, tmp_path, mc, rows).read_text()
+    assert "max final joint error p50 [counts]" in text
+    fit = next(l for l in text.splitlines() if l.startswith("| fitsmc |"))
+    assert "0.0412" in fit and "1.234" in fit and "2.5" in fit
+    pid = next(l for l in text.splitlines() if l.startswith("| pid |"))
+    assert "n/a" in pid
+    assert "ITAE p50 <= 0.5 x PID's: **met** (0.50 x)" in text
 
 
 def test_study_cli_bad_input_is_one_line(tmp_path, capsys):

@@ -51,12 +51,13 @@ from .simulation import to_jsonable
 METRIC_KEYS = AGGREGATE_METRICS
 #: the aggregates shown in compare.md (compare.csv and compare.json hold every one)
 TABLE_KEYS = ("settling_time_s", "overshoot_pct", "itae_rad_s2", "rms_error_rad", "max_error_rad", "final_tool_error_mm",
-              "max_final_error_rad", "peak_torque_Nm", "chattering_Nm_per_s")
+              "max_final_error_rad", "max_final_error_counts", "peak_torque_Nm", "chattering_Nm_per_s")
 METRIC_LABELS = {
     "settling_time_s": "settling [s]", "overshoot_pct": "overshoot [%]", "undershoot_pct": "undershoot [%]",
     "rise_time_s": "rise [s]", "iae_rad_s": "IAE [rad s]", "itae_rad_s2": "ITAE [rad s^2]",
     "rms_error_rad": "RMS error [rad]", "max_error_rad": "max error [rad]",
-    "max_final_error_rad": "max final joint error [rad]", "final_tool_error_mm": "final tool error [mm]",
+    "max_final_error_rad": "max final joint error [rad]", "max_final_error_counts": "max final joint error [counts]",
+    "final_tool_error_mm": "final tool error [mm]",
     "peak_torque_Nm": "peak |tau| [N m]", "chattering_Nm_per_s": "chattering [N m/s]",
     "peak_speed_rad_per_s": "peak |qd| [rad/s]",
 }
@@ -130,7 +131,7 @@ def markdown_table(records: dict) -> str:
 
 def _scenario(cfg: C.Config) -> dict:
     d = C.config_to_dict(cfg)
-    return {k: d[k] for k in ("name", "description", "arm", "friction", "sim", "reference", "sensor", "observer",
+    return {k: d[k] for k in ("name", "description", "arm", "friction", "plant", "sim", "reference", "sensor", "observer",
                               "actuator", "nominal")}
 
 

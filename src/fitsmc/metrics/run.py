@@ -33,14 +33,14 @@ _STEP_KEYS = {"rise_time_s": "rise_time", "settling_time_s": "settling_time", "o
               "undershoot_pct": "undershoot", "peak_time_s": "peak_time"}
 STEP_METRICS: tuple[str, ...] = tuple(_STEP_KEYS)
 TRACKING_METRICS: tuple[str, ...] = ("iae_rad_s", "itae_rad_s2", "rms_error_rad", "max_error_rad",
-                                     "final_error_rad")
+                                     "final_error_rad", "final_error_counts")
 EFFORT_METRICS: tuple[str, ...] = ("peak_torque_Nm", "chattering_Nm_per_s", "peak_speed_rad_per_s")
 #: per-joint metrics of :func:`evaluate_run`, in a stable order
 JOINT_METRICS: tuple[str, ...] = STEP_METRICS + TRACKING_METRICS + EFFORT_METRICS
 #: aggregated metrics of :func:`evaluate_run` (also the metrics a Monte Carlo target may bound)
 AGGREGATE_METRICS: tuple[str, ...] = (
     "settling_time_s", "overshoot_pct", "undershoot_pct", "rise_time_s", "iae_rad_s", "itae_rad_s2",
-    "rms_error_rad", "max_error_rad", "max_final_error_rad", "final_tool_error_mm", "peak_torque_Nm",
+    "rms_error_rad", "max_error_rad", "max_final_error_rad", "max_final_error_counts", "final_tool_error_mm", "peak_torque_Nm",
     "chattering_Nm_per_s", "peak_speed_rad_per_s")
 
 _NAN_REASON = {
@@ -98,6 +98,19 @@ def _step_joints(ref: dict | None, t: np.ndarray, n: int) -> tuple[list, list]:
     return steps, reasons
 
 
+def _counts_per_rev(meta: dict, n: int) -> tuple[np.ndarray, str | None]:
+    """(counts per joint revolution of the run's encoder, 0 where none; the reason when there is
+    no quantising sensor at all) from ``meta.blocks.sensor``."""
+    sensor = (meta.get("blocks") or {}).get("sensor")
+    if not isinstance(sensor, dict) or "name" not in sensor:
+        return np.zeros(n), "the result does not say which sensor made it (meta.blocks.sensor)"
+    cpr = sensor.get("counts_per_rev")
+    if cpr is None:
+        return np.zeros(n), f"the sensor is {sensor['name']!r}, not a quantising encoder: no counts"
+    cpr = np.broadcast_to(np.asarray(cpr, dtype=float), (n,))
+    return cpr, None
+
+
 def _finite_or_reason(value: float, reason: str) -> tuple[float | None, str | None]:
     return (float(value), None) if math.isfinite(value) else (None, reason)
 
@@ -130,7 +143,10 @@ def evaluate_run(result, arm=None, *, drive_torque=None, settling_threshold: flo
     Aggregates: settling, rise: the largest over the step joints; overshoot, undershoot: the
     largest; IAE, ITAE, chattering: sums over joints; RMS: over all joints and samples;
     ``max_error_rad``, ``peak_torque_Nm``, ``peak_speed_rad_per_s``: the largest;
-    ``max_final_error_rad`` = max_j |e_j(T)|; ``final_tool_error_mm`` = |p(q(T)) - p(q_ref(T))|
+    ``max_final_error_rad`` = max_j |e_j(T)|; ``max_final_error_counts`` = max_j of the joints'
+    ``final_error_counts`` = |e_j(T)| c_j / (2 pi) in counts of the run's encoder (``c_j`` =
+    ``counts_per_rev`` of ``meta.blocks.sensor``, joint side; null with the reason when the sensor
+    does not quantise that joint: an ideal sensor, ``counts_per_rev = 0``); ``final_tool_error_mm`` = |p(q(T)) - p(q_ref(T))|
     of the tool point (``arm.tool_position``) [mm].
 
     A metric that does not apply or does not exist (no step on the joint, not settled in the
@@ -191,6 +207,7 @@ def evaluate_run(result, arm=None, *, drive_torque=None, settling_threshold: flo
     if dt_ctl is not None and dt_log > float(dt_ctl) * (1 + 1e-9):
         chatter_reason = (f"chattering needs the torque at every control update, and the log holds it every "
                           f"{dt_log:g} s (sim.log_period > sim.control_period = {float(dt_ctl):g} s)")
+    counts, counts_reason = _counts_per_rev(meta, n)
     joints, reasons = {}, {}
     for j, name in enumerate(names):
         row, why = {}, {}
@@ -249,6 +266,12 @@ def evaluate_run(result, arm=None, *, drive_torque=None, settling_threshold: flo
         row["rms_error_rad"] = float(rms_error(ej))
         row["max_error_rad"] = float(np.max(np.abs(ej)))
         row["final_error_rad"] = float(ej[-1])
+        if counts[j] > 0:
+            # the final error as the encoder sees it: how many of its counts the joint is off
+            row["final_error_counts"] = float(abs(ej[-1]) * counts[j] / (2 * math.pi))
+        else:
+            row["final_error_counts"] = None
+            why["final_error_counts"] = counts_reason or "the encoder does not quantise this joint (sensor.counts_per_rev = 0)"
         row["peak_torque_Nm"] = float(peak_abs(tau[:, j]))
         if chatter_reason is None:
             row["chattering_Nm_per_s"] = float(chattering_index(t, tau[:, j]))
@@ -276,6 +299,13 @@ def evaluate_run(result, arm=None, *, drive_torque=None, settling_threshold: flo
     agg["rms_error_rad"] = float(np.sqrt(np.mean(col["rms_error_rad"] ** 2)))
     agg["max_error_rad"] = float(np.max(col["max_error_rad"]))
     agg["max_final_error_rad"] = float(np.max(np.abs(col["final_error_rad"])))
+    fc = [joints[nm]["final_error_counts"] for nm in names]
+    if any(v is None for v in fc):
+        j = fc.index(None)
+        agg["max_final_error_counts"] = None
+        agg_why["max_final_error_counts"] = f"{names[j]}: {reasons[names[j]]['final_error_counts']}"
+    else:
+        agg["max_final_error_counts"] = float(max(fc))
     if arm is None:
         agg["final_tool_error_mm"] = None
         agg_why["final_tool_error_mm"] = "no arm given (the tool position needs the plant's kinematics)"

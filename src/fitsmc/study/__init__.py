@@ -29,7 +29,8 @@ OBSERVERS = {"red": None, "backward_difference": {"kind": "backward_difference"}
              "true_velocity": {"kind": "true_state"}}
 #: default grid: counts per joint revolution, noise std [rad], delay [control samples]
 GRID = {"counts_per_rev": [51200.0, 6400.0], "noise_std": [0.0, 1e-4], "delay": [0, 2]}
-SWEEP_METRICS = ("rms_error_rad", "itae_rad_s2", "final_tool_error_mm", "chattering_Nm_per_s", "max_error_rad")
+SWEEP_METRICS = ("rms_error_rad", "itae_rad_s2", "final_tool_error_mm", "max_final_error_counts", "chattering_Nm_per_s",
+                 "max_error_rad")
 
 
 def sweep_cases(cfg, grid=None) -> list[dict]:
@@ -130,8 +131,15 @@ def _answer(rows) -> list[str]:
         wins += ratio < 0.95
         raw_wins.append(v("red") < 0.95 * v("backward_difference"))
         lines.append(f"| {int(s[0])} | {s[1]:g} | {s[2]} | " + " | ".join(f"{v(o):.3g}" for o in OBSERVERS)
-                     + f" | {ratio:.2f} | " + " | ".join(f"{v(o, 'final_tool_error_mm'):.3g}" for o in OBSERVERS) + " |")
+                     + f" | {ratio:.2f} | " + " | ".join(f"{v(o, 'final_tool_error_mm'):.3g}" for o in OBSERVERS)
+                     + " | " + " | ".join(f"{v(o, 'max_final_error_counts'):.3g}" for o in OBSERVERS) + " |")
     return lines, wins, total, sum(raw_wins)
+
+
+def _pct(stats: dict, key: str) -> str:
+    """A percentile cell; "n/a" when the metric applies to no run (no encoder: no counts)."""
+    x = stats.get(key)
+    return "n/a" if x is None else f"{x:.4g}"
 
 
 def write_report(cfg, out: Path, mc: dict | None, rows: list) -> Path:
@@ -140,17 +148,18 @@ def write_report(cfg, out: Path, mc: dict | None, rows: list) -> Path:
         L.append("## (a) Monte Carlo of the tuned controllers\n")
         L.append(f"{mc['runs']} runs, seed {mc['seed']}; files in `montecarlo/` (summary.md, mc_hist.png, mc_box.png).\n")
         hdr = ["controller", "within 0.5 mm", "ITAE p50 [rad s^2]", "ITAE p50 / PID's", "final tool error p50 [mm]",
-               "p95 [mm]", "failed"]
+               "p95 [mm]", "max final joint error p50 [counts]", "p95 [counts]", "failed"]
         pid = (mc["controllers"].get("pid") or {}).get("metrics", {}).get("itae_rad_s2", {}).get("p50")
         rws = []
         for ctl, c in mc["controllers"].items():
             t = c["targets"].get("final_tool_error_mm", {})
             it = c["metrics"].get("itae_rad_s2", {}).get("p50")
             fe = c["metrics"].get("final_tool_error_mm", {})
+            fc = c["metrics"].get("max_final_error_counts", {})
             rws.append([ctl, "n/a" if t.get("fraction") is None else f"{t['fraction']:.1%}",
                         f"{it:.4g}" if it is not None else "n/a",
                         f"{it / pid:.2f}" if it is not None and pid else "n/a",
-                        f"{fe.get('p50', float('nan')):.4g}", f"{fe.get('p95', float('nan')):.4g}", str(c["failed_runs"])])
+                        _pct(fe, "p50"), _pct(fe, "p95"), _pct(fc, "p50"), _pct(fc, "p95"), str(c["failed_runs"])])
         L.append(md_table(hdr, rws) + "\n")
         f = mc["controllers"].get("fitsmc")
         if f is not None:
@@ -164,12 +173,14 @@ def write_report(cfg, out: Path, mc: dict | None, rows: list) -> Path:
         L.append("![MC](montecarlo/mc_box.png)\n")
     L.append("## (b) Sensing sweep: where does the RED earn its keep?\n")
     L.append("FIT-SMC with the config's gains, estimator and plant; only the encoder and the velocity source change. "
-             "Each case's config is in `sweep/` (re-runs with `fitsmc simulate`), all numbers in `sweep.csv`.\n")
+             "Each case's config is in `sweep/` (re-runs with `fitsmc simulate`), all numbers in `sweep.csv`. "
+             "Final errors in mm at the tool and in counts of each case's encoder (the largest joint's).\n")
     lines, wins, total, raw = _answer(rows)
     obs = list(OBSERVERS)
     L.append("| counts/rev | noise [rad] | delay [samples] | " + " | ".join(f"RMS {o}" for o in obs)
-             + " | RED / best difference (RMS) | " + " | ".join(f"tool mm {o}" for o in obs) + " |")
-    L.append("|" + "---|" * (4 + 2 * len(obs)) + "")
+             + " | RED / best difference (RMS) | " + " | ".join(f"tool mm {o}" for o in obs)
+             + " | " + " | ".join(f"counts {o}" for o in obs) + " |")
+    L.append("|" + "---|" * (4 + 3 * len(obs)) + "")
     L += lines
     L.append("")
     L.append(f"RED's RMS error is at least 5 % below the better of the two differences in {wins} of {total} sensing cases "
