@@ -12,6 +12,7 @@ import pytest
 from fitsmc import config as C
 from fitsmc.cli import main
 from fitsmc.study import OBSERVERS, run_sweep, sweep_cases, write_report
+from fitsmc.tune.toml import dumps
 
 from helpers import ROOT
 
@@ -85,3 +86,14 @@ def test_study_cli_bad_input_is_one_line(tmp_path, capsys):
     assert main(["study", str(tmp_path / "missing.toml"), "--out", str(tmp_path / "o")]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "missing.toml" in err[0]
+
+
+@pytest.mark.parametrize("argv, expect", [(["--runs", "-1"], "--runs must be an integer in [0, 1000000], got -1"),
+                                          (["--runs", "1", "--workers", "0"], "--workers must be an integer in [1, 1024]")])
+def test_study_cli_bad_counts_are_one_line_exit_2(tmp_path, capsys, argv, expect):
+    p = tmp_path / "c.toml"
+    p.write_text(dumps(C.config_to_dict(_short_realistic())))
+    assert main(["study", str(p), "--out", str(tmp_path / "o"), "--quiet"] + argv) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and expect in err[0], err
+    assert not (tmp_path / "o" / "report.md").exists()

@@ -85,7 +85,10 @@ def test_space_errors_one_line_exit_2(tmp_path, capsys, space, expect):
     (TUNE, ["--trials", "0"], "--trials 0: must be an integer in [1, 100000]"),
     (TUNE, ["--workers", "0"], "--workers 0"),
     (TUNE, ["--seed", "-1"], "--seed -1"),
-    (TUNE, ["--resume"], "--resume: the storage"),
+    (TUNE, ["--resume"], "there is no study to continue"),
+    (TUNE, ["--storage", "notaurl"], "--storage 'notaurl': not a database URL"),
+    (TUNE, ["--storage", "foo://x/y"], "--storage foo://x/y: cannot open"),
+    (TUNE, ["--storage", "sqlite://", "--resume"], "in-memory database"),
 ])
 def test_tune_input_errors(tmp_path, capsys, extra, argv, expect):
     p = _write(tmp_path, _cfg_text(extra))
@@ -96,6 +99,58 @@ def test_tune_input_errors(tmp_path, capsys, extra, argv, expect):
     assert main(["tune", str(p)] + flat) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and expect in err[0], err
+
+
+@pytest.mark.parametrize("content", [b"hello\n", bytes(range(256)) * 8, b"SQLite format 2\x00" + b"\x00" * 100])
+@pytest.mark.parametrize("resume", [False, True])
+def test_corrupt_study_db_is_one_line_and_left_alone(tmp_path, capsys, content, resume):
+    p = _write(tmp_path, _cfg_text())
+    out = tmp_path / "o"
+    out.mkdir()
+    (out / "study.db").write_bytes(content)
+    argv = ["tune", str(p), "--controller", "ctc", "--trials", "2", "--out", str(out), "--quiet"]
+    assert main(argv + (["--resume"] if resume else [])) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "is not an SQLite database" in err[0], err
+    assert (out / "study.db").read_bytes() == content
+    assert not (out / "trials").exists()
+
+
+def test_resume_on_an_empty_dir_creates_no_study(tmp_path, capsys):
+    p = _write(tmp_path, _cfg_text())
+    out = tmp_path / "empty"
+    out.mkdir()
+    assert main(["tune", str(p), "--controller", "ctc", "--trials", "2", "--out", str(out), "--quiet", "--resume"]) == 2
+    assert "no study to continue" in capsys.readouterr().err
+    assert not (out / "study.db").exists() and not (out / "trials").exists()
+    # a storage path that is a directory, an --out that is a file
+    (tmp_path / "d.db").mkdir()
+    assert main(["tune", str(p), "--controller", "ctc", "--trials", "2", "--out", str(tmp_path / "o2"), "--quiet",
+                 "--storage", f"sqlite:///{tmp_path / 'd.db'}"]) == 2
+    assert "is not a file" in capsys.readouterr().err
+    (tmp_path / "f").write_text("x")
+    assert main(["tune", str(p), "--controller", "ctc", "--trials", "2", "--out", str(tmp_path / "f"), "--quiet"]) == 2
+    assert "exists and is not a directory" in capsys.readouterr().err
+
+
+def test_fixed_scales_make_the_objective_independent_of_the_untuned_gains(tmp_path):
+    from fitsmc.tune import _score
+
+    text = _cfg_text(TUNE.replace("startup_trials = 3", "startup_trials = 3\nscales = { itae_rad_s2 = 0.01 }"))
+    tune = C.parse_config(tomllib.loads(text)).tune
+    out = {"status": "ok", "message": "", "reasons": {}, "torque_use": None,
+           "metrics": {"itae_rad_s2": 0.02, "final_tool_error_mm": 3.0}}
+    a, _, _ = _score(tune, out, {"itae_rad_s2": 1.0, "final_tool_error_mm": 2.0})
+    b, _, _ = _score(tune, out, {"itae_rad_s2": 5.0, "final_tool_error_mm": 2.0})
+    # itae over its fixed scale (2.0) + 0.5 x tool error over the untuned run's (0.5 x 1.5)
+    assert a == b == [pytest.approx(2.0 + 0.75)]
+    with pytest.raises(C.ConfigError, match="tune.scales: 'foo' is not a metric"):
+        C.parse_config(tomllib.loads(_cfg_text(TUNE + "\n").replace("startup_trials = 3", "scales = { foo = 1.0 }")))
+    with pytest.raises(C.ConfigError, match="tune.scales.itae_rad_s2"):
+        C.parse_config(tomllib.loads(_cfg_text(TUNE).replace("startup_trials = 3", "scales = { itae_rad_s2 = 0.0 }")))
+    # the realistic preset's objective is the same function for every controller
+    real = C.load_config(ROOT / "configs" / "realistic.toml").tune
+    assert set(real.scales) == {k for k, w in real.weights.items() if w > 0}
 
 
 def test_per_joint_space_and_integer_gains(tmp_path):

@@ -4,7 +4,8 @@
 
     [tune]
     objective = "weighted"                     # or "pareto": several objectives, a Pareto front
-    weights = { itae_rad_s2 = 1.0, final_tool_error_mm = 1.0 }   # weighted: sum w_k m_k / m_k(untuned run)
+    weights = { itae_rad_s2 = 1.0, final_tool_error_mm = 1.0 }   # weighted: sum w_k m_k / s_k
+    scales = { itae_rad_s2 = 0.005, final_tool_error_mm = 0.5 }  # s_k (units of the metric); default m_k(untuned run)
     objectives = ["itae_rad_s2", "peak_torque_Nm", "chattering_Nm_per_s"]   # pareto: minimised together
     max_torque_use = 0.98                      # constraint: peak drive torque <= 0.98 x actuator.torque_limit
     max_overshoot_pct = 5.0                    # constraint (step references only; no step: not applied)
@@ -65,6 +66,10 @@ class TuneConfig(_Table):
                      Field(max_length=64)] = {}
     objective: Literal["weighted", "pareto"] = "weighted"
     weights: Annotated[dict[str, _f(ge=0, le=1e6)], Field(max_length=len(TUNE_METRICS))] = {"itae_rad_s2": 1.0}
+    #: fixed normalisers of the metrics (their units): the weighted objective is then the same
+    #: function of the metrics for every controller; a metric without one is divided by its value
+    #: on the untuned run (which differs per controller and per starting gains)
+    scales: Annotated[dict[str, _f(gt=0, le=1e12)], Field(max_length=len(TUNE_METRICS))] = {}
     objectives: Annotated[list[str], Field(min_length=2, max_length=len(TUNE_METRICS))] = [
         "itae_rad_s2", "peak_torque_Nm", "chattering_Nm_per_s"]
     #: constraint: the peak drive torque over the actuator's torque limit, per joint (limited actuator)
@@ -76,7 +81,8 @@ class TuneConfig(_Table):
 
     @model_validator(mode="after")
     def _metrics(self):
-        for where, names in (("tune.weights", list(self.weights)), ("tune.objectives", self.objectives)):
+        for where, names in (("tune.weights", list(self.weights)), ("tune.objectives", self.objectives),
+                             ("tune.scales", list(self.scales))):
             for k in names:
                 if k not in TUNE_METRICS:
                     raise ValueError(f"{where}: {k!r} is not a metric; one of {', '.join(TUNE_METRICS)}")

@@ -194,8 +194,12 @@ def write_report(cfg, out: Path, mc: dict | None, rows: list) -> Path:
 
 
 def run_study(cfg, out, *, runs: int = 40, grid=None, workers: int | None = None, progress=True) -> dict:
+    from .. import checks
     from ..montecarlo import run_montecarlo
 
+    checks.integer("--runs", runs, 0, 1_000_000)
+    if workers is not None:
+        checks.integer("--workers", workers, 1, 1024)
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     mc = None

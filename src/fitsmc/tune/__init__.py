@@ -5,8 +5,9 @@ trial runs the variant ``--controller`` of ``fitsmc compare`` (:func:`fitsmc.com
 the same plant, sensors, limits and estimator) with the trial's gains in ``[controller]``, and is
 scored from :func:`fitsmc.metrics.evaluate_run` (the one metrics definition):
 
-* ``objective = "weighted"``: ``sum_k w_k m_k / m_k(untuned)``, each metric divided by its value
-  on the untuned run (the config's own gains, run once first and stored in the study), so that
+* ``objective = "weighted"``: ``sum_k w_k m_k / s_k``, each metric divided by its fixed scale
+  ``tune.scales[k]`` (the same objective for every controller) or, without one, by its value on
+  the untuned run (the config's own gains, run once first and stored in the study), so that
   weights compare dimensionless numbers;
 * ``objective = "pareto"``: the metrics of ``tune.objectives`` minimised together (NSGA-free: TPE
   handles several objectives), the front plotted and written.
@@ -167,7 +168,8 @@ def _score(tune, out: dict, baseline: dict | None):
     else:
         total = 0.0
         for k in names:
-            scale = (baseline or {}).get(k)
+            # a fixed scale (tune.scales) makes the objective the same for every controller
+            scale = tune.scales.get(k, (baseline or {}).get(k))
             scale = scale if scale is not None and math.isfinite(scale) and scale > 0 else 1.0
             total += tune.weights[k] * m[k] / scale
         values = [total]
@@ -214,6 +216,41 @@ def _set_constraints(trial, tune, cons) -> None:
 
 def _config_digest(cfg) -> str:
     return hashlib.sha256(json.dumps(C.config_to_dict(cfg), sort_keys=True).encode()).hexdigest()
+
+
+#: the first 16 bytes of every SQLite 3 database file
+SQLITE_MAGIC = b"SQLite format 3\x00"
+
+
+def _check_storage(url: str, out: Path, resume: bool, explicit: bool) -> None:
+    """One-line :class:`TuneError` for a storage that cannot hold the study, before ``out`` is touched:
+    not an SQLAlchemy URL, ``--resume`` without a database to continue, a file that is not SQLite."""
+    from sqlalchemy.engine import make_url
+
+    flag = "--storage" if explicit else "--out"
+    try:
+        u = make_url(url)
+    except Exception:
+        raise TuneError(f"--storage {url!r}: not a database URL; give an SQLAlchemy URL such as sqlite:///DIR/study.db "
+                        "or postgresql://user:pw@host/db") from None
+    if not u.drivername.startswith("sqlite"):
+        return
+    db = Path(u.database) if u.database else None
+    if db is None or str(db) == ":memory:":
+        if resume:
+            raise TuneError(f"--resume: {url} is an in-memory database: there is no study to continue")
+        return
+    if db.exists() and not db.is_file():
+        raise TuneError(f"{flag} {url}: {db} is not a file")
+    if resume and not db.is_file():
+        raise TuneError(f"--resume: {db} does not exist, so there is no study to continue "
+                        "(run without --resume first, or point --out/--storage at the study)")
+    if db.is_file() and db.stat().st_size > 0:
+        with open(db, "rb") as fh:
+            head = fh.read(len(SQLITE_MAGIC))
+        if head != SQLITE_MAGIC:
+            raise TuneError(f"{flag} {url}: {db} is not an SQLite database (corrupt, or another file); "
+                            "move it away or choose another --out")
 
 
 def _storage(url: str):
@@ -313,8 +350,10 @@ def run_tune(cfg, controller: str, trials: int, out, *, storage: str | None = No
         raise TuneError(f"--seed {seed!r}: must be an integer in [0, 2^32)")
     kind, space = _space(cfg, controller)
     out = Path(out)
-    (out / "trials").mkdir(parents=True, exist_ok=True)
     url = storage or default_storage(out)
+    # refuse a bad request before anything is created in --out
+    _check_storage(url, out, resume, explicit=storage is not None)
+    (out / "trials").mkdir(parents=True, exist_ok=True)
     try:
         store = _storage(url)
     except Exception as exc:
@@ -451,7 +490,7 @@ def _best(study, cfg) -> tuple:
     def norm(t):
         s = 0.0
         for k, v in zip(cfg.tune.objectives, t.values):
-            b = base.get(k)
+            b = cfg.tune.scales.get(k, base.get(k))
             s += v / b if b else v
         return s
     front.sort(key=lambda t: t.number)
