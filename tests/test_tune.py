@@ -153,6 +153,46 @@ def test_fixed_scales_make_the_objective_independent_of_the_untuned_gains(tmp_pa
     assert set(real.scales) == {k for k, w in real.weights.items() if w > 0}
 
 
+def test_scenarios_run_the_monte_carlo_samples_and_combine_them(tmp_path):
+    from fitsmc.montecarlo.experiment import run_one
+    from fitsmc.tune import evaluate_scenarios, scenario_configs, trial_config
+
+    mc = ('\n[montecarlo]\ncontrollers = ["ctc"]\n[montecarlo.sample]\n'
+          '"plant.friction_scale.tau_coulomb" = { dist = "uniform", low = 0.9, high = 1.1, per_joint = true }\n'
+          '"nominal.mass_scale" = { dist = "uniform", low = 0.8, high = 1.2 }\n')
+    text = _cfg_text(TUNE.replace("startup_trials = 3", "startup_trials = 3\nscenarios = 3") + mc)
+    cfg = C.parse_config(tomllib.loads(text))
+    d = trial_config(cfg, "ctc", {"omega": 20.0, "zeta": 1.0})
+    ds = scenario_configs(cfg, d)
+    assert len(ds) == 3 and len({json.dumps(x["plant"], sort_keys=True) for x in ds}) == 3
+    res = evaluate_scenarios(cfg, d)
+    # each scenario is the Monte Carlo's run i of the same gains: the metrics are their mean
+    base = C.config_to_dict(C.parse_config(d))
+    runs = [run_one(base, i, cfg.tune.scenario_seed)["controllers"]["ctc"]["metrics"] for i in range(3)]
+    assert cfg.tune.scenario_seed != cfg.montecarlo.seed   # a Monte Carlo of the result tests unseen samples
+    for k in ("itae_rad_s2", "final_tool_error_mm"):
+        assert res["metrics"][k] == pytest.approx(np.mean([r[k] for r in runs]), rel=1e-12), k
+    assert [m["itae_rad_s2"] for m in res["scenario_metrics"]] == pytest.approx([r["itae_rad_s2"] for r in runs], rel=1e-12)
+    cmax = C.parse_config(tomllib.loads(text.replace("scenarios = 3", 'scenarios = 3\nscenario_stat = "max"')))
+    assert evaluate_scenarios(cmax, d)["metrics"]["itae_rad_s2"] == pytest.approx(max(r["itae_rad_s2"] for r in runs), rel=1e-12)
+    # a study on scenarios runs and re-runs deterministically
+    a = run_tune(cfg, "ctc", 3, tmp_path / "a", seed=1, progress=False)
+    b = run_tune(cfg, "ctc", 3, tmp_path / "b", seed=1, progress=False)
+    assert a["best"] == b["best"]
+
+
+@pytest.mark.parametrize("extra, expect", [
+    ("", "tune.scenarios = 2: needs [montecarlo.sample]"),
+    ('\n[montecarlo]\ncontrollers = ["ctc"]\n[montecarlo.sample]\n"compare.ctc.omega" = { dist = "uniform", low = 5.0, high = 9.0 }\n',
+     "samples controller gains"),
+])
+def test_scenarios_need_a_sample_without_gains(tmp_path, capsys, extra, expect):
+    p = _write(tmp_path, _cfg_text(TUNE.replace("startup_trials = 3", "startup_trials = 3\nscenarios = 2") + extra))
+    assert main(["tune", str(p), "--controller", "ctc", "--trials", "2", "--out", str(tmp_path / "o"), "--quiet"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and expect in err[0], err
+
+
 def test_per_joint_space_and_integer_gains(tmp_path):
     from fitsmc.tune import _param_names, trial_config
 

@@ -10,6 +10,8 @@
     max_torque_use = 0.98                      # constraint: peak drive torque <= 0.98 x actuator.torque_limit
     max_overshoot_pct = 5.0                    # constraint (step references only; no step: not applied)
     t_final = 3.0                              # s: the trials' horizon (default sim.t_final)
+    scenarios = 8                              # robust: each trial on Monte Carlo samples 0..7 (default 0: the config's own)
+    scenario_stat = "mean"                     # or "max": each metric over those scenarios
     startup_trials = 10                        # random trials before TPE models the history
 
     [tune.space.fitsmc]                        # per controller kind: its gains (config fields)
@@ -78,6 +80,15 @@ class TuneConfig(_Table):
     max_overshoot_pct: _f(ge=0, le=1e4) | None = None
     t_final: _f(gt=0, le=3600.0) | None = None
     startup_trials: Annotated[int, Field(ge=0, le=10_000, strict=True)] = 10
+    #: robust tuning: each trial runs on the first ``scenarios`` Monte Carlo samples of
+    #: ``[montecarlo.sample]`` (runs 0..K-1 drawn with ``scenario_seed``: the same for every trial
+    #: and controller) instead of the config's own scenario; every metric is then the
+    #: ``scenario_stat`` over them (a constraint: the worst).  0: the config's scenario only.
+    #: ``scenario_seed`` differs from ``montecarlo.seed`` by default so that a Monte Carlo of the
+    #: tuned gains is evaluated on samples the tuning never saw
+    scenarios: Annotated[int, Field(ge=0, le=1000, strict=True)] = 0
+    scenario_stat: Literal["mean", "max"] = "mean"
+    scenario_seed: Annotated[int, Field(ge=0, le=2**63 - 1, strict=True)] = 1_000_003
 
     @model_validator(mode="after")
     def _metrics(self):

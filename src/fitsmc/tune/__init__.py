@@ -9,6 +9,9 @@ scored from :func:`fitsmc.metrics.evaluate_run` (the one metrics definition):
   ``tune.scales[k]`` (the same objective for every controller) or, without one, by its value on
   the untuned run (the config's own gains, run once first and stored in the study), so that
   weights compare dimensionless numbers;
+* ``tune.scenarios = K``: robust tuning, each trial run on K Monte Carlo samples of
+  ``[montecarlo.sample]`` (seed ``tune.scenario_seed``), each metric their mean (or max), the
+  torque use their worst (:func:`evaluate_scenarios`);
 * ``objective = "pareto"``: the metrics of ``tune.objectives`` minimised together (NSGA-free: TPE
   handles several objectives), the front plotted and written.
 
@@ -43,12 +46,15 @@ import sys
 import time
 from pathlib import Path
 
+import numpy as np
+
 from .. import config as C
 from ..config import tune as TC
 from ..io import atomic_open, write_json_atomic, write_text_atomic
 from .toml import dumps
 
-__all__ = ["TuneError", "trial_config", "evaluate_trial", "run_tune", "default_storage", "study_name"]
+__all__ = ["TuneError", "trial_config", "evaluate_trial", "evaluate_scenarios", "scenario_configs", "run_tune",
+           "default_storage", "study_name"]
 
 #: a trial whose run did not finish or finished with these statuses is pruned
 BAD_STATUSES = ("diverged", "failed", "suspect", "error")
@@ -152,6 +158,53 @@ def evaluate_trial(d: dict) -> dict:
     ev = run_metrics(res, run.arm, run.drive_torque(res))
     return {"status": res.status, "message": str(res.message)[:300], "metrics": ev["aggregate"],
             "reasons": ev.get("aggregate_reasons", {}), "torque_use": _torque_use(cfg, ev)}
+
+
+def scenario_configs(cfg, d: dict) -> list[dict]:
+    """The configs a trial runs: ``[d]``, or with ``tune.scenarios = K`` the Monte Carlo samples
+    0..K-1 of ``[montecarlo.sample]`` drawn with ``tune.scenario_seed`` (and the encoder noise
+    seed per run, exactly as ``fitsmc montecarlo --seed <scenario_seed>`` draws runs 0..K-1)
+    applied to ``d``."""
+    from ..montecarlo.sampling import apply_sample, noise_seed, sample_run
+
+    k = cfg.tune.scenarios
+    if not k:
+        return [d]
+    seed = cfg.tune.scenario_seed
+    enc = cfg.sensor.kind == "encoder"
+    out = []
+    for i in range(k):
+        sd = apply_sample(d, sample_run(cfg, seed, i), noise_seed(seed, i) if enc else None)
+        sd["name"] = f"{d.get('name', cfg.name)}:scenario{i}"
+        out.append(sd)
+    return out
+
+
+def evaluate_scenarios(cfg, d: dict) -> dict:
+    """:func:`evaluate_trial` of every scenario of ``d`` (:func:`scenario_configs`), combined:
+    each metric the ``tune.scenario_stat`` over the scenarios (null if null in any), the torque
+    use the worst; a scenario that does not finish ok makes the trial's status (named)."""
+    ds = scenario_configs(cfg, d)
+    if len(ds) == 1:
+        return evaluate_trial(ds[0])
+    rs = [evaluate_trial(x) for x in ds]
+    for i, r in enumerate(rs):
+        if r["status"] != "ok":
+            return {**r, "message": f"scenario {i}: {r['message']}"}
+    stat = np.mean if cfg.tune.scenario_stat == "mean" else np.max
+    metrics, reasons = {}, {}
+    for k in rs[0]["metrics"]:
+        vals = [r["metrics"][k] for r in rs]
+        if any(v is None for v in vals):
+            i = next(i for i, v in enumerate(vals) if v is None)
+            metrics[k] = None
+            reasons[k] = f"scenario {i}: {rs[i]['reasons'].get(k, 'null')}"
+        else:
+            metrics[k] = float(stat(vals))
+    uses = [r["torque_use"] for r in rs]
+    return {"status": "ok", "message": "", "metrics": metrics, "reasons": reasons,
+            "torque_use": None if any(u is None for u in uses) else float(max(uses)),
+            "scenario_metrics": [r["metrics"] for r in rs]}
 
 
 def _score(tune, out: dict, baseline: dict | None):
@@ -301,7 +354,7 @@ def _run_trials(cfg, controller: str, storage_url: str, out: Path, seed: int, co
             f"fitsmc tune trial {trial.number} of study {study_name(controller)} (controller {controller})\n"
             f"re-run: fitsmc simulate {trial_dir.name}/{name} --out DIR")))
         try:
-            res = evaluate_trial(d)
+            res = evaluate_scenarios(cfg, d)
         except Exception as exc:           # a block refused these gains: the trial fails, the study goes on
             trial.set_user_attr("prune_reason", f"build/run error: {type(exc).__name__}: {' '.join(str(exc).split())[:300]}")
             trial.set_user_attr("constraints", [0.0])
@@ -373,7 +426,7 @@ def run_tune(cfg, controller: str, trials: int, out, *, storage: str | None = No
         study.set_user_attr("seed", seed)
         study.set_user_attr("controller", controller)
         # the untuned run: the weighted objective's scales (its metrics divide the trial's)
-        base = evaluate_trial(C.config_to_dict(_untuned(cfg, controller)))
+        base = evaluate_scenarios(cfg, C.config_to_dict(_untuned(cfg, controller)))
         study.set_user_attr("baseline_metrics", base["metrics"])
         study.set_user_attr("baseline_status", base["status"])
     else:
