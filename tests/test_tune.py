@@ -193,6 +193,26 @@ def test_scenarios_need_a_sample_without_gains(tmp_path, capsys, extra, expect):
     assert len(err) == 1 and expect in err[0], err
 
 
+def test_start_from_config_enqueues_the_config_gains_first(tmp_path, capsys):
+    from fitsmc.tune import start_params
+
+    text = _cfg_text(TUNE.replace("startup_trials = 3", "startup_trials = 3\nstart_from_config = true"))
+    cfg = C.parse_config(tomllib.loads(text))
+    s = run_tune(cfg, "ctc", 2, tmp_path / "a", seed=0, progress=False)
+    first = sorted(_study(tmp_path / "a").get_trials(), key=lambda t: t.number)[0]
+    assert first.params == {"omega": cfg.controller.omega, "zeta": cfg.controller.zeta}
+    assert first.user_attrs["start"] == "the config's own gains"
+    # its score is the untuned run's: the best can only be as good or better
+    assert s["best"]["values"][0] <= first.value
+    # outside the space: not enqueued, and the note says why
+    out_of = C.parse_config(tomllib.loads(text.replace("omega = { low = 5.0, high = 60.0, log = true }",
+                                                        "omega = { low = 30.0, high = 60.0, log = true }")))
+    assert start_params(out_of, "ctc") == (None, "omega = 20.0 is outside tune.space.ctc.omega [30, 60]")
+    notes = []
+    run_tune(out_of, "ctc", 1, tmp_path / "b", seed=0, progress=False, report=notes.append)
+    assert any("not enqueued" in m for m in notes)
+
+
 def test_per_joint_space_and_integer_gains(tmp_path):
     from fitsmc.tune import _param_names, trial_config
 

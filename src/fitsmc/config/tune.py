@@ -89,6 +89,9 @@ class TuneConfig(_Table):
     scenarios: Annotated[int, Field(ge=0, le=1000, strict=True)] = 0
     scenario_stat: Literal["mean", "max"] = "mean"
     scenario_seed: Annotated[int, Field(ge=0, le=2**63 - 1, strict=True)] = 1_000_003
+    #: warm start: the config's own gains of the tuned kind are the study's first trial (when
+    #: inside the space), so the best is never worse than the starting point
+    start_from_config: bool = False
 
     @model_validator(mode="after")
     def _metrics(self):

@@ -9,6 +9,7 @@ scored from :func:`fitsmc.metrics.evaluate_run` (the one metrics definition):
   ``tune.scales[k]`` (the same objective for every controller) or, without one, by its value on
   the untuned run (the config's own gains, run once first and stored in the study), so that
   weights compare dimensionless numbers;
+* ``tune.start_from_config = true``: the config's own gains are the first trial (warm start);
 * ``tune.scenarios = K``: robust tuning, each trial run on K Monte Carlo samples of
   ``[montecarlo.sample]`` (seed ``tune.scenario_seed``), each metric their mean (or max), the
   torque use their worst (:func:`evaluate_scenarios`);
@@ -429,6 +430,13 @@ def run_tune(cfg, controller: str, trials: int, out, *, storage: str | None = No
         base = evaluate_scenarios(cfg, C.config_to_dict(_untuned(cfg, controller)))
         study.set_user_attr("baseline_metrics", base["metrics"])
         study.set_user_attr("baseline_status", base["status"])
+        if cfg.tune.start_from_config:
+            start, why = start_params(cfg, controller)
+            if start is None:
+                report(f"fitsmc: tune.start_from_config: not enqueued ({why})")
+            else:
+                study.enqueue_trial(start, user_attrs={"start": "the config's own gains"})
+            study.set_user_attr("start_from_config", why or "enqueued as the first trial")
     else:
         study = optuna.load_study(study_name=name, storage=store)
         for key, want in (("config_sha256", digest), ("seed", seed)):
@@ -460,6 +468,26 @@ def run_tune(cfg, controller: str, trials: int, out, *, storage: str | None = No
     summary = write_outputs(study, cfg, controller, out, storage=url, budget=trials, seed=seed, workers=workers)
     summary["wall_time_s"] = time.perf_counter() - t0
     return summary
+
+
+def start_params(cfg, controller: str) -> tuple[dict | None, str | None]:
+    """(Optuna parameters of the config's own gains of ``controller``'s kind, None) or (None, why
+    not): a gain outside its ``[low, high]``, or a per-joint value for a shared gain."""
+    kind, space = _space(cfg, controller)
+    n = cfg.arm.joints
+    ctl = C.config_to_dict(_untuned(cfg, controller))["controller"]
+    params = {}
+    for pname, gain, j in _param_names(space, n):
+        v = ctl.get(gain)
+        if isinstance(v, list):
+            if j is None and len(set(v)) > 1:
+                return None, f"{gain} = {v} is per joint and the space shares one value"
+            v = v[0] if j is None else v[j]
+        rng = space[gain]
+        if v is None or not rng.low <= float(v) <= rng.high:
+            return None, f"{gain} = {v} is outside tune.space.{kind}.{gain} [{rng.low:g}, {rng.high:g}]"
+        params[pname] = float(v)
+    return params, None
 
 
 def _untuned(cfg, controller):
