@@ -97,3 +97,14 @@ def test_study_cli_bad_counts_are_one_line_exit_2(tmp_path, capsys, argv, expect
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and expect in err[0], err
     assert not (tmp_path / "o" / "report.md").exists()
+
+
+def test_study_out_is_a_file_is_one_line_exit_2(tmp_path, capsys):
+    p = tmp_path / "c.toml"
+    p.write_text(dumps(C.config_to_dict(_short_realistic())))
+    f = tmp_path / "f"
+    f.write_text("x")
+    assert main(["study", str(p), "--out", str(f), "--quiet", "--runs", "0"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "exists and is not a directory" in err[0], err
+    assert f.read_text() == "x"
