@@ -12,6 +12,7 @@
     t_final = 3.0                              # s: the trials' horizon (default sim.t_final)
     scenarios = 8                              # robust: each trial on Monte Carlo samples 0..7 (default 0: the config's own)
     scenario_stat = "mean"                     # or "max": each metric over those scenarios
+    start_from_config = true                   # warm start: the config's own gains are trial 0
     startup_trials = 10                        # random trials before TPE models the history
 
     [tune.space.fitsmc]                        # per controller kind: its gains (config fields)
