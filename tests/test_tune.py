@@ -184,13 +184,16 @@ def test_scenarios_run_the_monte_carlo_samples_and_combine_them(tmp_path):
 @pytest.mark.parametrize("extra, expect", [
     ("", "tune.scenarios = 2: needs [montecarlo.sample]"),
     ('\n[montecarlo]\ncontrollers = ["ctc"]\n[montecarlo.sample]\n"compare.ctc.omega" = { dist = "uniform", low = 5.0, high = 9.0 }\n',
-     "samples controller gains"),
+     "samples the tuned gains"),
 ])
 def test_scenarios_need_a_sample_without_gains(tmp_path, capsys, extra, expect):
     p = _write(tmp_path, _cfg_text(TUNE.replace("startup_trials = 3", "startup_trials = 3\nscenarios = 2") + extra))
+    # the config itself stays valid for every other command (a Monte Carlo may sample gains)
+    C.load_config(p)
     assert main(["tune", str(p), "--controller", "ctc", "--trials", "2", "--out", str(tmp_path / "o"), "--quiet"]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and expect in err[0], err
+    assert not (tmp_path / "o" / "study.db").exists()
 
 
 def test_start_from_config_enqueues_the_config_gains_first(tmp_path, capsys):

@@ -98,14 +98,6 @@ class _ConfigChecks(_Table):
         self._check_sample_keys()
         self._check_reference_time()
         check_tune(self, _gain_tables())
-        if self.tune.scenarios:
-            if not self.montecarlo.sample:
-                raise ValueError(f"tune.scenarios = {self.tune.scenarios}: needs [montecarlo.sample] to draw the scenarios from "
-                                 "(it is empty); set tune.scenarios = 0 to tune on the config's own scenario")
-            gains = [k for k in self.montecarlo.sample if k.startswith("compare.")]
-            if gains:
-                raise ValueError(f'tune.scenarios = {self.tune.scenarios}: [montecarlo.sample] samples controller gains ("{gains[0]}"), '
-                                 "which the trial sets: remove them or set tune.scenarios = 0")
         return self
 
     def _check_reference_time(self):

@@ -181,6 +181,21 @@ def scenario_configs(cfg, d: dict) -> list[dict]:
     return out
 
 
+def _check_scenarios(cfg, kind: str) -> None:
+    """``tune.scenarios`` needs a sample to draw from, and one that does not set the tuned gains
+    (checked here, not in the config: a Monte Carlo of the same config may sample them)."""
+    k = cfg.tune.scenarios
+    if not k:
+        return
+    if not cfg.montecarlo.sample:
+        raise TuneError(f"tune.scenarios = {k}: needs [montecarlo.sample] to draw the scenarios from (it is empty); "
+                        "set tune.scenarios = 0 to tune on the config's own scenario")
+    gains = [key for key in cfg.montecarlo.sample if key.startswith(f"compare.{kind}.")]
+    if gains:
+        raise TuneError(f'tune.scenarios = {k}: [montecarlo.sample] samples the tuned gains ("{gains[0]}"), which each trial '
+                        f"sets: remove them or set tune.scenarios = 0")
+
+
 def evaluate_scenarios(cfg, d: dict) -> dict:
     """:func:`evaluate_trial` of every scenario of ``d`` (:func:`scenario_configs`), combined:
     each metric the ``tune.scenario_stat`` over the scenarios (null if null in any), the torque
@@ -403,6 +418,7 @@ def run_tune(cfg, controller: str, trials: int, out, *, storage: str | None = No
     if isinstance(seed, bool) or not isinstance(seed, int) or not 0 <= seed < 2**32:
         raise TuneError(f"--seed {seed!r}: must be an integer in [0, 2^32)")
     kind, space = _space(cfg, controller)
+    _check_scenarios(cfg, kind)
     out = Path(out)
     url = storage or default_storage(out)
     # refuse a bad request before anything is created in --out
