@@ -303,6 +303,13 @@ def test_importances_with_too_few_trials(tmp_path):
 
 
 # ---------------------------------------------------------------------------- SIGKILL and resume
+def _running_has_params(out) -> bool:
+    try:
+        return any(t.params for t in _study(out).get_trials(deepcopy=False) if t.state.name == "RUNNING")
+    except Exception:
+        return False
+
+
 def _counts(out):
     import optuna
 
@@ -328,7 +335,9 @@ def test_resume_after_sigkill_no_trial_lost_or_repeated(tmp_path):
     try:
         while time.time() < deadline:
             c = _counts(out)
-            if c.get("COMPLETE", 0) >= 2 and c.get("RUNNING", 0) == 1:
+            # kill a trial that has its parameters (between ask() and the suggestions a RUNNING
+            # trial has none: nothing to retry, and the next trial is sampled afresh by design)
+            if c.get("COMPLETE", 0) >= 2 and c.get("RUNNING", 0) == 1 and _running_has_params(out):
                 break
             if proc.poll() is not None:
                 pytest.fail(f"tune ended before it could be killed: {c}")
@@ -360,6 +369,22 @@ def test_resume_after_sigkill_no_trial_lost_or_repeated(tmp_path):
     cfg = C.load_config(p)
     run_tune(cfg, "ctc", n, tmp_path / "clean", seed=1, progress=False)
     assert _finished_params(st) == _finished_params(_study(tmp_path / "clean"))
+
+
+def test_resume_after_a_kill_before_the_suggestions(tmp_path):
+    """A process killed between ask() and the suggestions leaves a RUNNING trial without
+    parameters: FAIL on resume, nothing to retry, and the study still equals an uninterrupted one."""
+    cfg = C.parse_config(tomllib.loads(_cfg_text()))
+    out = tmp_path / "o"
+    run_tune(cfg, "ctc", 2, out, seed=2, progress=False)
+    _study(out).ask()                       # the killed process's last act
+    s = run_tune(cfg, "ctc", 4, out, seed=2, progress=False, resume=True)
+    states = [t.state.name for t in _study(out).get_trials()]
+    assert states.count("COMPLETE") + states.count("PRUNED") == 4 and states.count("FAIL") == 1
+    assert not any(t.user_attrs.get("retry_of") is not None for t in _study(out).get_trials())
+    run_tune(cfg, "ctc", 4, tmp_path / "clean", seed=2, progress=False)
+    assert _finished_params(_study(out)) == _finished_params(_study(tmp_path / "clean"))
+    assert s["trial_states"]["FAIL"] == 1
 
 
 # ---------------------------------------------------------------------------- TOML writer
