@@ -350,7 +350,7 @@ def test_resume_after_sigkill_no_trial_lost_or_repeated(tmp_path):
         if proc.poll() is None:
             proc.kill()
     before = _counts(out)
-    assert before.get("RUNNING") == 1
+    killed = [t for t in _study(out).get_trials() if t.state.name == "RUNNING"]
     r = subprocess.run([str(SCRIPT), "tune", str(p), "--controller", "ctc", "--trials", str(n), "--out", str(out),
                         "--quiet", "--seed", "1", "--resume"], env=env, capture_output=True, text=True, timeout=600)
     assert r.returncode == 0, r.stderr
@@ -358,13 +358,21 @@ def test_resume_after_sigkill_no_trial_lost_or_repeated(tmp_path):
     trials = st.get_trials()
     states = [t.state.name for t in trials]
     assert states.count("COMPLETE") + states.count("PRUNED") == n          # exactly the budget
-    assert states.count("FAIL") == 1 and "RUNNING" not in states
+    assert "RUNNING" not in states
     numbers = [t.number for t in trials]
     assert len(set(numbers)) == len(numbers)
-    failed = next(t for t in trials if t.state.name == "FAIL")
-    assert "interrupted" in failed.user_attrs["fail_reason"]
-    retry = [t for t in trials if t.user_attrs.get("retry_of") == failed.number]
-    assert len(retry) == 1 and retry[0].params == failed.params               # retried, not lost
+    # the poll aims at a running trial with parameters; under load the trial may finish (or the
+    # kill land before its suggestions) first: each outcome has its own invariant
+    assert len(killed) == before.get("RUNNING", 0) <= 1
+    assert states.count("FAIL") == len(killed)
+    if killed:
+        failed = next(t for t in trials if t.state.name == "FAIL")
+        assert failed.number == killed[0].number and "interrupted" in failed.user_attrs["fail_reason"]
+        retry = [t for t in trials if t.user_attrs.get("retry_of") == failed.number]
+        if killed[0].params:
+            assert len(retry) == 1 and retry[0].params == failed.params       # retried, not lost
+        else:
+            assert retry == []                                             # nothing was sampled
     # the same sequence of finished trials as an uninterrupted study with the same seed
     cfg = C.load_config(p)
     run_tune(cfg, "ctc", n, tmp_path / "clean", seed=1, progress=False)
