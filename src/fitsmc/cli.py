@@ -412,6 +412,22 @@ def cmd_config(args) -> int:
     return EXIT_OK
 
 
+def cmd_tune(args) -> int:
+    from .tune.cli import run
+    return run(args, _out_dir, _note, UsageError)
+
+
+def cmd_study(args) -> int:
+    from . import config as C
+    from .study import run_study
+
+    cfg = C.load_config(args.config)
+    out = _out_dir(args.out)
+    s = run_study(cfg, out, runs=args.runs, workers=args.workers, progress=not args.quiet)
+    print(f"wrote {s['report']} (+ sweep.csv, sweep.json, sweep.png, study.json, montecarlo/)")
+    return EXIT_OK
+
+
 def make_parser() -> argparse.ArgumentParser:
     p = _Parser(prog="fitsmc", description=(
         "FIT-SMC lab: simulate n-DoF arms with LuGre friction under sliding-mode control with "
@@ -469,6 +485,32 @@ def make_parser() -> argparse.ArgumentParser:
     m.add_argument("--no-plots", action="store_true", help="skip the figures")
     _add_config_options(m)
     m.set_defaults(func=cmd_montecarlo)
+
+    t = sub.add_parser("tune", help="tune a controller's gains with Optuna on a config's scenario",
+                       description="Optuna study over [tune.space.<kind>] of the config; SQLite storage in --out "
+                                   "(or --storage URL), --resume continues it; writes trials/, trials.csv, trials.json, "
+                                   "best.toml, best.json, history.png, importances.png (pareto.png).  See docs/tuning.md.")
+    t.add_argument("config", help="TOML config file with a [tune] table (e.g. configs/realistic.toml)")
+    t.add_argument("--controller", required=True, help="controller variant to tune (pid, ctc, smc, fitsmc, ...)")
+    t.add_argument("--trials", type=int, required=True, help="finished trials the study must hold (budget)")
+    t.add_argument("--out", required=True, help="output directory (holds study.db by default)")
+    t.add_argument("--storage", default=None, help="Optuna RDB URL, e.g. postgresql://user@host/db (default: sqlite in --out)")
+    t.add_argument("--resume", action="store_true", help="continue the study in --out / --storage")
+    t.add_argument("--workers", type=int, default=1, help="worker processes (default 1: deterministic)")
+    t.add_argument("--seed", type=int, default=0, help="sampler seed (default 0)")
+    t.add_argument("--quiet", action="store_true", help="no progress bar")
+    t.set_defaults(func=cmd_tune)
+
+    y = sub.add_parser("study", help="Monte Carlo of the tuned controllers + a sensing sweep, as report.md",
+                       description="Issue 12's study: montecarlo/ (the config's [montecarlo] batch) and a sensing sweep "
+                                   "(encoder resolution x noise x delay, RED vs differences vs true velocity); writes "
+                                   "report.md, sweep.csv, sweep.json, sweep.png, study.json into --out.")
+    y.add_argument("config", help="TOML config (e.g. configs/realistic.toml)")
+    y.add_argument("--out", required=True, help="output directory")
+    y.add_argument("--runs", type=int, default=40, help="Monte Carlo runs (0: sweep only; default 40)")
+    y.add_argument("--workers", type=int, default=None, help="Monte Carlo worker processes")
+    y.add_argument("--quiet", action="store_true", help="no progress bar")
+    y.set_defaults(func=cmd_study)
 
     r = sub.add_parser("reproduce", help="reproduce the paper's Tables 3-4 and Figs. 4-10",
                        description="Run the paper's experiment (configs/paper.toml): FIT-SMC + RED + FFNN on the "

@@ -3,7 +3,7 @@
 Tables: ``[arm]``, ``[friction]``, ``[plant]``, ``[sim]``, ``[reference]``, ``[sensor]``, ``[observer]``,
 ``[estimator]``, ``[controller]``, ``[actuator]`` (with ``[actuator.disturbance]``), ``[nominal]``
 (the controller's model when it differs from the plant), and for the experiments ``[compare]``
-(``fitsmc compare``) and ``[montecarlo]`` (``fitsmc montecarlo``).  A missing table means the
+(``fitsmc compare``), ``[montecarlo]`` (``fitsmc montecarlo``) and ``[tune]`` (``fitsmc tune``).  A missing table means the
 paper's setting: exact sensors and actuators, nominal model = plant.  Every field has a type and
 a range; unknown keys, NaN/inf and wrong types are errors.  :func:`load_config` raises
 :class:`ConfigError` (a ``ValueError``) whose message is one line per problem naming the key, the
@@ -42,9 +42,10 @@ from .experiments import (SAMPLE_FORBIDDEN, MAX_SAMPLE_KEYS, TARGET_METRICS, Cho
                           Distribution, LogUniformDist, NormalDist, UniformDist, make_compare_config,
                           make_montecarlo_config, variant_table)
 from .observer import BackwardDifferenceConfig, LevantConfig, REDConfig, TrueStateConfig  # noqa: F401
-from .plant import ArmConfig, FrictionConfig, NominalConfig, PlantConfig, SimConfig, horizon_error  # noqa: F401
+from .plant import ArmConfig, FrictionConfig, FrictionScaleConfig, NominalConfig, PlantConfig, SimConfig, horizon_error  # noqa: F401
 from .reference import QuinticReferenceConfig, SineReferenceConfig, StepReferenceConfig  # noqa: F401
 from .sensor import EncoderConfig, IdealSensorConfig  # noqa: F401
+from .tune import GainRange, TuneConfig, check_tune  # noqa: F401
 from .types import *  # noqa: F401,F403
 from .types import (ECHO_CHARS, MAX_CONFIG_BYTES, MAX_ERRORS_SHOWN, MAX_ITEMS, MAX_JOINTS,  # noqa: F401
                     MAX_RED_GAIN, MIN_COUNTS_PER_REV, BlockConfig, ConfigError, ControllerConfig, Variant,
@@ -84,6 +85,7 @@ class _ConfigChecks(_Table):
             return self  # the arm's file is missing: resolve_files names it (nothing to count against)
         tables = [(t, getattr(self, t)) for t in ("friction", "sim", "reference", "sensor", "controller", "observer",
                                                   "estimator", "actuator", "nominal")]
+        tables.append(("plant.friction_scale", self.plant.friction_scale))
         if self.actuator.kind == "limited":
             tables.append(("actuator.disturbance", self.actuator.disturbance))
         for key in _gain_tables():
@@ -94,9 +96,11 @@ class _ConfigChecks(_Table):
                 if isinstance(val, list) and len(val) != n:
                     raise ValueError(f"{table}.{key} must have length {n} (arm.joints), got {len(val)}")
         self._check_nominal_friction()
+        self._check_plant_friction()
         self._check_blocks()
         self._check_sample_keys()
         self._check_reference_time()
+        check_tune(self, _gain_tables())
         return self
 
     def _check_reference_time(self):
@@ -170,6 +174,18 @@ class _ConfigChecks(_Table):
             if a < b:
                 raise ValueError(f"nominal.tau_static_scale: the nominal tau_static ({a:g} N m) must be >= the nominal "
                                  f"tau_coulomb ({b:g} N m) on joint {i}")
+
+    def _check_plant_friction(self):
+        # the plant's true friction must be a LuGre model too: static >= Coulomb on every joint
+        n = self.arm.joints
+        f, s = self.friction, self.plant.friction_scale
+        ts = [a * b for a, b in zip(_vec(f.tau_static, n), _vec(s.tau_static, n))]
+        tc = [a * b for a, b in zip(_vec(f.tau_coulomb, n), _vec(s.tau_coulomb, n))]
+        for i, (a, b) in enumerate(zip(ts, tc)):
+            if a < b:
+                raise ValueError(f"plant.friction_scale.tau_static: the plant's tau_static ({a:g} N m) must be >= its "
+                                 f"tau_coulomb ({b:g} N m) on joint {i} (friction.tau_static x friction_scale.tau_static "
+                                 ">= friction.tau_coulomb x friction_scale.tau_coulomb)")
 
     def _check_sample_keys(self):
         variants = schema().variants
@@ -267,6 +283,7 @@ def schema() -> SimpleNamespace:
     fields["nominal"] = (NominalConfig, NominalConfig())
     fields["compare"] = (compare_model, compare_model())
     fields["montecarlo"] = (montecarlo_model, montecarlo_model())
+    fields["tune"] = (TuneConfig, TuneConfig())
     config_model = create_model("Config", __base__=_ConfigChecks, __module__=__name__,  # type: ignore[call-overload]
                                 __doc__="A whole run.", **fields)
     out = SimpleNamespace(Config=config_model, CompareConfig=compare_model, MonteCarloConfig=montecarlo_model,

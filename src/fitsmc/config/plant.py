@@ -81,6 +81,30 @@ def arm_joint_count(cfg: "ArmConfig", folder) -> int | None:
         raise ValueError(f"arm.{key}: {exc}") from None
 
 
+#: a factor on a model parameter (the [nominal] model's and the [plant] friction's)
+Scale = Annotated[float, Field(ge=1e-3, le=100, allow_inf_nan=False)]
+ScaleJ = _J(Scale)
+
+
+class FrictionScaleConfig(_Table):
+    """``[plant.friction_scale]``: the plant's true LuGre parameters as factors on ``[friction]``.
+
+    ``[friction]`` is the identified model (Table 2): what the controller and the estimators
+    know (times the ``[nominal]`` friction factors, default 1).  These factors make the plant's
+    *true* friction differ from it, per parameter (scalar or one value per joint), so a Monte
+    Carlo can sample the real friction around the identification while the nominal model, and
+    hence the trained network (cached by its content), stays the same.  All defaults 1: the
+    plant's friction is ``[friction]``, as in the paper.
+    """
+
+    sigma0: ScaleJ = 1.0
+    sigma1: ScaleJ = 1.0
+    sigma2: ScaleJ = 1.0
+    tau_coulomb: ScaleJ = 1.0
+    tau_static: ScaleJ = 1.0
+    omega_stribeck: ScaleJ = 1.0
+
+
 class PlantConfig(_Table):
     """``[plant]``: the true plant's own options.
 
@@ -93,13 +117,16 @@ class PlantConfig(_Table):
     default on for a URDF arm, off for the DH presets and files (the paper's model has none,
     and its results stay as they were).  ``stop_time_constant`` [s] and ``stop_damping_ratio``
     set the stops' stiffness and damping; with stops on, a reference or initial pose outside the
-    limits is refused before the run (``reference_outside_limits = "warn"``: warned about)."""
+    limits is refused before the run (``reference_outside_limits = "warn"``: warned about).
+    ``friction_scale`` (:class:`FrictionScaleConfig`): the true friction around the identified
+    ``[friction]``."""
 
     engine: Literal["fitsmc", "mujoco"] = "fitsmc"
     joint_limits: bool | None = None
     stop_time_constant: Annotated[float, Field(ge=1e-4, le=10, allow_inf_nan=False)] = 0.01
     stop_damping_ratio: Annotated[float, Field(ge=0, le=100, allow_inf_nan=False)] = 1.0
     reference_outside_limits: Literal["error", "warn"] = "error"
+    friction_scale: FrictionScaleConfig = FrictionScaleConfig()
 
 
 class FrictionConfig(_Table):
@@ -187,8 +214,6 @@ class SimConfig(_Table):
 
 
 # ============================================================================ nominal model
-Scale = Annotated[float, Field(ge=1e-3, le=100, allow_inf_nan=False)]
-ScaleJ = _J(Scale)
 
 
 class NominalConfig(_Table):
@@ -197,8 +222,9 @@ class NominalConfig(_Table):
     Link ``mass``, ``com`` (centre-of-mass vector), ``inertia`` (tensor about the COM) and
     rotor ``armature`` are scaled per joint (scalar or one value per joint); ``payload`` [kg]
     is the payload the controller assumes (default: the plant's ``arm.payload``), merged at
-    the tool point after scaling.  The friction factors scale the plant's LuGre parameters
-    for the nominal copy used by the estimators.  All defaults: nominal = plant.
+    the tool point after scaling.  The friction factors scale the identified ``[friction]``
+    parameters for the nominal copy used by the estimators (the plant's true friction is
+    ``[friction]`` times ``[plant.friction_scale]``).  All defaults: nominal = plant.
     """
 
     mass_scale: ScaleJ = 1.0
