@@ -732,6 +732,31 @@ def loop_diverging_start():
                  np.zeros(4), t_final=0.01, dt=1e-3, control_period=1e-3, friction=LuGre(4, enabled=False))
 
 
+@case("plant_mujoco.run_loop_mujoco", "plant_mujoco.mj_begin", "plant_mujoco.mj_end", "plant_mujoco.mj_final",
+      "plant_mujoco._friction_linear")
+def mujoco_loop_at_edges():
+    # the MuJoCo plant (issue 11) with the paper's blocks at edge velocities and the bristle state
+    # at its bounds, then a start that overflows in the first step (status diverged, finite prefix)
+    from fitsmc.controller import FITSMC, PID
+    from fitsmc.estimator import LuGreObserver
+    from fitsmc.reference import Step
+
+    arm = arm4()
+    f = LuGre(4)
+    out = []
+    for qd0, z0 in ((np.zeros(4), f.z_bound()), (np.array([TINY, -TINY, SUB, 0.0]), -f.z_bound())):
+        res = simm.simulate(arm, f, t_final=0.0006, dt_plant=1e-4, control_period=2e-4, log_period=1e-4,
+                            qd0=qd0, z0=z0, throw=False, engine="mujoco",
+                            reference=Step(4, 0.0, [TINY, -1.0, 1.0, 0.0]), controller=FITSMC(arm, boundary_layer=TINY),
+                            observer=obs.RED(4), estimator=LuGreObserver(f))
+        out += flat(len(res.time), res.q, res.qd, res.z, res.tau, res.friction)
+    res = simm.simulate(arm, LuGre(4, enabled=False), t_final=0.01, dt_plant=1e-3, control_period=1e-3,
+                        qd0=np.array([0.0, 0.0, HUGE, 0.0]), throw=False, engine="mujoco",
+                        reference=Step(4, 0.0, 0.0), controller=PID(arm, kp=1.0, ki=0.0, kd=0.0))
+    code = {name: k for k, name in simm.STATUS_NAMES.items()}[res.status]
+    return out + flat(code, len(res.time), res.q[:1], res.qd[:1])
+
+
 @case()   # the fused step of fitsmc.deploy is built per block combination, not a module kernel
 def deployed_step_edges():
     from fitsmc.controller import FITSMC

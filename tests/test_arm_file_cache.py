@@ -40,3 +40,16 @@ def test_unchanged_file_gives_the_same_immutable_arm(tmp_path):
     assert not a.mass.flags.writeable                      # shared, so it must be read-only
     assert am.Arm.from_file(p, joints=4, payload=0.5) is not a
     assert am.Arm.from_file(p, joints=3, payload=1.0).n == 3
+
+
+def test_a_cache_hit_does_not_skip_the_argument_checks(tmp_path):
+    # 4.0 == 4 and True == 1 hash alike: a warm cache must still refuse them (found merging issue 14)
+    import pytest
+
+    p = tmp_path / "arm.toml"
+    p.write_text(am.preset_path("ed7220c").read_text())
+    am.Arm.from_file(p, joints=4)
+    am.Arm.from_file(p, joints=1)
+    for bad in (4.0, True):
+        with pytest.raises(ValueError, match=r"^joints must be an integer"):
+            am.Arm.from_file(p, joints=bad)

@@ -86,7 +86,9 @@ def test_outside_the_repository_config_list_and_info_work(site, tmp_path):
     work.mkdir()
     r = _run(site, work, "config", "list")
     assert r.returncode == 0, r.stderr
-    assert {ln.split()[0] for ln in r.stdout.splitlines()} == {"paper", "ctc-step", "realistic"}
+    bundled = {p.stem for p in (ROOT / "src" / "fitsmc" / "configs").glob("*.toml")}
+    assert {"paper", "ctc-step", "realistic", "ur5"} <= bundled
+    assert {ln.split()[0] for ln in r.stdout.splitlines()} == bundled
     r = _run(site, work, "info", "--json")
     assert r.returncode == 0, r.stderr
     doc = json.loads(r.stdout)

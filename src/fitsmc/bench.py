@@ -351,11 +351,10 @@ def montecarlo_profile(runs: int = 10) -> dict:
     profiler inflates Python-heavy parts, so the shares are scaled to the run's CPU time measured
     without it.  Per worker, once: importing fitsmc, and training the friction network (the
     on-disk cache's miss, :mod:`fitsmc.estimator.nn.cache`) against loading it (its hit).
-    Transport = pickling the record there and back (what a worker sends); file write = appending
+    Transport = the record sent through a multiprocessing pipe and back (what a worker sends); file write = appending
     it to runs.jsonl.
     """
     import cProfile
-    import pickle
     import pstats
 
     from . import config as C
@@ -402,10 +401,18 @@ def montecarlo_profile(runs: int = 10) -> dict:
         idx = 2 if kind == "tot" else 3
         parts[label] = sum(v[idx] for k, v in st.items() if k[0].endswith(fname) and k[2] == func) / total * per_run
     parts["other Python (result assembly, checks, records)"] = per_run - sum(parts.values())
+    # what a worker's record costs to send: through a multiprocessing pipe and back, as the
+    # process pool moves it (serialised by multiprocessing; fitsmc itself never unpickles files)
+    import multiprocessing
+
+    a, b = multiprocessing.Pipe()
     c0 = time.process_time()
     for r in recs:
-        pickle.loads(pickle.dumps(r))
+        a.send(r)
+        b.recv()
     transport = (time.process_time() - c0) / runs
+    a.close()
+    b.close()
     with tempfile.TemporaryDirectory(prefix="fitsmc-bench-mc-") as d:
         app = _Appender(Path(d) / "runs.jsonl")
         c0 = time.process_time()
@@ -413,7 +420,7 @@ def montecarlo_profile(runs: int = 10) -> dict:
             app.write(r)
         app.close()
         writes = (time.process_time() - c0) / runs
-    parts["result transport (pickle)"] = transport
+    parts["result transport (pipe)"] = transport
     parts["file writes (runs.jsonl)"] = writes
     return {"runs": runs, "cpu_s_per_run": per_run + transport + writes, "parts_s": parts,
             "per_worker_s": {"network training (cache miss)": train, "network load (cache hit)": load}}

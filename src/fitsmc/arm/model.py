@@ -265,7 +265,9 @@ class Arm:
         # an Arm is immutable (frozen, read-only arrays): one built from an unchanged file is reused
         # (a Monte Carlo run builds the plant's and the nominal arm for each of its controllers)
         fk = _file_key(path)
-        key = None if fk is None or cls is not Arm else (fk, joints, payload)
+        # keyed with the argument types: 4.0 == 4 and True == 1 hash alike, but are refused by the
+        # validation a hit would skip
+        key = None if fk is None or cls is not Arm else (fk, type(joints), joints, type(payload), payload)
         if key is not None:
             try:
                 hit = _ARM_CACHE.get(key)
