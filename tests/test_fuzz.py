@@ -100,7 +100,7 @@ def _broadcast(v, n):
 def _cross_field_problems(cfg) -> list:
     """The rules the schema cannot express, checked on an accepted config."""
     out = []
-    n = cfg.arm.joints
+    n = cfg.arm.joints or 1   # None: the arm file is missing (resolve_files names it); scalars still checked
     f = cfg.friction
     for a, b in zip(_broadcast(f.tau_static, n), _broadcast(f.tau_coulomb, n)):
         if not a >= b > 0:

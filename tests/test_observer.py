@@ -327,7 +327,10 @@ def test_implicit_update_solves_its_inclusion(args):
         s = math.copysign(1.0, P) if P != 0 else 0.0
         assert abs(X2 - x2) <= h * k2 * (1.0 + 1e-12) + 4e-16 * abs(x2)
     resid = X1 - (x1 + h * (-k1 * math.sqrt(abs(P)) * s + X2))
-    assert abs(resid) <= 1e-12 * scale, resid
+    # P = X1 - q carries a rounding of ~eps |q|, which sqrt amplifies by 1 / (2 sqrt|P|) near the
+    # sliding set: e.g. P = 6e-12 gives 3e-11 in the residual (hypothesis found it, k1 = 98, h = 1/128)
+    cond = h * k1 * 4.4e-16 * scale / (2.0 * math.sqrt(abs(P))) if P != 0 else 0.0
+    assert abs(resid) <= 1e-12 * scale + cond, resid
 
 
 # ============================================================================ references

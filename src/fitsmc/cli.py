@@ -418,10 +418,9 @@ def cmd_tune(args) -> int:
 
 
 def cmd_study(args) -> int:
-    from . import config as C
     from .study import run_study
 
-    cfg = C.load_config(args.config)
+    cfg = _load_config(args)
     out = _out_dir(args.out)
     s = run_study(cfg, out, runs=args.runs, workers=args.workers, progress=not args.quiet)
     print(f"wrote {s['report']} (+ sweep.csv, sweep.json, sweep.png, study.json, montecarlo/)")
@@ -499,6 +498,7 @@ def make_parser() -> argparse.ArgumentParser:
     t.add_argument("--workers", type=int, default=1, help="worker processes (default 1: deterministic)")
     t.add_argument("--seed", type=int, default=0, help="sampler seed (default 0)")
     t.add_argument("--quiet", action="store_true", help="no progress bar")
+    _add_config_options(t, figures=False)
     t.set_defaults(func=cmd_tune)
 
     y = sub.add_parser("study", help="Monte Carlo of the tuned controllers + a sensing sweep, as report.md",
@@ -510,6 +510,7 @@ def make_parser() -> argparse.ArgumentParser:
     y.add_argument("--runs", type=int, default=40, help="Monte Carlo runs (0: sweep only; default 40)")
     y.add_argument("--workers", type=int, default=None, help="Monte Carlo worker processes")
     y.add_argument("--quiet", action="store_true", help="no progress bar")
+    _add_config_options(y, figures=False)
     y.set_defaults(func=cmd_study)
 
     r = sub.add_parser("reproduce", help="reproduce the paper's Tables 3-4 and Figs. 4-10",

@@ -88,7 +88,10 @@ def run_sweep(cfg, out: Path, grid=None, progress=True) -> list[dict]:
 
 
 def _plot_sweep(rows, out: Path) -> str:
-    import matplotlib.pyplot as plt
+    # plain Figures (fitsmc.plots): pyplot's backend and the global rcParams stay the user's
+    from ..plots import _plt, save_figure
+
+    plt = _plt()
 
     sens = sorted({(r["counts_per_rev"], r["noise_std"], r["delay"]) for r in rows}, key=lambda s: (-s[0], s[1], s[2]))
     fig, axes = plt.subplots(1, 2, figsize=(12, 4.5))
@@ -111,8 +114,7 @@ def _plot_sweep(rows, out: Path) -> str:
     axes[0].legend(fontsize=8)
     fig.suptitle("FIT-SMC under sensing: velocity source per encoder resolution / noise / delay")
     fig.tight_layout()
-    fig.savefig(out / "sweep.png", dpi=110)
-    plt.close(fig)
+    save_figure(fig, out / "sweep.png")
     return "sweep.png"
 
 

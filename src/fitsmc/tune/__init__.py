@@ -681,10 +681,10 @@ def write_outputs(study, cfg, controller, out: Path, *, storage: str, budget: in
 
 
 def _plots(study, trials, front, imp, how, cfg, out: Path) -> list:
-    import matplotlib
+    # plain Figures (fitsmc.plots): pyplot's backend and the global rcParams stay the user's
+    from ..plots import _plt, save_figure
 
-    matplotlib.use("Agg", force=False)
-    import matplotlib.pyplot as plt
+    plt = _plt()
 
     files = []
     done = [t for t in trials if t.state.name == "COMPLETE"]
@@ -708,8 +708,7 @@ def _plots(study, trials, front, imp, how, cfg, out: Path) -> list:
     ax.set_ylabel("objective" if len(study.directions) == 1 else cfg.tune.objectives[0])
     ax.set_title(f"{study.study_name}: history")
     fig.tight_layout()
-    fig.savefig(out / "history.png", dpi=110)
-    plt.close(fig)
+    save_figure(fig, out / "history.png")
     files.append("history.png")
     fig, ax = plt.subplots(figsize=(7, 3.5))
     if imp:
@@ -720,8 +719,7 @@ def _plots(study, trials, front, imp, how, cfg, out: Path) -> list:
         ax.text(0.5, 0.5, f"importances {how}", ha="center", va="center", wrap=True, transform=ax.transAxes, fontsize=8)
     ax.set_title(f"parameter importances ({how.split(' (')[0]})")
     fig.tight_layout()
-    fig.savefig(out / "importances.png", dpi=110)
-    plt.close(fig)
+    save_figure(fig, out / "importances.png")
     files.append("importances.png")
     if len(study.directions) > 1:
         objs = cfg.tune.objectives
@@ -735,8 +733,7 @@ def _plots(study, trials, front, imp, how, cfg, out: Path) -> list:
         ax.set_ylabel(objs[1])
         ax.set_title("Pareto front (first two objectives)")
         fig.tight_layout()
-        fig.savefig(out / "pareto.png", dpi=110)
-        plt.close(fig)
+        save_figure(fig, out / "pareto.png")
         files.append("pareto.png")
         with atomic_open(out / "pareto.csv", "w", newline="") as fh:
             w = csv.writer(fh)

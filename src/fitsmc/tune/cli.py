@@ -9,7 +9,7 @@ def run(args, out_dir, note, usage_error) -> int:
     from .. import config as C
     from . import TuneError, run_tune
 
-    cfg = C.load_config(args.config)
+    cfg = C.load_config(args.config, overrides=list(getattr(args, "overrides", None) or []))
     out = out_dir(args.out)
     try:
         s = run_tune(cfg, args.controller, args.trials, out, storage=args.storage, resume=args.resume,
