@@ -92,7 +92,7 @@ def test_frame_times_and_limits():
     (dict(fps=-5), r"--fps must be"),
     (dict(fps=math.nan), r"--fps must be"),
     (dict(speed=0.0), r"--speed must be a finite number"),
-    (dict(dpi=5), r"--dpi must be in \[20, 400\], got 5"),
+    (dict(dpi=5), r"--dpi must be a finite number in \[20, 400\], got 5"),
     (dict(dpi=1e6), r"--dpi must be"),
 ])
 def test_bad_arguments_are_one_line_errors(saved, tmp_path, kw, match):

@@ -173,9 +173,12 @@ def animate(result, out, *, fps: float = 25.0, speed: float = 1.0, dpi: float = 
         raise AnimateError(f"--renderer must be one of {', '.join(RENDERERS)}, got {renderer!r}")
     fps = _finite_positive("--fps", fps, FPS_MAX)
     speed = _finite_positive("--speed", speed, 1e6)
-    dpi = _finite_positive("--dpi", dpi, DPI_RANGE[1])
-    if dpi < DPI_RANGE[0]:
-        raise AnimateError(f"--dpi must be in [{DPI_RANGE[0]}, {DPI_RANGE[1]}], got {dpi:g}")
+    # one message for every bad dpi (NaN, 0, 5 or 1e6): the range that is accepted
+    ok = (not isinstance(dpi, bool) and isinstance(dpi, (int, float, np.integer, np.floating))
+          and math.isfinite(dpi) and DPI_RANGE[0] <= dpi <= DPI_RANGE[1])
+    if not ok:
+        raise AnimateError(f"--dpi must be a finite number in [{DPI_RANGE[0]}, {DPI_RANGE[1]}], got {dpi!r}")
+    dpi = float(dpi)
     source = "the result"
     if not hasattr(result, "q"):
         source = str(result)

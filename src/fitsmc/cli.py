@@ -53,6 +53,12 @@ def _out_dir(path: str) -> Path:
     p = Path(path)
     if p.exists() and not p.is_dir():
         raise UsageError(f"--out {path}: exists and is not a directory")
+    if not p.exists() and "created_out" not in _RUN:
+        # the folders this command creates: removed again if it is refused (exit 2) and left them empty
+        top = p.absolute()
+        while not top.parent.exists():
+            top = top.parent
+        _RUN["created_out"] = (p.absolute(), top)
     try:
         p.mkdir(parents=True, exist_ok=True)
     except OSError as exc:
@@ -195,8 +201,10 @@ def cmd_simulate(args) -> int:
           f"{t_total:.2f} s including build and JIT ({t_build + t_jit:.2f} s)")
     from .plots import parse_figure_formats
 
+    from .plots import figure_files
+
     figures = "" if args.no_plots or len(res.time) < 2 else ", " + ", ".join(
-        f"{stem}.{x}" for stem in ("response", "tool_path") for x in parse_figure_formats(args.figure_format))
+        figure_files(("response", "tool_path"), parse_figure_formats(args.figure_format)))
     print(f"wrote {out}/" + ", ".join(written + ["metrics.json"]) + figures)
     if not res.success:
         print(f"fitsmc: run failed: {res.message}", file=sys.stderr)
@@ -255,9 +263,14 @@ def cmd_compare(args) -> int:
     for nm, r in res["results"].items():      # each controller's run, as simulate writes it
         r.save(out, formats, stem=f"result_{nm}".replace("@", "_"))
     print(res["markdown"])
-    print(f"{len(res['records'])} controllers in {res['wall_time_s']:.1f} s; wrote {out}/compare.csv, compare.json, "
-          "compare.md, compare_joints.csv" + ("" if args.no_plots else ", compare_position.png, compare_error.png, "
-                                               "compare_torque.png"))
+    from .plots import figure_files, parse_figure_formats
+
+    written = ["compare.csv", "compare.json", "compare.md", "compare_joints.csv"]
+    written += [f"result_{nm}.{x}".replace("@", "_") for nm in res["results"] for x in formats]
+    if not args.no_plots:
+        written += figure_files(("compare_position", "compare_error", "compare_torque"),
+                                parse_figure_formats(args.figure_format))
+    print(f"{len(res['records'])} runs in {res['wall_time_s']:.1f} s; wrote {out}/" + ", ".join(written))
     failed = [k for k, r in res["records"].items() if r["status"] != "ok"]
     if failed:
         print(f"fitsmc: run failed: {', '.join(failed)} (see compare.md)", file=sys.stderr)
@@ -300,8 +313,11 @@ def cmd_montecarlo(args) -> int:
         if itae.get("n"):
             parts.append(f"ITAE p5/p50/p95 {itae['p5']:.4g}/{itae['p50']:.4g}/{itae['p95']:.4g} rad s^2")
         print(f"  {ctl}: " + "; ".join(parts))
+    from .plots import figure_files, parse_figure_formats
+
     print(f"wrote {out}/experiment.json, runs.jsonl, summary.json, summary.md"
-          + ("" if args.no_plots else ", mc_hist.png, mc_box.png"))
+          + ("" if args.no_plots else ", " + ", ".join(figure_files(("mc_hist", "mc_box"),
+                                                                    parse_figure_formats(args.figure_format)))))
     if s["failed_count"]:
         first = "; ".join(f"run {f['run']}: {f['message']}" for f in s["first_failures"][:3])
         print(f"fitsmc: run failed: {s['failed_count']} of {s['recorded']} runs failed (first: {first}); "
@@ -564,8 +580,27 @@ def main(argv=None) -> int:
         code = _internal(exc)
     finally:
         code = _finish_outputs(code)
+        if code == EXIT_USAGE:
+            _remove_created_out(_RUN.get("created_out"))
         _RUN.clear()
     return code
+
+
+def _remove_created_out(created) -> None:
+    """A command refused with exit 2 after it created ``--out`` (a bad ``--engines``, a missing
+    optional package found while building) leaves no empty folders behind: each folder it
+    created, from ``--out`` up, is removed while it is empty (a folder holding anything stays)."""
+    if not created:
+        return
+    p, top = created
+    while True:
+        try:
+            p.rmdir()               # only an empty folder
+        except OSError:
+            return
+        if p == top:
+            return
+        p = p.parent
 
 
 def _error(msg: str, code: int) -> int:

@@ -74,6 +74,14 @@ def parse_figure_formats(text: str) -> tuple[str, ...]:
     return tuple(dict.fromkeys(names))
 
 
+def figure_files(stems: Iterable[str], formats: Iterable[str] | None = None) -> list[str]:
+    """The file names that saving the figures ``stems`` writes: ``stem.fmt`` for each of
+    ``formats`` (default: the active :func:`figure_formats`, else png), for the messages and
+    reports that list them."""
+    fmts = tuple(formats) if formats is not None else (_FORMATS.get() or ("png",))
+    return [f"{stem}.{fmt}" for stem in stems for fmt in fmts]
+
+
 @contextlib.contextmanager
 def figure_formats(formats: Iterable[str] | None) -> Iterator[None]:
     """Within this context, every figure saved through a path is written in each of ``formats``

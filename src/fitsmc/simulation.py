@@ -395,6 +395,11 @@ def simulate(arm, friction, *, reference, controller, observer=None, estimator=N
         stp = int(status[ST_STEP])
         j = int(status[ST_JOINT])
         what = "state became non-finite or exceeded 1e10" if code == STATUS_DIVERGED else "mass matrix lost positive definiteness"
+        state_ok = all(math.isfinite(float(x[j])) and abs(float(x[j])) <= DIVERGENCE_LIMIT for x in (q, qd, z))
+        if code == STATUS_DIVERGED and engine == "mujoco" and state_ok:
+            # mj_end's second test: the state is still bounded, MuJoCo's acceleration is not
+            what = ("MuJoCo's acceleration qacc became non-finite or exceeded 1e10 (its instability test"
+                    + (f": {mj_warnings[0]}" if mj_warnings else "") + ")")
         msg = (f"diverged at plant step {stp} (t = {t0 + stp * dt_plant:.6g} s), joint {j} "
                f"({arm.joint_names[j]}): {what}; q = {q[j]:.6g} rad, qd = {qd[j]:.6g} rad/s, z = {z[j]:.6g} rad")
     else:

@@ -367,10 +367,13 @@ def parse_override(text: str) -> tuple:
     try:
         value = tomllib.loads(f"v = {raw}")["v"]
     except tomllib.TOMLDecodeError:
-        if not raw.replace("_", "").replace("-", "").isalnum():
+        # a bare word is a string: kind names (red, quintic) and file paths (my_arm.toml,
+        # ../robots/ur5.urdf); what starts like a number, a list, a table or a quoted string is
+        # a broken literal, not a word (1.5s, [1, 2, "abc)
+        if raw[0] in "0123456789+-[{\"'" or raw in ("inf", "nan") or any(c in raw for c in "[]{}\"'=,#"):
             raise ConfigError(f"--set {key}={_shown(raw)}: not a TOML value (a number, a string in quotes, "
-                              "a [list], true/false)") from None
-        value = raw                     # a bare word: kind names such as red, quintic
+                              "a [list], true/false; quote a string that starts with a digit or a sign)") from None
+        value = raw
     return tuple(parts), value
 
 
@@ -401,6 +404,24 @@ def apply_overrides(data: dict, overrides, source: str = "config") -> dict:
     return out
 
 
+def _overridden_files_from_cwd(data: dict, overrides) -> dict:
+    """A relative file path typed on the command line (``--set arm.file=my_arm.toml``) names a
+    file in the working directory, as every other path on a command line does; only paths
+    written in the config file resolve against the config's folder."""
+    hit = set()
+    for text in overrides:
+        parts, value = parse_override(text)
+        for table, key in FILE_KEYS:
+            if parts == (table, key) or (parts == (table,) and isinstance(value, dict) and key in value):
+                hit.add((table, key))
+    for table, key in hit:
+        sub = data.get(table)
+        val = sub.get(key) if isinstance(sub, dict) else None
+        if isinstance(val, str) and val and not Path(val).is_absolute():
+            sub[key] = str(Path.cwd() / val)
+    return data
+
+
 def load_config(path, overrides=None) -> Config:
     """Read, size-check (<= 1 MiB), parse and validate a TOML config file.
 
@@ -415,6 +436,7 @@ def load_config(path, overrides=None) -> Config:
     data = read_toml(path, kind="config", limit=MAX_CONFIG_BYTES, error=ConfigError)
     if overrides:
         data = apply_overrides(data, overrides, source=str(path))
+        data = _overridden_files_from_cwd(data, overrides)
     if isinstance(path, (str, bytes)) or hasattr(path, "__fspath__"):
         import os
 

@@ -311,7 +311,9 @@ def report_markdown(cfg, cfg_path, metrics, ours, paper, results, arms, ablation
     L.append("`metrics.json` (all numbers, machine-readable), `table3.csv`, `table4.csv`, `with_red.npz` (the main run, "
              "loadable with `fitsmc.simulation.SimResult.load_npz`), the figures " + ", ".join(f"`{s}`" for s in FIGURES)
              + " (see Figures above).\n")
-    L.append("`tool_path.png` (not in the paper): the tool path of the main run in 3-D, actual against reference, "
+    from ..plots import figure_files
+
+    L.append(", ".join(f"`{x}`" for x in figure_files(["tool_path"])) + " (not in the paper): the tool path of the main run in 3-D, actual against reference, "
              "and the tool position error over time; `fitsmc animate with_red.npz --out arm.gif` draws the arm moving.\n")
     L.append("Run wall times [s]: " + ", ".join(f"{k} {v:.2f}" for k, v in wall.items()) + ".\n")
     return "\n".join(L)

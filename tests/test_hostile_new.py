@@ -1,0 +1,179 @@
+"""Third hostile pass (issues 11 and 13): the defects found by attacking the MuJoCo plant, the
+animation, ``--set``, ``--format``/``--figure-format`` and ``fitsmc info``, one regression test
+per defect class (docs/reliability.md, "Third hostile pass")."""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import re
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from fitsmc import config as C
+from fitsmc.cli import main
+
+from helpers import ROOT, short_config
+
+PAPER = ROOT / "configs" / "paper.toml"
+REALISTIC = ROOT / "configs" / "realistic.toml"
+#: the paper scenario cut to 20 control periods without the network (no training): a cheap run
+TINY = ["--set", "sim.t_final=0.002", "--set", 'estimator={kind = "none"}']
+
+
+def _one_line_exit_2(capsys, code):
+    err = capsys.readouterr().err
+    assert code == 2, err
+    assert err.startswith("fitsmc: error: ") and err.count("\n") == 1 and "Traceback" not in err
+    return err
+
+
+# ------------------------------------------------------------------ refused commands leave no new --out
+def _refuse_compare_engine(out):
+    return main(["compare", str(REALISTIC), "--controllers", "pid", "--engines", "bullet", "--out", str(out),
+                 "--quiet", "--no-plots"])
+
+
+def _refuse_compare_controller(out):
+    return main(["compare", str(REALISTIC), "--controllers", "pid,pid", "--out", str(out), "--quiet", "--no-plots"])
+
+
+def _refuse_missing_mujoco(out):
+    return main(["simulate", str(PAPER), *TINY, "--set", "plant.engine=mujoco", "--out", str(out), "--quiet"])
+
+
+@pytest.mark.parametrize("refuse", [_refuse_compare_engine, _refuse_compare_controller, _refuse_missing_mujoco],
+                         ids=["compare-engines", "compare-controllers", "simulate-mujoco-missing"])
+def test_a_refused_command_leaves_no_new_out_folder(tmp_path, capsys, monkeypatch, refuse):
+    """Bad input found after ``--out`` was created (a bad ``--engines``, a duplicate controller,
+    a missing optional package found while building) used to leave the new, empty folders."""
+    from fitsmc import plant_mujoco
+
+    def missing():
+        raise plant_mujoco.MissingExtraError("plant.engine = \"mujoco\" needs the MuJoCo package (blocked by the test)")
+
+    monkeypatch.setattr(plant_mujoco, "import_mujoco", missing)
+    out = tmp_path / "a" / "b" / "out"
+    _one_line_exit_2(capsys, refuse(out))
+    assert not (tmp_path / "a").exists()
+    # a folder that existed before, with the files of an earlier run, is left exactly as it was
+    keep = tmp_path / "keep"
+    keep.mkdir()
+    (keep / "notes.txt").write_text("mine")
+    _one_line_exit_2(capsys, refuse(keep))
+    assert sorted(p.name for p in keep.iterdir()) == ["notes.txt"]
+    empty = tmp_path / "empty"
+    empty.mkdir()
+    _one_line_exit_2(capsys, refuse(empty))
+    assert empty.is_dir()
+
+
+# ------------------------------------------------------------------ --set: bare words, paths, broken literals
+@pytest.mark.parametrize("text, key, value", [
+    ("arm.file=my_arm.toml", ("arm", "file"), "my_arm.toml"),
+    ("arm.file=../robots/ed 7220c.toml", ("arm", "file"), "../robots/ed 7220c.toml"),
+    ("arm.file=/abs/arm.toml", ("arm", "file"), "/abs/arm.toml"),
+    ("estimator.file=nets/w.npz", ("estimator", "file"), "nets/w.npz"),
+    ("observer.kind=red", ("observer", "kind"), "red"),
+    ("name=écrou", ("name",), "écrou"),
+    ("sim.t_final=0x10", ("sim", "t_final"), 16),          # TOML's own literals stay TOML
+    ("sim.t_final=1 # s", ("sim", "t_final"), 1),
+])
+def test_set_takes_a_bare_word_or_path_as_a_string(text, key, value):
+    """A path typed without TOML quotes (``--set arm.file=my_arm.toml``) used to be refused as
+    "not a TOML value"; only words of letters, digits, ``_`` and ``-`` were strings."""
+    assert C.parse_override(text) == (key, value)
+
+
+@pytest.mark.parametrize("text", ["sim.t_final=1.5s", "sim.t_final=0.2=3", "reference.final=[1, 2",
+                                  "name=\"open", "name=a=b", "sim.q0=-0.5 rad", "arm=x]", "sim.t_final=+"])
+def test_set_refuses_a_broken_literal(text):
+    with pytest.raises(C.ConfigError, match=r"not a TOML value .*quote a string"):
+        C.parse_override(text)
+
+
+def test_set_relative_file_resolves_against_the_working_directory(tmp_path, monkeypatch):
+    """A relative path typed on the command line names a file where the user is, as every other
+    command-line path does (it used to resolve against the config's folder); paths written in
+    the file still resolve against the config's folder."""
+    from test_inputs import _arm_text
+
+    cfg_dir, here = tmp_path / "cfg", tmp_path / "here"
+    cfg_dir.mkdir()
+    here.mkdir()
+    (here / "arm.toml").write_text(_arm_text(5))
+    (cfg_dir / "arm.toml").write_text(_arm_text(5).replace('name = "j0_', 'name = "other_', 1))
+    cfg = short_config(cfg_dir)
+    monkeypatch.chdir(here)
+    assert C.load_config(cfg, overrides=["arm.file=arm.toml"]).arm.file == str(here / "arm.toml")
+    assert C.load_config(cfg, overrides=['arm={file = "arm.toml", joints = 5}']).arm.file == str(here / "arm.toml")
+    cfg.write_text(cfg.read_text().replace('preset = "ed7220c"', 'preset = "ed7220c"\nfile = "arm.toml"'))
+    assert C.load_config(cfg).arm.file == str(cfg_dir / "arm.toml")
+    assert C.load_config(cfg, overrides=["arm.joints=5"]).arm.file == str(cfg_dir / "arm.toml")
+    with pytest.raises(C.ConfigError, match=re.escape(str(here / "nope.toml"))):
+        C.load_config(cfg, overrides=["arm.file=nope.toml"])
+
+
+# ------------------------------------------------------------------ every file a command says it wrote exists
+def _wrote(stdout: str) -> tuple[Path, list[str]]:
+    """``(folder, names)`` of the ``wrote FOLDER/a, b, c`` line of a command's output."""
+    line = next(x for x in stdout.splitlines() if x.startswith("wrote ") or "; wrote " in x)
+    first, *others = line.split("wrote ", 1)[1].split(", ")
+    return Path(first).parent, [Path(first).name] + others
+
+
+@pytest.mark.parametrize("fmt", ["pdf", "svg,pdf"])
+def test_compare_lists_the_files_it_wrote(tmp_path, capsys, fmt):
+    """compare's summary line used to name compare_*.png whatever --figure-format said, and
+    never its result files."""
+    out = tmp_path / "cmp"
+    code = main(["compare", str(PAPER), *TINY, "--controllers", "pid", "--out", str(out), "--quiet",
+                 "--figure-format", fmt, "--format", "npz,mat"])
+    assert code == 0
+    folder, names = _wrote(capsys.readouterr().out)
+    assert folder == out
+    on_disk = {p.name for p in out.iterdir()} - {"manifest.json"}
+    assert set(names) == on_disk
+    assert {"result_pid.npz", "result_pid.mat"} <= set(names)
+    assert not [n for n in names if n.endswith(".png")]
+
+
+def test_simulate_lists_the_files_it_wrote(tmp_path, capsys):
+    out = tmp_path / "sim"
+    assert main(["simulate", str(PAPER), *TINY, "--out", str(out), "--quiet", "--figure-format", "pdf",
+                 "--format", "mat,npz,npz"]) == 0
+    folder, names = _wrote(capsys.readouterr().out)
+    assert folder == out and set(names) == {p.name for p in out.iterdir()} - {"manifest.json"}
+    assert sorted(names) == sorted(["result.mat", "result.npz", "metrics.json", "response.pdf", "tool_path.pdf"])
+
+
+def test_figure_files_follow_the_active_formats():
+    from fitsmc.plots import figure_files, figure_formats
+
+    assert figure_files(["a", "b"]) == ["a.png", "b.png"]
+    with figure_formats(("pdf", "svg")):
+        assert figure_files(["a"]) == ["a.pdf", "a.svg"]
+    assert figure_files(["a"], ("svg",)) == ["a.svg"]
+
+
+# ------------------------------------------------------------------ MuJoCo: a divergence names what diverged
+def test_a_mujoco_divergence_by_acceleration_names_qacc():
+    """MuJoCo's instability test (|qacc| > 1e10) stops a run whose state is still bounded; the
+    message used to say "state became non-finite or exceeded 1e10" next to q = 142 rad."""
+    pytest.importorskip("mujoco")
+    from fitsmc.build import run_config
+
+    cfg = C.load_config(REALISTIC, overrides=["sim.t_final=0.1", 'estimator={kind = "none"}',
+                                              'controller={kind = "ctc", omega = 1500.0}', 'actuator={kind = "ideal"}',
+                                              "plant.engine=mujoco"])
+    res = run_config(cfg, throw=False)
+    assert res.status == "diverged"
+    j = int(re.search(r"joint (\d+)", res.message).group(1))
+    bounded = all(np.isfinite(x) and abs(x) <= 1e10 for x in (res.q[-1, j], res.qd[-1, j]))
+    q, qd = (float(v) for v in re.search(r"q = (\S+) rad, qd = (\S+) rad/s", res.message).groups())
+    if abs(q) <= 1e10 and abs(qd) <= 1e10 and bounded:
+        assert "qacc" in res.message and "QACC" in res.message, res.message
+    else:   # pragma: no cover - the state itself diverged first on this machine
+        assert "state became non-finite" in res.message
