@@ -177,3 +177,22 @@ def test_a_mujoco_divergence_by_acceleration_names_qacc():
         assert "qacc" in res.message and "QACC" in res.message, res.message
     else:   # pragma: no cover - the state itself diverged first on this machine
         assert "state became non-finite" in res.message
+
+
+# ------------------------------------------------------------------ --set of a kind: how to replace the table
+def test_set_of_a_kind_says_how_to_replace_the_table(capsys):
+    """``--set estimator.kind=none`` on the paper config keeps its seven network keys, which are
+    then unknown: seven errors without the way out (``--set 'estimator={kind = "none"}'``)."""
+    with pytest.raises(C.ConfigError) as exc:
+        C.load_config(PAPER, overrides=["estimator.kind=none"])
+    msg = str(exc.value)
+    assert msg.startswith("--set estimator.kind changes only the kind") and "estimator.inputs: unknown key" in msg
+    assert "--set 'estimator={kind = \"none\"}'" in msg
+    assert C.load_config(PAPER, overrides=['estimator={kind = "none"}']).estimator.kind == "none"
+    # the hint's own advice works, and an unrelated error gets no hint
+    with pytest.raises(C.ConfigError) as exc:
+        C.load_config(PAPER, overrides=["observer.kind=red", "sim.t_final=-1"])
+    assert not str(exc.value).startswith("--set") and "sim.t_final" in str(exc.value)
+    code = main(["simulate", str(PAPER), "--set", "estimator.kind=none", "--out", "/nonexistent/never", "--quiet"])
+    err = _one_line_exit_2(capsys, code)
+    assert "replace the table instead" in err

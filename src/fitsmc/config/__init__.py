@@ -22,7 +22,9 @@ come from the assembled schema (rebuilt when a block registers later).
 
 from __future__ import annotations
 
+import json
 import math
+import re
 from pathlib import Path
 from types import SimpleNamespace
 from typing import TYPE_CHECKING, Annotated, Union
@@ -446,7 +448,27 @@ def load_config(path, overrides=None) -> Config:
         source, folder = str(path), None
     if overrides:
         source += " with --set " + " ".join(str(o) for o in overrides)[:200]
-    return resolve_files(parse_config(data, source=source), folder, source)
+    try:
+        cfg = parse_config(data, source=source)
+    except ConfigError as exc:
+        raise ConfigError(_kind_hint(str(exc), overrides) + str(exc)) from None
+    return resolve_files(cfg, folder, source)
+
+
+def _kind_hint(message: str, overrides) -> str:
+    """``--set estimator.kind=none`` keeps the file's other ``[estimator]`` keys, which belong to
+    the old kind and are now unknown: say how to replace the whole table instead."""
+    for text in overrides or ():
+        try:
+            parts, value = parse_override(text)
+        except ConfigError:
+            continue
+        if len(parts) == 2 and parts[1] == "kind" and re.search(rf"(^|[ :|]){re.escape(parts[0])}\.\w+: unknown key",
+                                                               message):
+            # first: a long list of unknown keys is cut at the end by the CLI
+            return (f"--set {parts[0]}.kind changes only the kind; the file's other {parts[0]} keys are the old "
+                    f"kind's: replace the table instead, e.g. --set '{parts[0]}={{kind = {json.dumps(value)}}}': ")
+    return ""
 
 
 def config_to_dict(cfg: Config) -> dict:
