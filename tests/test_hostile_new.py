@@ -196,3 +196,35 @@ def test_set_of_a_kind_says_how_to_replace_the_table(capsys):
     code = main(["simulate", str(PAPER), "--set", "estimator.kind=none", "--out", "/nonexistent/never", "--quiet"])
     err = _one_line_exit_2(capsys, code)
     assert "replace the table instead" in err
+
+
+# ------------------------------------------------------------------ animate --out: a folder, a path through a file
+def test_animate_out_that_is_a_folder_or_under_a_file(tmp_path, capsys):
+    """``--out DIR`` said "unknown extension" and ``--out FILE/x.gif`` "the folder FILE does not
+    exist"; both now say what the path is, before anything is loaded."""
+    (tmp_path / "f.txt").write_text("x")
+    code = main(["animate", str(tmp_path / "missing.npz"), "--out", str(tmp_path), "--quiet"])
+    assert "is a directory" in _one_line_exit_2(capsys, code)
+    code = main(["animate", str(tmp_path / "missing.npz"), "--out", str(tmp_path / "f.txt" / "x.gif"), "--quiet"])
+    assert "f.txt is a file, not a folder" in _one_line_exit_2(capsys, code)
+
+
+# ------------------------------------------------------------------ info: the kernel count under NUMBA_CACHE_DIR
+def test_info_counts_every_package_folders_cache_under_numba_cache_dir(tmp_path):
+    """Under ``NUMBA_CACHE_DIR`` numba keeps each source folder's cache in a sibling folder;
+    ``fitsmc info`` counted the loop's folder only (0 of 68 kernels after a warm-up)."""
+    import numba.core.caching as caching
+
+    import fitsmc
+    from fitsmc.envinfo import _package_cache_dirs
+
+    pkg = Path(fitsmc.__file__).resolve().parent
+    loop_dir = tmp_path / caching._CacheLocator.get_suitable_cache_subpath(str(pkg / "loop.py"))
+    dirs = _package_cache_dirs(loop_dir)
+    # the oracle: numba's own naming, for a source file of every folder of the package
+    want = {tmp_path / caching._CacheLocator.get_suitable_cache_subpath(str(next(d.glob("*.py"))))
+            for d in [pkg, *pkg.rglob("*")] if d.is_dir() and "__pycache__" not in d.parts and any(d.glob("*.py"))}
+    assert set(dirs) == want and loop_dir in dirs and len(dirs) > 5
+    # beside the sources: every folder's __pycache__
+    beside = _package_cache_dirs(pkg / "__pycache__")
+    assert pkg / "__pycache__" in beside and pkg / "arm" / "__pycache__" in beside

@@ -168,6 +168,11 @@ def animate(result, out, *, fps: float = 25.0, speed: float = 1.0, dpi: float = 
         ``path``, ``frames`` (count), ``size`` (width, height in pixels), ``fps``, ``t`` (frame times).
     """
     out = Path(out)
+    # where the file would go, before what it is: a folder or a path through a file is no .gif
+    if out.is_dir():
+        raise AnimateError(f"--out {out}: is a directory; give a file name ending in .gif or .mp4")
+    if out.parent.exists() and not out.parent.is_dir():
+        raise AnimateError(f"--out {out}: {out.parent} is a file, not a folder")
     suffix = _writer_check(out)
     if renderer not in RENDERERS:
         raise AnimateError(f"--renderer must be one of {', '.join(RENDERERS)}, got {renderer!r}")

@@ -68,10 +68,26 @@ def cache_state() -> dict:
         state["loop_cached"] = bool(cache._cache_file._load_index())
     except Exception:                   # a private numba detail moved: say nothing rather than fail
         return state
-    # the package's cache tree: the folder mirrors the package (fitsmc/__pycache__, fitsmc/arm/__pycache__ ...)
-    root = folder.parent if folder.name == "__pycache__" else folder
-    state["kernels"] = sum(1 for _ in root.rglob("*.nbi")) if root.is_dir() else 0
+    state["kernels"] = sum(len(list(d.glob("*.nbi"))) for d in _package_cache_dirs(folder) if d.is_dir())
     return state
+
+
+def _package_cache_dirs(loop_dir: Path) -> list:
+    """numba's cache folder of every folder of the fitsmc package, given the loop's.
+
+    Beside the sources each package folder has its ``__pycache__``; under ``NUMBA_CACHE_DIR``
+    numba names each folder's cache ``<folder name>_<sha1 of its absolute path>`` side by side
+    (``numba.core.caching._CacheLocator.get_suitable_cache_subpath``), so counting the loop's
+    folder alone missed ``arm/``, ``controller/`` ... ."""
+    import hashlib
+
+    pkg = Path(__file__).resolve().parent
+    folders = [pkg] + sorted(d for d in pkg.rglob("*") if d.is_dir() and d.name != "__pycache__"
+                             and "__pycache__" not in d.parts and any(d.glob("*.py")))
+    if loop_dir.name == "__pycache__":
+        return [d / "__pycache__" for d in folders]
+    base = loop_dir.parent
+    return [base / f"{d.name}_{hashlib.sha1(str(os.path.abspath(d)).encode()).hexdigest()}" for d in folders]
 
 
 def cache_is_cold() -> bool:
