@@ -228,3 +228,17 @@ def test_info_counts_every_package_folders_cache_under_numba_cache_dir(tmp_path)
     # beside the sources: every folder's __pycache__
     beside = _package_cache_dirs(pkg / "__pycache__")
     assert pkg / "__pycache__" in beside and pkg / "arm" / "__pycache__" in beside
+
+
+# ------------------------------------------------------------------ report.md names only files that exist
+@pytest.mark.slow
+def test_a_pdf_only_report_names_only_files_it_wrote(tmp_path):
+    """``reproduce --figure-format pdf`` linked the PDFs but its Files section still named
+    ``tool_path.png``, which was never written: every file name report.md mentions must exist."""
+    out = tmp_path / "paper"
+    assert main(["reproduce", "--set", "sim.t_final=0.2", "--figure-format", "pdf", "--out", str(out), "--quiet"]) == 0
+    md = (out / "report.md").read_text()
+    named = set(re.findall(r"[\w.-]+\.(?:png|svg|pdf|npz|csv|json)\b", md))
+    assert named and not [n for n in named if n.endswith((".png", ".svg"))]
+    missing = [n for n in sorted(named) if not (out / n).is_file()]
+    assert not missing, missing
