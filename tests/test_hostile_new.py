@@ -242,3 +242,25 @@ def test_a_pdf_only_report_names_only_files_it_wrote(tmp_path):
     assert named and not [n for n in named if n.endswith((".png", ".svg"))]
     missing = [n for n in sorted(named) if not (out / n).is_file()]
     assert not missing, missing
+
+
+# ------------------------------------------------------------------ animate: only the arm of a stored config matters
+def test_animate_a_result_whose_other_tables_this_version_refuses(tmp_path):
+    """An ``.npz`` written by another fitsmc version, with a controller key this one does not
+    know, was refused ("its stored config is not valid here") though only its arm is drawn."""
+    from fitsmc import animate as A
+    from fitsmc.result import SimResult
+
+    out = tmp_path / "run"
+    assert main(["simulate", str(PAPER), *TINY, "--out", str(out), "--quiet", "--no-plots", "--format", "npz"]) == 0
+    res = SimResult.load_npz(out / "result.npz")
+    res.config["controller"]["renamed_gain"] = 1.0
+    res.config["future_table"] = {"x": 1}
+    res.save_npz(tmp_path / "other.npz")
+    info = A.animate(tmp_path / "other.npz", tmp_path / "a.gif", fps=10, dpi=30)
+    assert info["frames"] >= 1 and (tmp_path / "a.gif").stat().st_size > 0
+    # a bad arm table is still refused by name
+    res.config["arm"]["joints"] = 99
+    res.save_npz(tmp_path / "bad.npz")
+    with pytest.raises(ValueError, match=r"stored config is not valid here: .*arm\.joints"):
+        A.animate(tmp_path / "bad.npz", tmp_path / "b.gif")

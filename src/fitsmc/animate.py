@@ -53,8 +53,11 @@ def arm_of_result(res, source: str = "the result"):
     if not res.config:
         raise AnimateError(f"{source} carries no config to rebuild the arm from (a result of fitsmc.simulate without "
                            "config=...); pass arm= to fitsmc.animate.animate")
+    arm_table = res.config.get("arm", {})
     try:
-        cfg = C.parse_config(res.config, source=f"{source} (stored config)")
+        # only the arm is drawn: a stored config whose other tables an older or newer fitsmc
+        # wrote differently (a renamed key, a new table) still animates
+        cfg = C.parse_config({"arm": arm_table}, source=f"{source} (stored config)")
     except ValueError as exc:
         raise AnimateError(f"{source}: its stored config is not valid here: {exc}") from None
     arm = build_arm(cfg.arm)
