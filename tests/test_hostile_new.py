@@ -264,3 +264,22 @@ def test_animate_a_result_whose_other_tables_this_version_refuses(tmp_path):
     res.save_npz(tmp_path / "bad.npz")
     with pytest.raises(ValueError, match=r"stored config is not valid here: .*arm\.joints"):
         A.animate(tmp_path / "bad.npz", tmp_path / "b.gif")
+
+
+# ------------------------------------------------------------------ summaries state the run's own time span
+def test_summary_states_the_logged_time_span(tmp_path):
+    """A run started at t0 = 2 s (``simulate(..., t0=2)``, or a window of a log) was summarised
+    as "0 .. 2.002 s"."""
+    import dataclasses
+
+    from fitsmc.result import SimResult
+
+    out = tmp_path / "run"
+    assert main(["simulate", str(PAPER), *TINY, "--out", str(out), "--quiet", "--no-plots", "--format", "npz"]) == 0
+    res = SimResult.load_npz(out / "result.npz")
+    late = dataclasses.replace(res, time=res.time + 2.0)
+    assert "(21 samples, 2 .. 2.002 s, 4 joints)" in late.summary().splitlines()[0]
+    assert "21 samples, 2 .. 2.002 s, 4 joints" in late._repr_html_()
+    empty = dataclasses.replace(res, **{k: getattr(res, k)[:0] for k in SimResult.ARRAYS},
+                                signals={k: v[:0] for k, v in res.signals.items()})
+    assert "(0 samples, 0 .. 0 s, 4 joints)" in empty.summary()

@@ -223,9 +223,9 @@ class SimResult:
         """A short text summary: the run, its status and message, and per joint the final and
         largest tracking error and the peak torque (for the full metrics, see
         :func:`fitsmc.metrics.evaluate_run`)."""
-        t_end = float(self.time[-1]) if len(self.time) else 0.0
+        t_start, t_end = (float(self.time[0]), float(self.time[-1])) if len(self.time) else (0.0, 0.0)
         name = self.config.get("name", "run") if isinstance(self.config, dict) else "run"
-        lines = [f"{name}: {self.status} ({len(self.time)} samples, 0 .. {t_end:.6g} s, {self.n} joints)"]
+        lines = [f"{name}: {self.status} ({len(self.time)} samples, {t_start:.6g} .. {t_end:.6g} s, {self.n} joints)"]
         if self.message and self.status != "ok":
             lines.append(f"  {self.message[:300]}")
         lines.append(f"  {'joint':12s} {'final |e| [deg]':>16s} {'max |e| [deg]':>14s} {'peak |tau| [N m]':>17s}")
@@ -237,11 +237,11 @@ class SimResult:
         """The :meth:`summary` as an HTML table (Jupyter shows it as the cell's value)."""
         import html
 
-        t_end = float(self.time[-1]) if len(self.time) else 0.0
+        t_start, t_end = (float(self.time[0]), float(self.time[-1])) if len(self.time) else (0.0, 0.0)
         name = self.config.get("name", "run") if isinstance(self.config, dict) else "run"
         colour = "#009E73" if self.status == "ok" else "#D55E00"
         head = (f"<p><b>SimResult</b> {html.escape(str(name))}: <b style='color:{colour}'>{html.escape(self.status)}</b>"
-                f", {len(self.time)} samples, 0 .. {t_end:.6g} s, {self.n} joints</p>")
+                f", {len(self.time)} samples, {t_start:.6g} .. {t_end:.6g} s, {self.n} joints</p>")
         if self.message and self.status != "ok":
             head += f"<p>{html.escape(self.message[:300])}</p>"
         rows = "".join(f"<tr><td>{html.escape(jn)}</td><td>{ef:.4g}</td><td>{em:.4g}</td><td>{tp:.4g}</td></tr>"
