@@ -93,7 +93,10 @@ def test_frame_times_and_limits():
     (dict(fps=math.nan), r"--fps must be"),
     (dict(speed=0.0), r"--speed must be a finite number"),
     (dict(dpi=5), r"--dpi must be a finite number in \[20, 400\], got 5"),
-    (dict(dpi=1e6), r"--dpi must be"),
+    (dict(dpi=1e6), r"--dpi must be a finite number in \[20, 400\], got 1000000"),
+    # one range in every --dpi message (0 and NaN used to say "(0, 400]")
+    (dict(dpi=0), r"--dpi must be a finite number in \[20, 400\], got 0"),
+    (dict(dpi=math.nan), r"--dpi must be a finite number in \[20, 400\], got nan"),
 ])
 def test_bad_arguments_are_one_line_errors(saved, tmp_path, kw, match):
     with pytest.raises(ValueError, match=match):
