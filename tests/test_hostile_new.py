@@ -88,7 +88,8 @@ def test_set_takes_a_bare_word_or_path_as_a_string(text, key, value):
 
 
 @pytest.mark.parametrize("text", ["sim.t_final=1.5s", "sim.t_final=0.2=3", "reference.final=[1, 2",
-                                  "name=\"open", "name=a=b", "sim.q0=-0.5 rad", "arm=x]", "sim.t_final=+"])
+                                  "name=\"open", "name=a=b", "sim.q0=-0.5 rad", "arm=x]", "sim.t_final=+",
+                                  "name=two\nlines", "name=tab\there", "name=bell\x07"])
 def test_set_refuses_a_broken_literal(text):
     with pytest.raises(C.ConfigError, match=r"not a TOML value .*quote a string"):
         C.parse_override(text)

@@ -372,7 +372,8 @@ def parse_override(text: str) -> tuple:
         # a bare word is a string: kind names (red, quintic) and file paths (my_arm.toml,
         # ../robots/ur5.urdf); what starts like a number, a list, a table or a quoted string is
         # a broken literal, not a word (1.5s, [1, 2, "abc)
-        if raw[0] in "0123456789+-[{\"'" or raw in ("inf", "nan") or any(c in raw for c in "[]{}\"'=,#"):
+        if (raw[0] in "0123456789+-[{\"'" or raw in ("inf", "nan") or any(c in raw for c in "[]{}\"'=,#")
+                or any(ord(c) < 32 or ord(c) == 127 for c in raw)):
             raise ConfigError(f"--set {key}={_shown(raw)}: not a TOML value (a number, a string in quotes, "
                               "a [list], true/false; quote a string that starts with a digit or a sign)") from None
         value = raw
