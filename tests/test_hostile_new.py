@@ -284,3 +284,26 @@ def test_summary_states_the_logged_time_span(tmp_path):
     empty = dataclasses.replace(res, **{k: getattr(res, k)[:0] for k in SimResult.ARRAYS},
                                 signals={k: v[:0] for k, v in res.signals.items()})
     assert "(0 samples, 0 .. 0 s, 4 joints)" in empty.summary()
+
+
+# ------------------------------------------------------------------ montecarlo: a bad --scheduler writes nothing
+@pytest.mark.parametrize("address", ["nonsense", "tcp://127.0.0.1:{port}"], ids=["malformed", "nobody-listens"])
+def test_a_bad_scheduler_is_refused_before_the_batch_touches_out(tmp_path, capsys, address):
+    """``--scheduler nonsense`` and a port nobody listens on were found only after
+    experiment.json and an empty runs.jsonl were written into ``--out`` (then exit 2)."""
+    import socket
+
+    s = socket.socket()
+    s.bind(("127.0.0.1", 0))
+    port = s.getsockname()[1]
+    s.close()
+    cfg = short_config(tmp_path)
+    cfg.write_text(cfg.read_text() + '\n[montecarlo]\ncontrollers = ["ctc"]\n')
+    new, old = tmp_path / "new" / "mc", tmp_path / "old"
+    old.mkdir()
+    for out in (new, old):
+        code = main(["montecarlo", str(cfg), "--runs", "1", "--scheduler", address.format(port=port), "--out", str(out),
+                     "--quiet", "--no-plots"])
+        assert "--scheduler" in _one_line_exit_2(capsys, code)
+    assert not (tmp_path / "new").exists()
+    assert list(old.iterdir()) == []

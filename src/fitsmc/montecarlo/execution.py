@@ -275,6 +275,20 @@ def _probe_dask(address: str, timeout: float):
         raise ValueError(f"{where}: cannot connect ({exc.strerror or exc})") from None
 
 
+def check_scheduler(address: str, timeout: float | None = None) -> None:
+    """The checks of :func:`connect_dask` that need no client (the package is installed, a
+    tcp:// address is well formed and answers the Dask handshake): run before the batch
+    touches ``--out``, so a mistyped or dead ``--scheduler`` leaves no experiment.json behind."""
+    timeout = CONNECT_TIMEOUT_S if timeout is None else float(timeout)
+    try:
+        import distributed  # noqa: F401
+    except ImportError:
+        raise ValueError("--scheduler needs Dask's 'distributed' package, which is not installed: "
+                         "pip install 'fitsmc[cluster]' (or run without --scheduler: local worker processes)") from None
+    if address.startswith("tcp://") or "://" not in address:
+        _probe_dask(address, timeout)
+
+
 def connect_dask(address: str, timeout: float | None = None):
     """A ``distributed.Client`` for ``address``, or a one-line ``ValueError`` within about
     2 x ``timeout`` seconds (default :data:`CONNECT_TIMEOUT_S`; a handshake probe for tcp://,

@@ -46,6 +46,10 @@ def run_montecarlo(cfg: C.Config, runs: int, out, *, seed: int | None = None, wo
         workers = _cores()
     checks.integer("--workers", workers, 1, 1024)
     validate_batch(cfg)
+    if scheduler is not None:
+        from .execution import check_scheduler
+
+        check_scheduler(scheduler)      # a bad or dead --scheduler is refused before out is touched
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     path, exp_path = out / RUNS_FILE, out / EXPERIMENT_FILE
