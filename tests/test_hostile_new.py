@@ -307,3 +307,20 @@ def test_a_bad_scheduler_is_refused_before_the_batch_touches_out(tmp_path, capsy
         assert "--scheduler" in _one_line_exit_2(capsys, code)
     assert not (tmp_path / "new").exists()
     assert list(old.iterdir()) == []
+
+
+def test_montecarlo_without_mujoco_is_refused_before_the_batch(tmp_path, capsys, monkeypatch):
+    """``plant.engine = "mujoco"`` without MuJoCo ran the whole batch, every run failing with
+    the same MissingExtraError, into a new experiment folder (exit 1)."""
+    from fitsmc import plant_mujoco
+
+    def missing():
+        raise plant_mujoco.MissingExtraError("plant.engine = \"mujoco\" needs the MuJoCo package (blocked by the test)")
+
+    monkeypatch.setattr(plant_mujoco, "import_mujoco", missing)
+    cfg = short_config(tmp_path)
+    cfg.write_text(cfg.read_text() + '\n[plant]\nengine = "mujoco"\n\n[montecarlo]\ncontrollers = ["ctc"]\n')
+    out = tmp_path / "mc"
+    code = main(["montecarlo", str(cfg), "--runs", "2", "--workers", "1", "--out", str(out), "--quiet", "--no-plots"])
+    assert "needs the MuJoCo package" in _one_line_exit_2(capsys, code)
+    assert not out.exists()

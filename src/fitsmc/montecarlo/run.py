@@ -50,6 +50,10 @@ def run_montecarlo(cfg: C.Config, runs: int, out, *, seed: int | None = None, wo
         from .execution import check_scheduler
 
         check_scheduler(scheduler)      # a bad or dead --scheduler is refused before out is touched
+    elif cfg.plant.engine == "mujoco":
+        from ..plant_mujoco import import_mujoco
+
+        import_mujoco()                 # local runs: a missing extra is one error, not N failed runs
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     path, exp_path = out / RUNS_FILE, out / EXPERIMENT_FILE
