@@ -324,3 +324,20 @@ def test_montecarlo_without_mujoco_is_refused_before_the_batch(tmp_path, capsys,
     code = main(["montecarlo", str(cfg), "--runs", "2", "--workers", "1", "--out", str(out), "--quiet", "--no-plots"])
     assert "needs the MuJoCo package" in _one_line_exit_2(capsys, code)
     assert not out.exists()
+
+
+# ------------------------------------------------------------------ a figure saved by path keeps that path
+def test_a_figure_saved_by_path_is_written_under_that_name(tmp_path):
+    """``result.plot("fig.JPG")`` wrote ``fig.jpg`` (and returned it), not the file asked for."""
+    from fitsmc.plots import figure_formats, new_figure, save_figure
+
+    fig, ax = new_figure()
+    ax.plot([0, 1], [0, 1])
+    assert save_figure(fig, tmp_path / "a.JPG") == [tmp_path / "a.JPG"]
+    assert save_figure(fig, tmp_path / "b") == [tmp_path / "b.png"]
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["a.JPG", "b.png"]
+    with figure_formats(("svg", "pdf")):          # the active formats replace the suffix
+        assert save_figure(fig, tmp_path / "c.png") == [tmp_path / "c.svg", tmp_path / "c.pdf"]
+    with pytest.raises(ValueError, match="Format 'xyz' is not supported"):
+        save_figure(fig, tmp_path / "d.xyz")
+    assert not list(tmp_path.glob("d*"))

@@ -122,11 +122,13 @@ def save_figure(fig: "Figure", path: PathLike) -> list[Path]:
     the path's suffix, ``.png`` without one); returns the paths written."""
     path = Path(path)
     formats = _FORMATS.get()
+    own = formats is None and bool(path.suffix)
     if formats is None:
         formats = (path.suffix[1:].lower() or "png",)
     written = []
     for fmt in formats:
-        target = path.with_suffix(f".{fmt}") if path.suffix else path.with_name(f"{path.name}.{fmt}")
+        # a path whose own suffix decides is written under exactly that name (plot(r, "a.JPG"))
+        target = path if own else path.with_suffix(f".{fmt}") if path.suffix else path.with_name(f"{path.name}.{fmt}")
         with atomic_path(target) as tmp:      # the format is explicit: the temporary name has none
             fig.savefig(tmp, format=fmt)
         written.append(target)
