@@ -341,3 +341,13 @@ def test_a_figure_saved_by_path_is_written_under_that_name(tmp_path):
     with pytest.raises(ValueError, match="Format 'xyz' is not supported"):
         save_figure(fig, tmp_path / "d.xyz")
     assert not list(tmp_path.glob("d*"))
+
+
+def test_animate_of_a_compare_folder_names_its_result_files(tmp_path, capsys):
+    """``fitsmc animate results/compare`` said only "a folder without result.npz"; a compare
+    folder holds result_<controller>.npz (with --format npz)."""
+    (tmp_path / "result_pid.npz").write_bytes(b"")
+    (tmp_path / "result_fitsmc_mujoco.npz").write_bytes(b"")
+    code = main(["animate", str(tmp_path), "--out", str(tmp_path / "a.gif"), "--quiet"])
+    err = _one_line_exit_2(capsys, code)
+    assert "without result.npz" in err and "it holds result_fitsmc_mujoco.npz, result_pid.npz: give one" in err

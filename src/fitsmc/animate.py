@@ -40,7 +40,10 @@ def load_result(path):
     p = Path(path)
     if p.is_dir():
         if not (p / "result.npz").is_file():
-            raise AnimateError(f"{p}: a folder without result.npz (give the result file of 'fitsmc simulate')")
+            # a compare folder holds result_<controller>.npz, a reproduce folder with_red.npz
+            others = sorted(x.name for x in p.glob("*.npz"))
+            hint = f"; it holds {', '.join(others[:6])}{' ...' if len(others) > 6 else ''}: give one" if others else ""
+            raise AnimateError(f"{p}: a folder without result.npz (give the result file of 'fitsmc simulate'){hint}")
         p = p / "result.npz"
     return SimResult.load_npz(p)
 
