@@ -351,3 +351,30 @@ def test_animate_of_a_compare_folder_names_its_result_files(tmp_path, capsys):
     code = main(["animate", str(tmp_path), "--out", str(tmp_path / "a.gif"), "--quiet"])
     err = _one_line_exit_2(capsys, code)
     assert "without result.npz" in err and "it holds result_fitsmc_mujoco.npz, result_pid.npz: give one" in err
+
+
+# ------------------------------------------------------------------ result headers are strict JSON
+def test_result_headers_are_strict_json_with_a_non_finite_meta_value(tmp_path):
+    """A suspect run's ``meta["sanity"]`` holds ``value: NaN`` for a non-finite signal; the
+    ``.npz``/``.mat`` header carried the ``NaN`` literal, which strict JSON readers (MATLAB's
+    jsondecode) refuse."""
+    import scipy.io
+
+    from fitsmc.result import SimResult
+
+    out = tmp_path / "run"
+    assert main(["simulate", str(PAPER), *TINY, "--out", str(out), "--quiet", "--no-plots", "--format", "npz"]) == 0
+    res = SimResult.load_npz(out / "result.npz")
+    res.meta["sanity"] = [{"check": "non_finite", "value": float("nan"), "bound": float("inf")}]
+    res.meta["peak"] = np.float64("-inf")
+
+    def strict(text):
+        return json.loads(text, parse_constant=lambda c: pytest.fail(f"non-JSON constant {c} in the header"))
+
+    npz = res.save_npz(tmp_path / "r.npz")
+    h = strict(str(np.load(npz)["header"][()]))
+    assert h["meta"]["sanity"][0]["value"] is None and h["meta"]["peak"] is None
+    mat = scipy.io.loadmat(res.save_mat(tmp_path / "r.mat"), squeeze_me=True)
+    assert strict(str(mat["header"]))["meta"]["sanity"][0]["bound"] is None
+    back = SimResult.load_npz(npz)
+    assert back.meta["sanity"][0]["check"] == "non_finite" and np.array_equal(back.q, res.q)

@@ -331,7 +331,9 @@ class SimResult:
             "status": self.status, "message": self.message, "config": self.config, "meta": self.meta,
             "signals": list(self.signals),
         }
-        payload["header"] = np.array(json.dumps(header, default=_json_default))
+        # strict JSON (NaN/inf -> null, e.g. a non-finite sanity value): MATLAB's jsondecode and
+        # other tools refuse the NaN literal that json.dumps writes by default
+        payload["header"] = np.array(json.dumps(to_jsonable(header), default=_json_default, allow_nan=False))
         return payload
 
     def save_mat(self, path: "str | Path") -> Path:
