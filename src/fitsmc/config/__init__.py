@@ -419,7 +419,9 @@ def _overridden_files_from_cwd(data: dict, overrides) -> dict:
                 hit.add((table, key))
     for table, key in hit:
         sub = data.get(table)
-        val = sub.get(key) if isinstance(sub, dict) else None
+        if not isinstance(sub, dict):
+            continue
+        val = sub.get(key)
         if isinstance(val, str) and val and not Path(val).is_absolute():
             sub[key] = str(Path.cwd() / val)
     return data
