@@ -40,7 +40,10 @@ def load_result(path):
     p = Path(path)
     if p.is_dir():
         if not (p / "result.npz").is_file():
-            raise AnimateError(f"{p}: a folder without result.npz (give the result file of 'fitsmc simulate')")
+            # a compare folder holds result_<controller>.npz, a reproduce folder with_red.npz
+            others = sorted(x.name for x in p.glob("*.npz"))
+            hint = f"; it holds {', '.join(others[:6])}{' ...' if len(others) > 6 else ''}: give one" if others else ""
+            raise AnimateError(f"{p}: a folder without result.npz (give the result file of 'fitsmc simulate'){hint}")
         p = p / "result.npz"
     return SimResult.load_npz(p)
 
@@ -53,8 +56,11 @@ def arm_of_result(res, source: str = "the result"):
     if not res.config:
         raise AnimateError(f"{source} carries no config to rebuild the arm from (a result of fitsmc.simulate without "
                            "config=...); pass arm= to fitsmc.animate.animate")
+    arm_table = res.config.get("arm", {})
     try:
-        cfg = C.parse_config(res.config, source=f"{source} (stored config)")
+        # only the arm is drawn: a stored config whose other tables an older or newer fitsmc
+        # wrote differently (a renamed key, a new table) still animates
+        cfg = C.parse_config({"arm": arm_table}, source=f"{source} (stored config)")
     except ValueError as exc:
         raise AnimateError(f"{source}: its stored config is not valid here: {exc}") from None
     arm = build_arm(cfg.arm)
@@ -168,14 +174,22 @@ def animate(result, out, *, fps: float = 25.0, speed: float = 1.0, dpi: float = 
         ``path``, ``frames`` (count), ``size`` (width, height in pixels), ``fps``, ``t`` (frame times).
     """
     out = Path(out)
+    # where the file would go, before what it is: a folder or a path through a file is no .gif
+    if out.is_dir():
+        raise AnimateError(f"--out {out}: is a directory; give a file name ending in .gif or .mp4")
+    if out.parent.exists() and not out.parent.is_dir():
+        raise AnimateError(f"--out {out}: {out.parent} is a file, not a folder")
     suffix = _writer_check(out)
     if renderer not in RENDERERS:
         raise AnimateError(f"--renderer must be one of {', '.join(RENDERERS)}, got {renderer!r}")
     fps = _finite_positive("--fps", fps, FPS_MAX)
     speed = _finite_positive("--speed", speed, 1e6)
-    dpi = _finite_positive("--dpi", dpi, DPI_RANGE[1])
-    if dpi < DPI_RANGE[0]:
-        raise AnimateError(f"--dpi must be in [{DPI_RANGE[0]}, {DPI_RANGE[1]}], got {dpi:g}")
+    # one message for every bad dpi (NaN, 0, 5 or 1e6): the range that is accepted
+    ok = (not isinstance(dpi, bool) and isinstance(dpi, (int, float, np.integer, np.floating))
+          and math.isfinite(dpi) and DPI_RANGE[0] <= dpi <= DPI_RANGE[1])
+    if not ok:
+        raise AnimateError(f"--dpi must be a finite number in [{DPI_RANGE[0]}, {DPI_RANGE[1]}], got {dpi!r}")
+    dpi = float(dpi)
     source = "the result"
     if not hasattr(result, "q"):
         source = str(result)

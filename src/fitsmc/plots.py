@@ -74,6 +74,14 @@ def parse_figure_formats(text: str) -> tuple[str, ...]:
     return tuple(dict.fromkeys(names))
 
 
+def figure_files(stems: Iterable[str], formats: Iterable[str] | None = None) -> list[str]:
+    """The file names that saving the figures ``stems`` writes: ``stem.fmt`` for each of
+    ``formats`` (default: the active :func:`figure_formats`, else png), for the messages and
+    reports that list them."""
+    fmts = tuple(formats) if formats is not None else (_FORMATS.get() or ("png",))
+    return [f"{stem}.{fmt}" for stem in stems for fmt in fmts]
+
+
 @contextlib.contextmanager
 def figure_formats(formats: Iterable[str] | None) -> Iterator[None]:
     """Within this context, every figure saved through a path is written in each of ``formats``
@@ -114,11 +122,13 @@ def save_figure(fig: "Figure", path: PathLike) -> list[Path]:
     the path's suffix, ``.png`` without one); returns the paths written."""
     path = Path(path)
     formats = _FORMATS.get()
+    own = formats is None and bool(path.suffix)
     if formats is None:
         formats = (path.suffix[1:].lower() or "png",)
     written = []
     for fmt in formats:
-        target = path.with_suffix(f".{fmt}") if path.suffix else path.with_name(f"{path.name}.{fmt}")
+        # a path whose own suffix decides is written under exactly that name (plot(r, "a.JPG"))
+        target = path if own else path.with_suffix(f".{fmt}") if path.suffix else path.with_name(f"{path.name}.{fmt}")
         with atomic_path(target) as tmp:      # the format is explicit: the temporary name has none
             fig.savefig(tmp, format=fmt)
         written.append(target)

@@ -22,7 +22,9 @@ come from the assembled schema (rebuilt when a block registers later).
 
 from __future__ import annotations
 
+import json
 import math
+import re
 from pathlib import Path
 from types import SimpleNamespace
 from typing import TYPE_CHECKING, Annotated, Union
@@ -393,10 +395,14 @@ def parse_override(text: str) -> tuple:
     try:
         value = tomllib.loads(f"v = {raw}")["v"]
     except tomllib.TOMLDecodeError:
-        if not raw.replace("_", "").replace("-", "").isalnum():
+        # a bare word is a string: kind names (red, quintic) and file paths (my_arm.toml,
+        # ../robots/ur5.urdf); what starts like a number, a list, a table or a quoted string is
+        # a broken literal, not a word (1.5s, [1, 2, "abc)
+        if (raw[0] in "0123456789+-[{\"'" or raw in ("inf", "nan") or any(c in raw for c in "[]{}\"'=,#")
+                or any(ord(c) < 32 or ord(c) == 127 for c in raw)):
             raise ConfigError(f"--set {key}={_shown(raw)}: not a TOML value (a number, a string in quotes, "
-                              "a [list], true/false)") from None
-        value = raw                     # a bare word: kind names such as red, quintic
+                              "a [list], true/false; quote a string that starts with a digit or a sign)") from None
+        value = raw
     return tuple(parts), value
 
 
@@ -427,6 +433,26 @@ def apply_overrides(data: dict, overrides, source: str = "config") -> dict:
     return out
 
 
+def _overridden_files_from_cwd(data: dict, overrides) -> dict:
+    """A relative file path typed on the command line (``--set arm.file=my_arm.toml``) names a
+    file in the working directory, as every other path on a command line does; only paths
+    written in the config file resolve against the config's folder."""
+    hit = set()
+    for text in overrides:
+        parts, value = parse_override(text)
+        for table, key in FILE_KEYS:
+            if parts == (table, key) or (parts == (table,) and isinstance(value, dict) and key in value):
+                hit.add((table, key))
+    for table, key in hit:
+        sub = data.get(table)
+        if not isinstance(sub, dict):
+            continue
+        val = sub.get(key)
+        if isinstance(val, str) and val and not Path(val).is_absolute():
+            sub[key] = str(Path.cwd() / val)
+    return data
+
+
 def load_config(path, overrides=None) -> Config:
     """Read, size-check (<= 1 MiB), parse and validate a TOML config file.
 
@@ -441,6 +467,7 @@ def load_config(path, overrides=None) -> Config:
     data = read_toml(path, kind="config", limit=MAX_CONFIG_BYTES, error=ConfigError)
     if overrides:
         data = apply_overrides(data, overrides, source=str(path))
+        data = _overridden_files_from_cwd(data, overrides)
     if isinstance(path, (str, bytes)) or hasattr(path, "__fspath__"):
         import os
 
@@ -450,7 +477,27 @@ def load_config(path, overrides=None) -> Config:
         source, folder = str(path), None
     if overrides:
         source += " with --set " + " ".join(str(o) for o in overrides)[:200]
-    return resolve_files(parse_config(data, source=source, folder=folder), folder, source)
+    try:
+        cfg = parse_config(data, source=source, folder=folder)
+    except ConfigError as exc:
+        raise ConfigError(_kind_hint(str(exc), overrides) + str(exc)) from None
+    return resolve_files(cfg, folder, source)
+
+
+def _kind_hint(message: str, overrides) -> str:
+    """``--set estimator.kind=none`` keeps the file's other ``[estimator]`` keys, which belong to
+    the old kind and are now unknown: say how to replace the whole table instead."""
+    for text in overrides or ():
+        try:
+            parts, value = parse_override(text)
+        except ConfigError:
+            continue
+        if len(parts) == 2 and parts[1] == "kind" and re.search(rf"(^|[ :|]){re.escape(parts[0])}\.\w+: unknown key",
+                                                               message):
+            # first: a long list of unknown keys is cut at the end by the CLI
+            return (f"--set {parts[0]}.kind changes only the kind; the file's other {parts[0]} keys are the old "
+                    f"kind's: replace the table instead, e.g. --set '{parts[0]}={{kind = {json.dumps(value)}}}': ")
+    return ""
 
 
 def config_to_dict(cfg: Config) -> dict:
