@@ -35,7 +35,7 @@ SCHEMA = Config.model_json_schema()
 DEFS = SCHEMA.get("$defs", {})
 # paper, ctc-step, realistic; not ur5.toml: with it as a base test_cli_fuzz failed with Hypothesis'
 # FlakyStrategyDefinition (cause not found; the mutations here assume at most 5 joints)
-BASE_FILES = sorted(p for p in (ROOT / "configs").glob("*.toml") if p.name != "ur5.toml")
+BASE_FILES = sorted(p for p in (ROOT / "configs").glob("*.toml"))
 BASES = {p.name: tomllib.loads(p.read_text()) for p in BASE_FILES}
 BASES["{}"] = {}
 

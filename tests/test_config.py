@@ -40,7 +40,7 @@ def write(tmp_path: Path, text, name="c.toml") -> Path:
 def test_shipped_configs_load(path):
     cfg = load_config(path)
     assert isinstance(cfg, C.Config)
-    assert cfg.name in ("ctc-step", "paper", "realistic", "ur5")
+    assert cfg.name in ("ctc-step", "panda", "paper", "realistic", "ur5")
     if cfg.name == "paper":
         assert (cfg.arm.joints, cfg.controller.kind, cfg.observer.kind, cfg.estimator.kind) == (4, "fitsmc", "red", "nn")
         # the paper's setting: exact sensors and actuators, nominal model = plant
@@ -48,10 +48,11 @@ def test_shipped_configs_load(path):
     elif cfg.name == "realistic":
         assert (cfg.arm.joints, cfg.controller.kind, cfg.sensor.kind, cfg.actuator.kind, cfg.reference.kind) == (
             4, "fitsmc", "encoder", "limited", "quintic")
-    elif cfg.name == "ur5":
-        # issue 11: the paper's stack on a URDF arm with its end stops
-        assert (cfg.arm.joints, cfg.controller.kind, cfg.observer.kind, cfg.estimator.kind, cfg.plant.joint_limits) == (
-            6, "fitsmc", "red", "nn", True)
+    elif cfg.name in ("ur5", "panda"):
+        # issue 11: the paper's stack on a URDF arm with its end stops and its effort limits
+        assert (cfg.arm.joints, cfg.controller.kind, cfg.observer.kind, cfg.estimator.kind, cfg.plant.joint_limits,
+                cfg.actuator.kind, cfg.actuator.torque_limit) == (
+            6 if cfg.name == "ur5" else 7, "fitsmc", "red", "nn", True, "limited", None)
     else:
         assert (cfg.arm.joints, cfg.controller.kind, cfg.observer.kind) == (5, "ctc", "true_state")
     # a validated config survives its JSON dump unchanged

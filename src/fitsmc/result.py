@@ -71,6 +71,9 @@ class SanityCheck(Enum):
       1/7 of the Table 2 Coulomb level (6.98 N m): an error below it is small against the
       friction the controller must overcome anyway (realistic.toml: 0.9 to 1.5 N m on 6.3 to
       6.5 N m of friction).
+    * ``joint_speed``: max |qd| beyond the arm's ``velocity_limit`` (URDF ``<limit velocity>``;
+      the presets have none) on a joint, no margin: the drive cannot do that motion
+      (:func:`fitsmc.arm.stops.speed_excess` says why this is a check, not a torque-speed model).
     * ``non_finite``: a logged signal (state, torque, reference, estimates, controller
       signals) is NaN or infinite.
     """
@@ -78,6 +81,7 @@ class SanityCheck(Enum):
     JOINT_RANGE = ("joint_range", "q stays within the joint range (+ 0.5 rad)")
     VELOCITY_ESTIMATE = ("velocity_estimate", "the velocity-estimate error is at most twice the velocity")
     FRICTION_ESTIMATE = ("friction_estimate", "the friction-estimate error is at most twice the friction")
+    JOINT_SPEED = ("joint_speed", "|qd| stays within the arm's velocity limit (URDF <limit velocity>)")
     NON_FINITE = ("non_finite", "every logged signal is finite")
 
     def __init__(self, label: str, text: str):
@@ -128,6 +132,12 @@ def sanity_checks(res: "SimResult", arm) -> list:
             fail(SanityCheck.JOINT_RANGE, j, excess, RANGE_MARGIN,
                  f"{names[j]} reached q = {qx:.4g} rad, {excess:.3g} rad beyond its range [{lo:.4g}, {hi:.4g}] rad "
                  f"(allowed margin {RANGE_MARGIN:g} rad)")
+    from .arm.stops import speed_excess
+
+    for j, peak, limit, k in speed_excess(arm, res.qd):
+        fail(SanityCheck.JOINT_SPEED, j, peak, limit,
+             f"{names[j]} reached |qd| = {peak:.4g}, beyond its velocity limit {limit:.4g} (rad/s or m/s) "
+             f"from t = {res.time[k]:.6g} s")
     v_err, v_sig = _rms_cols(res.qd_hat - res.qd), _rms_cols(res.qd)
     for j in range(res.n):
         bound = max(ESTIMATE_RATIO * v_sig[j], VELOCITY_FLOOR)

@@ -79,3 +79,35 @@ def reference_outside(arm, points: dict) -> list[str]:
                 out.append(f"{key}[{j}] = {v[j]:.6g} ({arm.joint_names[j]}) is outside the joint range "
                            f"[{lo[j]:.6g}, {hi[j]:.6g}]")
     return out
+
+
+def speed_excess(arm, qd) -> list[tuple[int, float, float, float]]:
+    """Joints whose speed went beyond the arm's ``velocity_limit`` (URDF ``<limit velocity>``).
+
+    ``qd`` (K, n) [rad/s or m/s] is a run's logged joint velocity.  Returns one
+    ``(joint, peak |qd|, limit, first time index beyond it)`` per joint with ``max |qd| > limit``
+    (a joint without a limit, ``inf``, never appears).
+
+    Notes
+    -----
+    The URDF's velocity is the drive's top speed; it carries no torque-speed curve (no no-load
+    speed, no back-EMF slope, no current limit at speed), so fitsmc does not invent one: the
+    plant's drive torque does not depend on the speed, and a run that goes beyond the limit is
+    marked ``suspect`` by :func:`fitsmc.result.sanity_checks` (``joint_speed``), naming the
+    joint, its peak speed, the limit and when it was first exceeded.  That is what the real arm
+    does with such a command too: a UR controller, for one, stops the arm (protective stop) when
+    a joint exceeds its speed limit rather than drive on at reduced torque.  No margin: the limit
+    is the drive's rating.
+    """
+    v = np.abs(np.atleast_2d(np.asarray(qd, dtype=np.float64)))
+    n = v.shape[1]
+    lim = getattr(arm, "velocity_limit", None)
+    lim = np.broadcast_to(np.asarray(np.inf if lim is None else lim, dtype=np.float64), (n,))
+    out = []
+    if v.shape[0] == 0:
+        return out
+    peak = v.max(axis=0)
+    for j in range(arm.n):
+        if peak[j] > lim[j]:
+            out.append((j, float(peak[j]), float(lim[j]), int(np.flatnonzero(v[:, j] > lim[j])[0])))
+    return out
