@@ -33,8 +33,8 @@ from fitsmc.config import Config
 ROOT = Path(__file__).resolve().parents[1]
 SCHEMA = Config.model_json_schema()
 DEFS = SCHEMA.get("$defs", {})
-# paper, ctc-step, realistic; not ur5.toml: with it as a base test_cli_fuzz failed with Hypothesis'
-# FlakyStrategyDefinition (cause not found; the mutations here assume at most 5 joints)
+# every shipped config (ur5.toml was left out once: see HOSTILE_VALUES for why test_cli_fuzz then
+# failed with Hypothesis' FlakyStrategyDefinition)
 BASE_FILES = sorted(p for p in (ROOT / "configs").glob("*.toml"))
 BASES = {p.name: tomllib.loads(p.read_text()) for p in BASE_FILES}
 BASES["{}"] = {}
@@ -170,6 +170,13 @@ def nonfinite(x, where="") -> list:
 HOSTILE = [math.nan, -math.nan, math.inf, -math.inf, 1e308, -1e308, 1.7976931348623157e308, 5e-324, -5e-324, 0.0, -0.0,
            -1, -1.0, 10 ** 400, -(10 ** 400), 2 ** 63, 2 ** 64, "", "1.0", "nan", "inf", True, False, None, [], [math.nan],
            [[1.0]], {}, {"a": 1}, "\x00", "é" * 3, [1.0] * 200, "a" * 300]
+#: a fresh copy of a HOSTILE value on every draw.  ``st.sampled_from(HOSTILE)`` hands out the
+#: list's own objects: a mutation that made a table the shared ``{}`` and a later one that set a
+#: key in that table wrote into HOSTILE itself (``{}`` became ``{"urdf": 5e-324}``), so the same
+#: choices drew different data in later examples - Hypothesis' FlakyStrategyDefinition
+#: ("Inconsistent data generation! ... depending on external state?").  Any base could hit it;
+#: adding ur5.toml changed the derandomised sequence so that test_cli_fuzz did.
+HOSTILE_VALUES = st.sampled_from(HOSTILE).map(copy.deepcopy)
 
 
 def _bounds(s):
@@ -232,7 +239,7 @@ def value(draw, ps, n_joints, hostile_share=3):
     if draw(st.integers(0, 9)) < hostile_share:
         kind = draw(st.integers(0, 2))
         if kind == 0:
-            return draw(st.sampled_from(HOSTILE))
+            return draw(HOSTILE_VALUES)
         branches = ps.get("anyOf", [ps])
         b = resolve(draw(st.sampled_from(branches)))
         if b.get("type") in ("number", "integer"):
@@ -241,11 +248,11 @@ def value(draw, ps, n_joints, hostile_share=3):
             item = b.get("items", {})
             good = draw(number(item)) if resolve(item).get("type") in ("number", "integer") else "x"
             k = draw(st.sampled_from([0, 1, max(n_joints - 1, 0), n_joints + 1, 7]))
-            return [good] * k if kind == 1 else [good] * max(n_joints - 1, 0) + [draw(st.sampled_from(HOSTILE))]
+            return [good] * k if kind == 1 else [good] * max(n_joints - 1, 0) + [draw(HOSTILE_VALUES)]
         if "enum" in b or "const" in b:
             good = b.get("enum", [b.get("const")])[0]
             return draw(st.sampled_from([str(good).upper(), str(good) + " ", "", 1, None, [good]]))
-        return draw(st.sampled_from(HOSTILE))
+        return draw(HOSTILE_VALUES)
     branches = [resolve(b) for b in ps.get("anyOf", [ps])]
     b = draw(st.sampled_from(branches))
     t = b.get("type")
@@ -268,7 +275,7 @@ def value(draw, ps, n_joints, hostile_share=3):
             return draw(st.lists(st.sampled_from(item["enum"]), min_size=max(lo, 1), max_size=len(item["enum"]), unique=True))
         k = n_joints if item.get("type") in ("number", "integer") and hi is None else draw(st.integers(max(lo, 1), min(hi or 5, 5)))
         return [draw(number(item, item.get("type") == "integer")) for _ in range(k)]
-    return draw(st.sampled_from(HOSTILE))
+    return draw(HOSTILE_VALUES)
 
 
 # ============================================================================ mutations
@@ -319,11 +326,11 @@ def mutation(draw, data):
     elif op == "unknown":
         paths = [()] + [p for p in _paths(data) if isinstance(_get(data, p), dict)]
         p = draw(st.sampled_from(paths))
-        _get(data, p)[draw(st.sampled_from(UNKNOWN_KEYS))] = draw(st.sampled_from([1, 1.0, "x", True, [1], {}]))
+        _get(data, p)[draw(st.sampled_from(UNKNOWN_KEYS))] = draw(st.sampled_from([1, 1.0, "x", True, [1], {}]).map(copy.deepcopy))
     elif op == "retable":
         p = draw(st.sampled_from(sorted(TABLES)))
         parent = _table(data, p[:-1]) if len(p) > 1 else data
-        parent[p[-1]] = draw(st.sampled_from(HOSTILE))
+        parent[p[-1]] = draw(HOSTILE_VALUES)
     elif op == "kind":
         p = draw(st.sampled_from([p for p, ms in sorted(TABLES.items()) if ms and ms[0][1]]))
         disc = TABLES[p][0][1]

@@ -99,7 +99,8 @@ def speed_excess(arm, qd) -> list[tuple[int, float, float, float]]:
     a joint exceeds its speed limit rather than drive on at reduced torque.  No margin: the limit
     is the drive's rating.
     """
-    v = np.abs(np.atleast_2d(np.asarray(qd, dtype=np.float64)))
+    v = np.abs(np.asarray(qd, dtype=np.float64))
+    v = v.reshape(-1, 1) if v.ndim == 1 else v
     n = v.shape[1]
     lim = getattr(arm, "velocity_limit", None)
     lim = np.broadcast_to(np.asarray(np.inf if lim is None else lim, dtype=np.float64), (n,))
@@ -107,7 +108,7 @@ def speed_excess(arm, qd) -> list[tuple[int, float, float, float]]:
     if v.shape[0] == 0:
         return out
     peak = v.max(axis=0)
-    for j in range(arm.n):
+    for j in range(n):
         if peak[j] > lim[j]:
             out.append((j, float(peak[j]), float(lim[j]), int(np.flatnonzero(v[:, j] > lim[j])[0])))
     return out
