@@ -100,9 +100,12 @@ def _broadcast(v, n):
 def _cross_field_problems(cfg) -> list:
     """The rules the schema cannot express, checked on an accepted config."""
     out = []
+    # None: the arm's joint count is in an arm file that is not there (arm.urdf = "" on a base
+    # without arm.joints, e.g. ur5.toml); parse_config leaves that to resolve_files and build,
+    # which name the key, so the per-joint lengths cannot be checked here
     n = cfg.arm.joints
     f = cfg.friction
-    for a, b in zip(_broadcast(f.tau_static, n), _broadcast(f.tau_coulomb, n)):
+    for a, b in zip(*(_broadcast(v, n or 1) for v in (f.tau_static, f.tau_coulomb))):
         if not a >= b > 0:
             out.append(f"friction: tau_static {a} >= tau_coulomb {b} > 0 violated")
     s = cfg.sim
@@ -116,7 +119,7 @@ def _cross_field_problems(cfg) -> list:
         out.append("sim.t_final / dt_plant > 2e9")
     for table in ("friction", "sim", "reference", "sensor", "controller", "observer", "estimator", "actuator", "nominal"):
         for key, val in getattr(cfg, table):
-            if isinstance(val, list) and table != "compare" and len(val) != n:
+            if isinstance(val, list) and table != "compare" and n is not None and len(val) != n:
                 out.append(f"{table}.{key} has {len(val)} values for {n} joints")
     return out
 
@@ -164,7 +167,7 @@ def _run_accepted(cfg, net: str, stats: Counter) -> str | None:
                 stats["accepted: refused by the memory budget"] += 1
                 return None
             except ValueError as exc:
-                files = [k for k in ("arm.file", "estimator.file") if k in str(exc)]
+                files = [k for k in ("arm.file", "arm.urdf", "estimator.file") if k in str(exc)]
                 if files:
                     stats["accepted: missing file named (ValueError)"] += 1
                     return None
