@@ -180,7 +180,7 @@ def _run_accepted(cfg, net: str, stats: Counter) -> str | None:
             try:
                 res = run.simulate(throw=False, t_final=period, log_period=None, control_period=period)
             except ValueError as exc:
-                if "is beyond the largest accurate plant step" in str(exc):
+                if "is beyond the largest accurate plant step" in str(exc) or "that resolves the joint end stops" in str(exc):
                     # the bound needs the built arm's mass matrix (fitsmc.plant.max_step)
                     stats["accepted: dt_plant refused at build time (plant accuracy bound)"] += 1
                     return None

@@ -80,7 +80,7 @@ def test_run_beyond_the_speed_limit_is_suspect():
 # ============================================================================ shipped configs
 #: (config, URDF, largest final joint error [rad], largest final tool error [mm], largest
 #: commanded torque as a share of the effort limit): measured 1.6e-5 rad, 0.03 mm, 0.48 (UR5);
-#: 3.8e-4 rad, 0.1 mm, 0.79 (Panda: Table 2's stiction on 12 N m wrists)
+#: 3.8e-4 rad, 0.003 mm, 0.79 (Panda: Table 2's stiction on 12 N m wrists)
 SHIPPED = [("ur5.toml", UR5, 1e-4, 0.1, 0.6), ("panda.toml", PANDA, 1e-3, 0.5, 0.9)]
 
 

@@ -574,3 +574,23 @@ def test_ur5_config_paper_stack_full(tmp_path):
     assert res.status == "ok"
     q_ref = np.asarray(run.config.reference.final)
     assert np.abs(res.q[-1] - q_ref).max() < 0.01
+
+
+@pytest.mark.parametrize("table, key", [("arm", "urdf"), ("arm", "file"), ("estimator", "file")])
+def test_file_name_too_long_is_one_line_naming_the_key(tmp_path, capsys, table, key):
+    # os.stat raises OSError (ENAMETOOLONG) rather than answering "no such file": found by the
+    # config fuzz once ur5.toml (no arm.joints) was a base
+    from fitsmc import config as C
+
+    name = "a" * 300
+    extra = {"estimator": 'kind = "nn"\n'}.get(table, "")
+    data = {table: {key: name, **({"kind": "nn"} if table == "estimator" else {})}}
+    with pytest.raises(ValueError, match=rf"{table}\.{key} = 'a+'\.\.\.: cannot be a file \(File name too long\)"):
+        run = C.parse_config(data)
+        build(run)
+    p = _cfg(tmp_path, f"[{table}]\n{extra}{key} = \"{name}\"\n")
+    with pytest.raises(C.ConfigError, match=rf"{table}\.{key} = .*cannot be a file"):
+        C.load_config(p)
+    assert main(["simulate", str(p), "--out", str(tmp_path / "o"), "--quiet", "--no-plots"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and f"{table}.{key} = " in err and "File name too long" in err

@@ -345,7 +345,11 @@ def resolve_files(cfg: Config, folder: Path | None, source: str = "config") -> C
             else:
                 where = f" (relative to the config's folder {folder})"
                 p = folder / p
-        if not p.is_file():
+        try:
+            found = p.is_file()
+        except OSError as exc:  # a name too long for the file system, a loop of links
+            raise ConfigError(f"{source}: {table}.{key} = {_shown(val)}: cannot be a file ({exc.strerror})") from None
+        if not found:
             raise ConfigError(f"{source}: {table}.{key} = {_shown(val)}: no such file {p}{where}")
         cfg = cfg.model_copy(update={table: sub.model_copy(update={key: str(p)})})
     return cfg

@@ -80,7 +80,11 @@ def existing_file(key: str, path: str) -> str:
     resolved to (FileNotFoundError is no ValueError).  load_config has made relative paths
     absolute against the config's folder, a config built from a dict resolves against the cwd."""
     resolved = Path(path).absolute()
-    if not resolved.is_file():
+    try:
+        found = resolved.is_file()
+    except OSError as exc:      # a name too long for the file system, a loop of links
+        raise ValueError(f"{key} = {path[:80]!r}{'...' if len(path) > 80 else ''}: cannot be a file ({exc.strerror})") from None
+    if not found:
         how = "" if Path(path).is_absolute() else " (relative to the working directory)"
         raise ValueError(f"{key} = {path!r}: no such file {resolved}{how}")
     return str(resolved)

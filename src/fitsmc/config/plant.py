@@ -69,8 +69,12 @@ def arm_joint_count(cfg: "ArmConfig", folder) -> int | None:
         p = arm_file_path(value, folder)
     except ValueError as exc:
         raise ValueError(f"arm.{key}: {exc}") from None
-    if not p.is_file():
-        return None
+    try:
+        if not p.is_file():
+            return None
+    except OSError as exc:      # a name too long for the file system, a loop of links
+        raise ValueError(f"arm.{key} = {value[:80]!r}{'...' if len(value) > 80 else ''}: cannot be a file "
+                         f"({exc.strerror})") from None
     from ..arm import Arm, from_urdf
 
     try:
