@@ -107,13 +107,23 @@ def test_shipped_urdf_config_stays_inside_the_drive_limits(name, urdf, err, tool
 
 # ============================================================================ README path
 def _readme_commands(heading: str) -> list[str]:
-    """The ``fitsmc`` command lines of the README section under ``heading``, in order."""
-    text = (ROOT / "README.md").read_text()
-    sec = text[text.index(heading + "\n"):]
-    # up to the next heading of the same or a higher level
-    end = re.search(rf"\n#{{1,{len(heading.split()[0])}}} ", sec[1:])
-    sec = sec[:end.start() + 1] if end else sec
-    return [ln.split("  #")[0].strip() for ln in sec.splitlines() if ln.startswith("fitsmc ")]
+    """The ``fitsmc`` command lines of the README section under ``heading``, in order (up to
+    the next heading of the same or a higher level; ``#`` lines inside code blocks are no
+    headings)."""
+    lines = (ROOT / "README.md").read_text().splitlines()
+    level = len(heading.split()[0])
+    i = lines.index(heading)
+    out, code = [], False
+    for ln in lines[i + 1:]:
+        if ln.startswith("```"):
+            code = not code
+            continue
+        m = re.match(r"(#+) ", ln)
+        if not code and m and len(m.group(1)) <= level:
+            break
+        if code and ln.startswith("fitsmc "):
+            out.append(ln.split("  #")[0].strip())
+    return out
 
 
 #: the recipes, as the README prints them (the test below runs exactly these, on a short horizon)
@@ -175,3 +185,34 @@ def test_readme_ur5_path_end_to_end(tmp_path, monkeypatch):
     assert np.abs(a["q"] - b["q"]).max() < 1e-3
     rows = json.loads((out / "ur5-compare" / "compare.json").read_text())["controllers"]
     assert {k: v["status"] for k, v in rows.items()} == {"fitsmc@fitsmc": "ok", "fitsmc@mujoco": "ok"}
+
+
+# ============================================================================ reference speed
+def test_reference_too_fast_closed_forms():
+    from types import SimpleNamespace as NS
+
+    from fitsmc.arm.stops import reference_too_fast
+
+    arm = from_urdf(_erd(UR5))
+    q0 = np.zeros(6)
+    # quintic: 1.875 A / D; joint 1 at 3.15 * 1.0 / 1.875 rad in 1 s is exactly at the limit
+    a = np.zeros(6)
+    a[1], a[4] = 3.15 / 1.875, 2.0
+    bad = reference_too_fast(arm, NS(kind="quintic", initial=q0, final=a, duration=1.0))
+    assert len(bad) == 1 and "joint 4 (wrist_2_joint)" in bad[0] and "3.75" in bad[0] and "3.2" in bad[0]
+    assert reference_too_fast(arm, NS(kind="quintic", initial=a, final=q0, duration=2.0)) == []
+    # sine: 2 pi f A
+    bad = reference_too_fast(arm, NS(kind="sine", offset=0.0, amplitude=-0.6, frequency=1.0, phase=0.0))
+    assert [b.split(" (")[0][-7:] for b in bad] == ["joint 0", "joint 1", "joint 2", "joint 3", "joint 4", "joint 5"]
+    assert reference_too_fast(arm, NS(kind="sine", offset=0.0, amplitude=0.5, frequency=1.0, phase=0.0)) == []
+    # a step has no speed of its own; an arm without limits is never too fast
+    assert reference_too_fast(arm, NS(kind="step", initial=0.0, final=10.0, t_step=0.0)) == []
+    assert reference_too_fast(ed7220c(joints=4), NS(kind="quintic", initial=0.0, final=100.0, duration=0.1)) == []
+
+
+def test_too_fast_reference_is_warned_about_before_the_run():
+    _erd(UR5)
+    fast = ["reference.duration=0.5", 'estimator={kind = "none"}', "sim.t_final=0.01"]
+    with pytest.warns(UserWarning, match=r"peak speed .* = 3\.75 on joint 0 \(shoulder_pan_joint\) exceeds its "
+                                         r"velocity limit 3\.15 .*\(and 5 more\)"):
+        build(C.load_config(ROOT / "configs" / "ur5.toml", overrides=fast))

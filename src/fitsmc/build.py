@@ -258,6 +258,7 @@ def build(cfg: C.Config) -> Run:
         import_mujoco()          # a missing extra is reported before an NN estimator is trained
     arm = build_arm(cfg.arm)
     n = arm.n
+    warn_reference_speed(cfg, arm)   # before an NN estimator is trained
     try:
         estimate = estimate_config_memory(cfg, n)
     except ValueError:
@@ -310,6 +311,19 @@ def build_stops(cfg: C.Config, arm: Arm):
             raise ValueError(msg)
         warnings.warn(msg, stacklevel=2)
     return end_stops(arm, cfg.plant.stop_time_constant, cfg.plant.stop_damping_ratio, _vec(cfg.sim.q0, n))
+
+
+def warn_reference_speed(cfg: C.Config, arm: Arm) -> None:
+    """Warn before the run when the reference itself is faster than the arm's velocity limit
+    (the run would end ``suspect``, :func:`fitsmc.arm.stops.speed_excess`)."""
+    from .arm.stops import reference_too_fast
+
+    bad = reference_too_fast(arm, cfg.reference)
+    if bad:
+        import warnings
+
+        warnings.warn(bad[0] + (f" (and {len(bad) - 1} more)" if len(bad) > 1 else "")
+                      + "; the run will be marked suspect if the arm follows it", stacklevel=2)
 
 
 def run_config(cfg: C.Config, *, throw: bool = True) -> SimResult:

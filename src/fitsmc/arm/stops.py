@@ -112,3 +112,30 @@ def speed_excess(arm, qd) -> list[tuple[int, float, float, float]]:
         if peak[j] > lim[j]:
             out.append((j, float(peak[j]), float(lim[j]), int(np.flatnonzero(v[:, j] > lim[j])[0])))
     return out
+
+
+#: peak speed of the minimum-jerk quintic per unit amplitude and duration: max ds/dtau of
+#: s = 10 tau^3 - 15 tau^4 + 6 tau^5, at tau = 1/2
+QUINTIC_PEAK_SPEED = 1.875
+
+
+def reference_too_fast(arm, ref) -> list[str]:
+    """Problems of a ``[reference]`` whose own peak speed exceeds the arm's ``velocity_limit``.
+
+    Closed forms: quintic ``1.875 |final - initial| / duration``, sine ``2 pi frequency
+    |amplitude|``; a step has no speed of its own (the controller sets it) and is not checked.
+    One message per joint, naming the key, the joint, the peak speed and the limit."""
+    n = arm.n
+    lim = getattr(arm, "velocity_limit", None)
+    lim = np.broadcast_to(np.asarray(np.inf if lim is None else lim, dtype=np.float64), (n,))
+    vec = lambda v: np.broadcast_to(np.asarray(v, dtype=np.float64), (n,))  # noqa: E731
+    if ref.kind == "quintic":
+        peak = QUINTIC_PEAK_SPEED * np.abs(vec(ref.final) - vec(ref.initial)) / float(ref.duration)
+        how = "1.875 |reference.final - reference.initial| / reference.duration"
+    elif ref.kind == "sine":
+        peak = 2.0 * math.pi * vec(ref.frequency) * np.abs(vec(ref.amplitude))
+        how = "2 pi reference.frequency |reference.amplitude|"
+    else:
+        return []
+    return [f"the reference's peak speed {how} = {peak[j]:.4g} on joint {j} ({arm.joint_names[j]}) exceeds its "
+            f"velocity limit {lim[j]:.4g} (URDF <limit velocity>)" for j in range(n) if peak[j] > lim[j]]
