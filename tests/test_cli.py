@@ -247,4 +247,4 @@ def test_config_list_show_copy_for_pip_users(tmp_path, capsys):
     assert main(["config", "copy", "realistic.toml", str(dest), "--force"]) == 0
     assert main(["config", "show", "nope"]) == 2
     err = capsys.readouterr().err.strip().splitlines()
-    assert len(err) == 1 and "not a bundled config; one of ctc-step, paper, realistic" in err[0]
+    assert len(err) == 1 and "not a bundled config; one of ctc-step, panda, paper, realistic, ur5" in err[0]

@@ -171,6 +171,10 @@ def _run_accepted(cfg, net: str, stats: Counter) -> str | None:
                 if files:
                     stats["accepted: missing file named (ValueError)"] += 1
                     return None
+                if "is outside the joint range" in str(exc):
+                    # the joint limits come with the arm (a URDF's <limit>): checked at build
+                    stats["accepted: refused at build (outside the joint limits)"] += 1
+                    return None
                 return f"build raised ValueError: {exc}"
             s = cfg.sim
             period = s.control_period or s.dt_plant

@@ -13,7 +13,9 @@ samples::
 
     k_j = m_lo / T^2,   c_j = 2 zeta sqrt(m_lo m_hi) / T,   zeta = 1
 
-so one stop rings at most at 1/T and is at least critically damped at every pose.
+so one stop rings at most at 1/T and is at least critically damped at the sampled poses (at
+other poses the effective inertia can leave that range a little: docs/robots.md, "Accuracy of
+fixed stiffness", gives the measured margins; MuJoCo recomputes it at every step).
 
 MuJoCo's joint limit is the same kind of one-sided, damped spring, written as a reference
 acceleration ``a_ref = -b v - k' p`` with ``solref = (timeconst, dampratio)`` (default 0.02 s, 1),
