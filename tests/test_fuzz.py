@@ -100,9 +100,12 @@ def _broadcast(v, n):
 def _cross_field_problems(cfg) -> list:
     """The rules the schema cannot express, checked on an accepted config."""
     out = []
-    n = cfg.arm.joints or 1   # None: the arm file is missing (resolve_files names it); scalars still checked
+    # None: the arm's joint count is in an arm file that is not there (arm.urdf = "" on a base
+    # without arm.joints, e.g. ur5.toml); parse_config leaves that to resolve_files and build,
+    # which name the key, so the per-joint lengths cannot be checked here
+    n = cfg.arm.joints
     f = cfg.friction
-    for a, b in zip(_broadcast(f.tau_static, n), _broadcast(f.tau_coulomb, n)):
+    for a, b in zip(*(_broadcast(v, n or 1) for v in (f.tau_static, f.tau_coulomb))):
         if not a >= b > 0:
             out.append(f"friction: tau_static {a} >= tau_coulomb {b} > 0 violated")
     s = cfg.sim
@@ -116,7 +119,7 @@ def _cross_field_problems(cfg) -> list:
         out.append("sim.t_final / dt_plant > 2e9")
     for table in ("friction", "sim", "reference", "sensor", "controller", "observer", "estimator", "actuator", "nominal"):
         for key, val in getattr(cfg, table):
-            if isinstance(val, list) and table != "compare" and len(val) != n:
+            if isinstance(val, list) and table != "compare" and n is not None and len(val) != n:
                 out.append(f"{table}.{key} has {len(val)} values for {n} joints")
     return out
 
@@ -164,9 +167,13 @@ def _run_accepted(cfg, net: str, stats: Counter) -> str | None:
                 stats["accepted: refused by the memory budget"] += 1
                 return None
             except ValueError as exc:
-                files = [k for k in ("arm.file", "estimator.file") if k in str(exc)]
+                files = [k for k in ("arm.file", "arm.urdf", "estimator.file") if k in str(exc)]
                 if files:
                     stats["accepted: missing file named (ValueError)"] += 1
+                    return None
+                if "is outside the joint range" in str(exc):
+                    # the joint limits come with the arm (a URDF's <limit>): checked at build
+                    stats["accepted: refused at build (outside the joint limits)"] += 1
                     return None
                 return f"build raised ValueError: {exc}"
             s = cfg.sim
@@ -177,7 +184,7 @@ def _run_accepted(cfg, net: str, stats: Counter) -> str | None:
             try:
                 res = run.simulate(throw=False, t_final=period, log_period=None, control_period=period)
             except ValueError as exc:
-                if "is beyond the largest accurate plant step" in str(exc):
+                if "is beyond the largest accurate plant step" in str(exc) or "that resolves the joint end stops" in str(exc):
                     # the bound needs the built arm's mass matrix (fitsmc.plant.max_step)
                     stats["accepted: dt_plant refused at build time (plant accuracy bound)"] += 1
                     return None

@@ -13,7 +13,9 @@ samples::
 
     k_j = m_lo / T^2,   c_j = 2 zeta sqrt(m_lo m_hi) / T,   zeta = 1
 
-so one stop rings at most at 1/T and is at least critically damped at every pose.
+so one stop rings at most at 1/T and is at least critically damped at the sampled poses (at
+other poses the effective inertia can leave that range a little: docs/robots.md, "Accuracy of
+fixed stiffness", gives the measured margins; MuJoCo recomputes it at every step).
 
 MuJoCo's joint limit is the same kind of one-sided, damped spring, written as a reference
 acceleration ``a_ref = -b v - k' p`` with ``solref = (timeconst, dampratio)`` (default 0.02 s, 1),
@@ -79,3 +81,63 @@ def reference_outside(arm, points: dict) -> list[str]:
                 out.append(f"{key}[{j}] = {v[j]:.6g} ({arm.joint_names[j]}) is outside the joint range "
                            f"[{lo[j]:.6g}, {hi[j]:.6g}]")
     return out
+
+
+def speed_excess(arm, qd) -> list[tuple[int, float, float, float]]:
+    """Joints whose speed went beyond the arm's ``velocity_limit`` (URDF ``<limit velocity>``).
+
+    ``qd`` (K, n) [rad/s or m/s] is a run's logged joint velocity.  Returns one
+    ``(joint, peak |qd|, limit, first time index beyond it)`` per joint with ``max |qd| > limit``
+    (a joint without a limit, ``inf``, never appears).
+
+    Notes
+    -----
+    The URDF's velocity is the drive's top speed; it carries no torque-speed curve (no no-load
+    speed, no back-EMF slope, no current limit at speed), so fitsmc does not invent one: the
+    plant's drive torque does not depend on the speed, and a run that goes beyond the limit is
+    marked ``suspect`` by :func:`fitsmc.result.sanity_checks` (``joint_speed``), naming the
+    joint, its peak speed, the limit and when it was first exceeded.  That is what the real arm
+    does with such a command too: a UR controller, for one, stops the arm (protective stop) when
+    a joint exceeds its speed limit rather than drive on at reduced torque.  No margin: the limit
+    is the drive's rating.
+    """
+    v = np.abs(np.asarray(qd, dtype=np.float64))
+    v = v.reshape(-1, 1) if v.ndim == 1 else v
+    n = v.shape[1]
+    lim = getattr(arm, "velocity_limit", None)
+    lim = np.broadcast_to(np.asarray(np.inf if lim is None else lim, dtype=np.float64), (n,))
+    out = []
+    if v.shape[0] == 0:
+        return out
+    peak = v.max(axis=0)
+    for j in range(n):
+        if peak[j] > lim[j]:
+            out.append((j, float(peak[j]), float(lim[j]), int(np.flatnonzero(v[:, j] > lim[j])[0])))
+    return out
+
+
+#: peak speed of the minimum-jerk quintic per unit amplitude and duration: max ds/dtau of
+#: s = 10 tau^3 - 15 tau^4 + 6 tau^5, at tau = 1/2
+QUINTIC_PEAK_SPEED = 1.875
+
+
+def reference_too_fast(arm, ref) -> list[str]:
+    """Problems of a ``[reference]`` whose own peak speed exceeds the arm's ``velocity_limit``.
+
+    Closed forms: quintic ``1.875 |final - initial| / duration``, sine ``2 pi frequency
+    |amplitude|``; a step has no speed of its own (the controller sets it) and is not checked.
+    One message per joint, naming the key, the joint, the peak speed and the limit."""
+    n = arm.n
+    lim = getattr(arm, "velocity_limit", None)
+    lim = np.broadcast_to(np.asarray(np.inf if lim is None else lim, dtype=np.float64), (n,))
+    vec = lambda v: np.broadcast_to(np.asarray(v, dtype=np.float64), (n,))  # noqa: E731
+    if ref.kind == "quintic":
+        peak = QUINTIC_PEAK_SPEED * np.abs(vec(ref.final) - vec(ref.initial)) / float(ref.duration)
+        how = "1.875 |reference.final - reference.initial| / reference.duration"
+    elif ref.kind == "sine":
+        peak = 2.0 * math.pi * vec(ref.frequency) * np.abs(vec(ref.amplitude))
+        how = "2 pi reference.frequency |reference.amplitude|"
+    else:
+        return []
+    return [f"the reference's peak speed {how} = {peak[j]:.4g} on joint {j} ({arm.joint_names[j]}) exceeds its "
+            f"velocity limit {lim[j]:.4g} (URDF <limit velocity>)" for j in range(n) if peak[j] > lim[j]]
