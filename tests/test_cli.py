@@ -248,3 +248,23 @@ def test_config_list_show_copy_for_pip_users(tmp_path, capsys):
     assert main(["config", "show", "nope"]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "not a bundled config; one of ctc-step, panda, paper, realistic, ur5" in err[0]
+
+
+def test_an_error_raised_while_handling_ctrl_c_is_an_interruption(monkeypatch, tmp_path, capsys):
+    # CI: SIGINT inside numba's first compile surfaced as a TypeError of the half-built dispatcher
+    # and was reported as a usage error (exit 2); its context still holds the KeyboardInterrupt
+    import fitsmc.cli as cli
+
+    def broken(args):
+        try:
+            raise KeyboardInterrupt
+        except KeyboardInterrupt:
+            raise TypeError("_get_wrapper_address() missing 1 required positional argument: 'sig'")
+
+    monkeypatch.setattr(cli, "cmd_simulate", broken)
+    cfg = tmp_path / "c.toml"
+    cfg.write_text("")
+    assert cli.main(["simulate", str(cfg), "--out", str(tmp_path / "o"), "--quiet"]) == 130
+    assert capsys.readouterr().err.strip().splitlines() == ["fitsmc: interrupted"]
+    monkeypatch.setattr(cli, "cmd_simulate", lambda a: (_ for _ in ()).throw(TypeError("bad value")))
+    assert cli.main(["simulate", str(cfg), "--out", str(tmp_path / "o2"), "--quiet"]) == 2

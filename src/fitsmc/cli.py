@@ -606,32 +606,55 @@ def main(argv=None) -> int:
         _RUN.update(command=args.command, argv=list(sys.argv[1:] if argv is None else argv),
                     config=getattr(args, "config", None))
         code = args.func(args)
-    except UsageError as exc:
-        code = _error(str(exc), EXIT_USAGE)
-    except (ValueError, TypeError) as exc:
-        # config/file/argument validation errors from the API carry a one-line message
-        code = _error(str(exc), EXIT_USAGE)
-    except OSError as exc:
-        from .io import OutputError
-
-        if isinstance(exc, OutputError):     # a full disk while writing: the run's outputs are incomplete
-            code = _error(exc.strerror or str(exc), EXIT_RUN_FAILED)
-            _RUN["incomplete"] = True
-        else:
-            # a file that cannot be read or written (permissions, a path through a file)
-            where = f"{exc.filename}: " if getattr(exc, "filename", None) else ""
-            code = _error(f"{where}{exc.strerror or exc}", EXIT_USAGE)
     except KeyboardInterrupt:
-        print("fitsmc: interrupted", file=sys.stderr)
-        code = 130
-    except Exception as exc:            # a bug: one line, the traceback goes to a file
-        code = _internal(exc)
+        code = _interrupted()
+    except Exception as exc:
+        code = _interrupted() if _after_interrupt(exc) else _classify(exc)
     finally:
         code = _finish_outputs(code)
         if code == EXIT_USAGE:
             _remove_created_out(_RUN.get("created_out"))
         _RUN.clear()
     return code
+
+
+def _classify(exc: Exception) -> int:
+    """The exit code (and the one line) of an exception that reached :func:`main`."""
+    if isinstance(exc, UsageError):
+        return _error(str(exc), EXIT_USAGE)
+    if isinstance(exc, (ValueError, TypeError)):
+        # config/file/argument validation errors from the API carry a one-line message
+        return _error(str(exc), EXIT_USAGE)
+    if isinstance(exc, OSError):
+        from .io import OutputError
+
+        if isinstance(exc, OutputError):     # a full disk while writing: the run's outputs are incomplete
+            _RUN["incomplete"] = True
+            return _error(exc.strerror or str(exc), EXIT_RUN_FAILED)
+        # a file that cannot be read or written (permissions, a path through a file)
+        where = f"{exc.filename}: " if getattr(exc, "filename", None) else ""
+        return _error(f"{where}{exc.strerror or exc}", EXIT_USAGE)
+    return _internal(exc)               # a bug: one line, the traceback goes to a file
+
+
+def _after_interrupt(exc: BaseException) -> bool:
+    """Was ``exc`` raised while a Ctrl-C was being handled?  A SIGINT inside numba's compiler
+    surfaces as whatever the half-finished compilation raises next (seen in CI: a TypeError from
+    numba's dispatcher, reported as a usage error); its context chain still holds the
+    KeyboardInterrupt."""
+    seen = set()
+    e: BaseException | None = exc
+    while e is not None and id(e) not in seen:
+        if isinstance(e, KeyboardInterrupt):
+            return True
+        seen.add(id(e))
+        e = e.__cause__ or e.__context__
+    return False
+
+
+def _interrupted() -> int:
+    print("fitsmc: interrupted", file=sys.stderr)
+    return 130
 
 
 def _remove_created_out(created) -> None:
