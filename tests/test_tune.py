@@ -325,10 +325,12 @@ def _counts(out):
 
 @pytest.mark.slow
 def test_resume_after_sigkill_no_trial_lost_or_repeated(tmp_path):
-    p = _write(tmp_path, _cfg_text(t_final=0.3))
+    # trials long enough (~4x the poll's own cost) that the poll sees a running trial on a fast,
+    # idle machine too (at t_final = 0.3 s a fresh-clone CI run finished all 8 between two polls)
+    p = _write(tmp_path, _cfg_text(t_final=1.2))
     out = tmp_path / "o"
     env = {**os.environ, "MPLBACKEND": "Agg", "PYTHONPATH": str(ROOT / "src")}
-    n = 8
+    n = 10
     proc = subprocess.Popen([str(SCRIPT), "tune", str(p), "--controller", "ctc", "--trials", str(n), "--out", str(out),
                              "--quiet", "--seed", "1"], env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     deadline = time.time() + 300

@@ -137,7 +137,7 @@ def sanity_checks(res: "SimResult", arm) -> list:
     for j, peak, limit, first in speed_excess(arm, res.qd):
         fail(SanityCheck.JOINT_SPEED, j, peak, limit,
              f"{names[j]} reached |qd| = {peak:.4g}, beyond its velocity limit {limit:.4g} (rad/s or m/s) "
-             f"from t = {res.time[first]:.6g} s")
+             f"from t = {res.time[int(first)]:.6g} s")
     v_err, v_sig = _rms_cols(res.qd_hat - res.qd), _rms_cols(res.qd)
     for j in range(res.n):
         bound = max(ESTIMATE_RATIO * v_sig[j], VELOCITY_FLOOR)
