@@ -84,7 +84,7 @@ def test_the_paper_scale_values_stay_accepted():
 @pytest.mark.parametrize("make, pattern", [
     (lambda a: __import__("fitsmc").observer.RED(2, eps=1e6), r"observer\.eps must be > 0\.0 and <= 1000\.0"),
     (lambda a: __import__("fitsmc").observer.RED(2, eps=1000.0, beta=1e-3), r"Eq\. 17-18 gains"),
-    (lambda a: __import__("fitsmc").controller.FITSMC(a, alpha=1e300), r"controller\.alpha must be > 0\.0 and <= 100000\.0"),
+    (lambda a: __import__("fitsmc").controller.FITSMC(a, alpha=1e300), r"controller\.alpha: must be less than or equal to 100000"),
     (lambda a: __import__("fitsmc").controller.SMC(a, switch_gain=1e300), r"controller\.switch_gain"),
     (lambda a: __import__("fitsmc").controller.PID(a, kp=1e300, ki=0.0, kd=0.0), r"controller\.kp"),
     (lambda a: __import__("fitsmc").controller.ComputedTorque(a, zeta=1e300), r"controller\.zeta"),

@@ -62,14 +62,11 @@ class FITSMCConfig(ControllerConfig):
     reaching_inside_mass: bool = True
     feedback: Literal["minv_s", "s", "none"] = "minv_s"
 
-    def arguments(self, ctx):
-        return dict(nominal_arm=ctx.nominal_arm, alpha=self.alpha, beta=self.beta, exponent=self.exponent,
-                    reaching_linear=self.reaching_linear, reaching_switch=self.reaching_switch, switch=self.switch,
-                    boundary_layer=self.boundary_layer, reaching_inside_mass=self.reaching_inside_mass,
-                    feedback=self.feedback if ctx.estimator_adapts else "none")
-
     def build(self, cls, ctx):
-        block = super().build(cls, ctx)
+        # validated once (here, by pydantic): the block packs its parameters straight from this
+        # table, without a keyword copy and a second validation in its constructor
+        table = self if ctx.estimator_adapts else self.model_copy(update={"feedback": "none"})
+        block = cls.from_model(ctx.nominal_arm, table)
         if not ctx.estimator_adapts and self.feedback != "none":
             block.build_notes = (f"controller.feedback = {self.feedback!r} is unused: the estimator does not adapt "
                                  "(no estimator.adapt_rate > 0), so no feedback is sent",)

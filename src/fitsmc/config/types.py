@@ -140,6 +140,52 @@ class ControllerConfig(BlockConfig):
         return cls.variants or (Variant(name, cls.description or name),)
 
 
+def _plain(v):
+    # what a Python caller may hand a constructor (NumPy arrays and scalars) as the plain values a
+    # strict config model takes; anything else goes to pydantic as it is, to be refused there
+    if isinstance(v, np.ndarray):
+        return v.tolist() if v.ndim else v.item()
+    if isinstance(v, np.generic):
+        return v.item()
+    if isinstance(v, tuple):
+        return [_plain(x) for x in v]
+    return v
+
+
+def validated(model, table: str, n: int | None = None, **values):
+    """The config model ``model`` of ``values`` (keywords of a block constructor), validated once.
+
+    A block built from Python (``FITSMC(arm, alpha=...)``) builds the same pydantic table a config
+    file gives, so both refuse a value with the same text: ``"{table}.{field}: must be ...
+    (got ...)"``, the config's message without its ``"file: "`` prefix, raised as
+    :class:`ConfigError` (a ValueError).  With ``n``, per-joint lists must have ``n`` items (the
+    config's ``arm.joints`` check)."""
+    from pydantic import ValidationError
+
+    from .errors import format_errors
+
+    name = get_args(model.model_fields["kind"].annotation)[0]
+    try:
+        cfg = model(kind=name, **{k: _plain(v) for k, v in values.items()})
+    except ValidationError as err:
+        mark = "\x00"
+        lines = format_errors(err, mark, model).split("\n")
+        out = []
+        for line in lines:
+            if line.startswith(mark + ": "):
+                rest = line[len(mark) + 2:]
+                head = rest.split(":", 1)[0]
+                # a field's error names the field ("alpha: ..."), a table validator's says it all
+                line = f"{table}.{rest}" if head.replace(".", "").replace("_", "").isalnum() else f"{table}: {rest}"
+            out.append(line)
+        raise ConfigError("\n".join(out)) from None
+    if n is not None:
+        for key, val in cfg:
+            if isinstance(val, list) and len(val) != n:
+                raise ConfigError(f"{table}.{key} must have length {n} (the arm's joints), got {len(val)}")
+    return cfg
+
+
 def joint_array(v, n: int) -> np.ndarray:
     """A scalar or per-joint config value as an (n,) float64 array."""
     return np.broadcast_to(np.asarray(v, dtype=float), (n,)).copy()

@@ -39,7 +39,8 @@ from ..arm import dynamics as dyn
 from ..blocks import CONTROLLER_SIG, OBS_QD, REF_Q, REF_QD, REF_QDD, register
 from ..layout import Layout, blob, row
 from ..config.controller import FITSMCConfig
-from .base import ModelBasedController, per_joint
+from ..config.types import validated
+from .base import ModelBasedController
 
 SWITCHES = {"sign": 0, "sat": 1, "tanh": 2}
 FEEDBACK = {"none": 0, "s": 1, "minv_s": 2}
@@ -191,31 +192,53 @@ class FITSMC(ModelBasedController):
     def __init__(self, nominal_arm, alpha=25.0, beta=2.0, exponent=0.5, reaching_linear=25.0,
                  reaching_switch=1.0, switch="sat", boundary_layer=0.05, reaching_inside_mass=True,
                  feedback="minv_s"):
+        # the Python API builds the config table, so that it is validated once, by the same
+        # pydantic model (and with the same error text) as a config file's [controller]
+        self._setup(nominal_arm, validated(FITSMCConfig, "controller", getattr(nominal_arm, "n", None),
+                                           alpha=alpha, beta=beta, exponent=exponent,
+                                           reaching_linear=reaching_linear, reaching_switch=reaching_switch,
+                                           switch=switch, boundary_layer=boundary_layer,
+                                           reaching_inside_mass=reaching_inside_mass, feedback=feedback))
+
+    @classmethod
+    def from_model(cls, nominal_arm, config: FITSMCConfig) -> "FITSMC":
+        """The controller of an already validated ``[controller]`` table (no second validation)."""
+        self = cls.__new__(cls)
+        self._setup(nominal_arm, config)
+        return self
+
+    def _setup(self, nominal_arm, config):
         super().__init__(nominal_arm)
-        n = self.n
-        # ranges of fitsmc.config.FITSMCConfig: finite torques for any finite error
-        self.alpha = per_joint("controller.alpha", alpha, n, lo=0.0, hi=1e5)
-        self.beta = per_joint("controller.beta", beta, n, lo=0.0, hi=1e8)
-        self.exponent = per_joint("controller.exponent", exponent, n, lo=0.0, hi=1.0, hi_open=True)
-        self.reaching_linear = per_joint("controller.reaching_linear", reaching_linear, n, lo=0.0, hi=1e5)
-        self.reaching_switch = per_joint("controller.reaching_switch", reaching_switch, n, lo=0.0, lo_open=False, hi=1e8)
-        self.boundary_layer = per_joint("controller.boundary_layer", boundary_layer, n, lo=0.0, hi=1e6)
-        if not isinstance(switch, str) or switch not in SWITCHES:
-            raise ValueError(f"controller.switch must be one of {sorted(SWITCHES)}, got {switch!r}")
-        if not isinstance(feedback, str) or feedback not in FEEDBACK:
-            raise ValueError(f"controller.feedback must be one of {sorted(FEEDBACK)}, got {feedback!r}")
-        self.switch = switch
-        if not isinstance(reaching_inside_mass, (bool, np.bool_)):
-            raise TypeError(f"controller.reaching_inside_mass must be true or false, got {reaching_inside_mass!r}")
-        self.reaching_inside_mass = bool(reaching_inside_mass)
-        self.feedback = feedback
+        for key, val in config:
+            if isinstance(val, list) and len(val) != self.n:
+                raise ValueError(f"controller.{key} must have length {self.n} (the arm's joints), got {len(val)}")
+        #: the validated table this controller was built from (its one source of values)
+        self.config = config
+        # packed once, straight from the table through the declared layout (scalars broadcast)
+        self._params = PARAMS.pack(self.n, switch=SWITCHES[config.switch],
+                                   reaching_inside_mass=float(config.reaching_inside_mass),
+                                   feedback=FEEDBACK[config.feedback], alpha=config.alpha, beta=config.beta,
+                                   exponent=config.exponent, reaching_linear=config.reaching_linear,
+                                   reaching_switch=config.reaching_switch, boundary_layer=config.boundary_layer,
+                                   model=self._packed_model())
+        self._params.setflags(write=False)
+
+    def _row(self, name):
+        return PARAMS.view(self._params, name, self.n).copy()
+
+    # per-joint gains (n,) as the kernel reads them
+    alpha = property(lambda self: self._row("alpha"), doc="alpha (n,) [1/s]")
+    beta = property(lambda self: self._row("beta"), doc="beta (n,)")
+    exponent = property(lambda self: self._row("exponent"), doc="gamma (n,)")
+    reaching_linear = property(lambda self: self._row("reaching_linear"), doc="Upsilon_1 (n,) [1/s]")
+    reaching_switch = property(lambda self: self._row("reaching_switch"), doc="Upsilon_2 (n,)")
+    boundary_layer = property(lambda self: self._row("boundary_layer"), doc="phi (n,)")
+    switch = property(lambda self: self.config.switch)
+    feedback = property(lambda self: self.config.feedback)
+    reaching_inside_mass = property(lambda self: self.config.reaching_inside_mass)
 
     def params(self):
-        return PARAMS.pack(self.n, switch=SWITCHES[self.switch], reaching_inside_mass=float(self.reaching_inside_mass),
-                           feedback=FEEDBACK[self.feedback], alpha=self.alpha, beta=self.beta,
-                           exponent=self.exponent, reaching_linear=self.reaching_linear,
-                           reaching_switch=self.reaching_switch, boundary_layer=self.boundary_layer,
-                           model=self._packed_model())
+        return self._params.copy()
 
     def initial_state(self, q0, t0=0.0):
         return STATE.pack(self.n, fill=0.0, scratch=self._scratch())
