@@ -115,34 +115,46 @@ def run_loop(arm, fric, pw, q, qd, z, steps, params, states, bus, iconf, fconf, 
     n_log_max = log.time.shape[0]
     k_log = status[ST_NLOG]
     code = 0
-    for kc in range(n_ctl):
-        t = t0 + step * dt
-        # sample the plant, then one control update: every block once, in Fig. 2's order
-        plant_truth(fric, q, qd, z, truth)
-        if step == 0:
-            # the friction signal starts as the plant's friction at t0 (one plant_truth call
-            # site: each call site of a kernel with model tuples costs compile time)
-            for i in range(n):
-                tf[i] = truth[4, i]
-        blk, bc = control_update(t, steps, params, states, bus)
-        if blk >= 0:
-            status[ST_CODE] = STATUS_BLOCK_ERROR
-            status[ST_STEP] = step
-            status[ST_BLOCK] = blk
-            status[ST_BCODE] = bc
-            code = 2
-            break
-        for j in range(n_sub):
+    # one call site per kernel (each site of a kernel taking model tuples costs compile time,
+    # measured with numba's compile events): the final sample is the extra pass kc == n_ctl,
+    # which solves one plant step for its friction, logs and commits nothing
+    for kc in range(n_ctl + 1):
+        final = kc == n_ctl
+        if final:
+            # final sample (state after the last step) when it falls on the log grid
+            if not (iconf[4] != 0 and step % log_every == 0 and k_log < n_log_max):
+                break
+        else:
+            t = t0 + step * dt
+            # sample the plant, then one control update: every block once, in Fig. 2's order
+            plant_truth(fric, q, qd, z, truth)
+            if step == 0:
+                # the friction signal starts as the plant's friction at t0
+                for i in range(n):
+                    tf[i] = truth[4, i]
+            blk, bc = control_update(t, steps, params, states, bus)
+            if blk >= 0:
+                status[ST_CODE] = STATUS_BLOCK_ERROR
+                status[ST_STEP] = step
+                status[ST_BLOCK] = blk
+                status[ST_BCODE] = bc
+                code = 2
+                break
+        for j in range(1 if final else n_sub):
             # solve the step first, so the friction over it is known when logging
             sing = plant_solve(arm, fric, pw, q, qd, z, tau, dt, tf)
-            if step % log_every == 0 and k_log < n_log_max:
+            if final or (step % log_every == 0 and k_log < n_log_max):
                 # the state at the start of this plant step with the torques acting over it; the
                 # reference at this very instant (between control updates the controller holds its
-                # sample, but tracking errors are against the trajectory)
-                if j > 0:
+                # sample, but tracking errors are against the trajectory; at t_final itself, a
+                # final error against the last control update's sample was wrong on every moving
+                # reference); q_meas, estimates and torque stay those of the last control update
+                if final or j > 0:
                     ref_f(ref_p, t0 + step * dt, bus.ref)
                 _log_sample(k_log, t0 + step * dt, q, qd, z, bus, log)
                 k_log += 1
+            if final:
+                break
             plant_commit(pw, q, qd, z)
             step += 1
             bad = _check_state(q, qd, z, limit)
@@ -151,17 +163,8 @@ def run_loop(arm, fric, pw, q, qd, z, steps, params, states, bus, iconf, fconf, 
                 status[ST_JOINT] = bad if bad >= 0 else 0
                 code = 1
                 break
-        if code != 0:
+        if code != 0 or final:
             break
     status[ST_STEP] = step
-    # final sample (state after the last step) when it falls on the log grid
-    if code == 0 and iconf[4] != 0 and step % log_every == 0 and k_log < n_log_max:
-        plant_solve(arm, fric, pw, q, qd, z, tau, dt, tf)
-        # the reference at t_final itself (a final error against the last control update's
-        # sample was wrong on every moving reference); q_meas, estimates and torque stay those of
-        # the last control update (no update runs at t_final)
-        ref_f(ref_p, t0 + step * dt, bus.ref)
-        _log_sample(k_log, t0 + step * dt, q, qd, z, bus, log)
-        k_log += 1
     status[ST_NLOG] = k_log
     return code

@@ -183,12 +183,14 @@ def levant_step(p, st, t, q_meas, truth, est):
 
 @component(OBSERVER_SIG)
 def _red_c(p, st, t, q_meas, truth, est):
-    return red_step(p, st, t, q_meas, truth, est)
+    # the working kernel itself, not the block-signature wrapper: each compiled level links and
+    # re-optimises everything below it (measured with numba's compile events, issue 14)
+    return _sta_observer(p, st, t, q_meas, est, 0)
 
 
 @component(OBSERVER_SIG)
 def _levant_c(p, st, t, q_meas, truth, est):
-    return levant_step(p, st, t, q_meas, truth, est)
+    return _sta_observer(p, st, t, q_meas, est, 1)
 
 
 BD_PARAMS = Layout("observer 'backward_difference' params", scalars=("filter_time_constant",))
@@ -232,7 +234,7 @@ def backward_difference_step(p, st, t, q_meas, truth, est):
 
 @component(OBSERVER_SIG)
 def _bd_c(p, st, t, q_meas, truth, est):
-    return backward_difference_step(p, st, t, q_meas, truth, est)
+    return backward_difference(p, st, t, q_meas, est)
 
 
 @kernel(refcount=False)

@@ -130,7 +130,9 @@ def lugre_observer_block_step(p, st, t, q_meas, est, fb, truth, tf_hat):
 
 @component(ESTIMATOR_SIG)
 def _lugre_obs_c(p, st, t, q_meas, est, fb, truth, tf_hat):
-    return lugre_observer_block_step(p, st, t, q_meas, est, fb, truth, tf_hat)
+    # the working kernel itself, not the block-signature wrapper: each compiled level links and
+    # re-optimises everything below it (measured with numba's compile events, issue 14)
+    return lugre_observer_step(p, st, t, est, tf_hat)
 
 
 @kernel(refcount=False)
@@ -199,7 +201,8 @@ def nn_block_step(p, st, t, q_meas, est, fb, truth, tf_hat):
 
 @component(ESTIMATOR_SIG)
 def _nn_c(p, st, t, q_meas, est, fb, truth, tf_hat):
-    return nn_block_step(p, st, t, q_meas, est, fb, truth, tf_hat)
+    # the working kernel itself (see _lugre_obs_c)
+    return nn_step(p, st, t, est, fb, truth, tf_hat)
 
 
 # ============================================================================ Python blocks
