@@ -20,6 +20,7 @@ import warnings
 
 import numba
 from numba.core import config as _nbconfig
+from numba.core.registry import CPUDispatcher
 from numba.core.errors import NumbaExperimentalFeatureWarning
 
 # first-class function values are the documented mechanism we rely on; the notice is noise
@@ -28,7 +29,37 @@ warnings.filterwarnings("ignore", category=NumbaExperimentalFeatureWarning)
 JIT_DISABLED: bool = bool(_nbconfig.DISABLE_JIT)
 
 
-def kernel(fn=None, *, refcount: bool = True, **kw):
+class Kernel(CPUDispatcher):
+    """An njit dispatcher compiled *without* a CPython wrapper (see :func:`kernel`).
+
+    Kernels call it directly (the wrapper is code that only a Python caller needs); a Python
+    call goes through a small jitted twin, built on first use, that calls this dispatcher, so
+    both share one compiled body per signature.  ``signatures``, ``py_func`` and the cache work
+    as for any dispatcher.
+    """
+
+    def _public(self):
+        pub = self.__dict__.get("_public_dispatcher")
+        if pub is None:
+            inner = self
+            opts = {k: v for k, v in self.targetoptions.items() if k not in ("no_cpython_wrapper", "nopython")}
+
+            def call(*args):
+                return inner(*args)
+
+            # cached on disk like every kernel: numba keys a closure's entry on the closed-over
+            # dispatcher, so each kernel gets its own entry
+            pub = numba.njit(cache=True, **opts)(call)
+            self.__dict__["_public_dispatcher"] = pub
+        return pub
+
+    def __call__(self, *args, **kws):
+        if kws:
+            raise TypeError(f"{self.py_func.__name__}: a kernel takes positional arguments only")
+        return self._public()(*args)
+
+
+def kernel(fn=None, *, refcount: bool = True, python: bool = False, **kw):
     """Decorate a numerical kernel: ``numba.njit(cache=True, nogil=True)``.
 
     ``refcount=False`` compiles without numba's reference counting (``_nrt=False``) for hot
@@ -36,6 +67,12 @@ def kernel(fn=None, *, refcount: bool = True, **kw):
     otherwise costs an atomic incref/decref pair, and measured on this machine that was more
     than half of the LuGre update (450 -> 190 ns) and of the truth sampling (160 -> 40 ns).
     Such a kernel must never return an array (the caller would release memory it does not own).
+
+    ``python=True`` marks an entry point that Python calls on every run (the simulation loop,
+    the plant check): it is compiled with numba's CPython wrapper.  Every other kernel is a
+    :class:`Kernel`, compiled without one (measured: 2-3 s of the first JIT of the paper run
+    were wrappers, with their unboxing of model tuples, that no Python caller used) and still
+    callable from Python through a jitted twin.
     """
     # error_model="numpy": a float division by zero gives inf/nan (IEEE, caught by the loop's
     # divergence check) instead of raising, which inside a block cfunc numba could only print
@@ -52,7 +89,13 @@ def kernel(fn=None, *, refcount: bool = True, **kw):
     def wrap(f):
         if JIT_DISABLED:
             return f
-        return numba.njit(**opts)(f)
+        if python:
+            return numba.njit(**opts)(f)
+        targetoptions = {k: v for k, v in opts.items() if k != "cache"}
+        targetoptions.update(nopython=True, no_cpython_wrapper=True)
+        d = Kernel(py_func=f, locals={}, targetoptions=targetoptions)
+        d.enable_caching()
+        return d
 
     return wrap(fn) if fn is not None else wrap
 
@@ -68,6 +111,10 @@ class LazyComponent:
 
     def __init__(self, signature, fn):
         self.signature = signature
+        # a kernel with the block's signature is compiled from its own source: the cfunc is then
+        # its one compiled level (a forwarding function would compile, link and re-optimise the
+        # kernel below it once more; measured with numba's compile events, issue 14)
+        fn = getattr(fn, "py_func", fn)
         self.fn = fn
         self._cf = None
         self.__doc__ = fn.__doc__
@@ -94,6 +141,8 @@ class LazyComponent:
 
 def component(signature):
     """Declare a block step function as a lazily compiled, cached ``cfunc`` with ``signature``.
+
+    The function may be a :func:`kernel` of that signature (``component(SIG)(my_step)``).
 
     Use the result as a class attribute (``step = _my_c``); see :class:`LazyComponent`.
     """

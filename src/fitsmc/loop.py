@@ -88,7 +88,7 @@ def _log_sample(k, t, q, qd, z, bus, log):
             log.sig[k, r, i] = bus.sig[r, i]
 
 
-@kernel(refcount=False)
+@kernel(refcount=False, python=True)
 def run_loop(arm, fric, pw, q, qd, z, steps, params, states, bus, iconf, fconf, log, status):
     """Run ``iconf[1]`` control periods of the closed loop in place; see the module docstring.
 

@@ -247,9 +247,7 @@ def true_state_step(p, st, t, q_meas, truth, est):
     return 0
 
 
-@component(OBSERVER_SIG)
-def _true_c(p, st, t, q_meas, truth, est):
-    return true_state_step(p, st, t, q_meas, truth, est)
+_true_c = component(OBSERVER_SIG)(true_state_step)
 
 
 # ============================================================================ Python blocks

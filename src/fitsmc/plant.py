@@ -314,49 +314,58 @@ def plant_solve(arm, fric, pw, q, qd, z, tau, dt, tf_out):
         b[_QN, i] = q[i]
         b[_VN, i] = qd[i]
         b[_ZNEW, i] = z[i]
-    # M(q0) (kept), w.L = its Cholesky factor, w.h = tau + stops - C qd0 - G, a_free = M^-1 w.h;
-    # the end stops are a smooth force of (q, qd), integrated by RK4 with the rigid body
-    ts = b[_TS]
-    for i in range(n):
-        ts[i] = tau[i] + stop_torque(pw.stop, i, q[i], qd[i])
-    if dyn.forward_dynamics(arm, w, q, qd, ts, b[_AFREE]) != 0:
-        return 1
-    for i in range(n):
-        v[i] = qd[i]
-        for j in range(n):
-            M0[i, j] = w.M[i, j]
-    # 1. predictor: one linearly implicit Euler step, (M0 + h T') dv = h (tau - C qd - G - T(qd0));
-    # the friction over the RK4 stages is its linear model T(qd0) + T' dv
-    _friction_eval(fric, pw, z, dt)
-    for i in range(n):
-        rhs[i] = dt * (w.h[i] - b[_TF, i])
-    if _factor_solve(pw, dt, rhs, res) != 0:
-        return 1
-    tp = b[_TP]
-    for i in range(n):
-        v[i] += res[i]
-        tp[i] = b[_TF, i] + b[_DTDV, i] * res[i]
-    # 2. RK4 on (q, qd) under tau and the predicted friction; stage 1 reuses M(q0)'s factor
     kv = b[_KV]        # stage acceleration
     sq = b[_SQ]        # running sum of position slopes
     sv = b[_SV]        # running sum of velocity slopes
     qs = b[_QS]
     vs = b[_VS]
     tmp = b[_TMP]
-    dyn.cholesky_substitute(w.L, tp, kv)
+    tp = b[_TP]
+    zero = b[_TS]
     for i in range(n):
-        kv[i] = b[_AFREE, i] - kv[i]
-        qs[i] = q[i]
-        vs[i] = qd[i]
-        sq[i] = 0.0
-        sv[i] = 0.0
-    # classical RK4: stage weights 1, 2, 2, 1; stage offsets 0, h/2, h/2, h; the stages run in
-    # one loop so that the dynamics appear once in the compiled code (unrolled and inlined
-    # took 78 s to compile against 6 s)
+        zero[i] = 0.0
     st = 0
-    for stage in range(4):
-        if stage > 0:
-            st += _accel(arm, w, qs, vs, tau, tp, kv, tmp, pw.stop)
+    # pass -1 is the free acceleration at the start of the step, passes 0..3 the stages of
+    # classical RK4 (weights 1, 2, 2, 1; offsets 0, h/2, h/2, h): one loop and one call of the
+    # dynamics, so that they appear once in the compiled code (unrolled and inlined took 78 s
+    # to compile against 6 s; a second call site for pass -1 cost about 1 s of the first JIT)
+    for stage in range(-1, 4):
+        if stage != 0:
+            first = stage < 0
+            # pass -1: tau and the stops without friction (tau - 0.0 is tau, bit for bit)
+            code = _accel(arm, w, q if first else qs, qd if first else vs, tau, zero if first else tp,
+                          b[_AFREE] if first else kv, tmp, pw.stop)
+            if first:
+                # M(q0) (kept), w.L = its Cholesky factor, w.h = tau + stops - C qd0 - G, a_free =
+                # M^-1 w.h; the end stops are a smooth force of (q, qd), integrated by RK4 with
+                # the rigid body
+                if code != 0:
+                    return 1
+                for i in range(n):
+                    v[i] = qd[i]
+                    for j in range(n):
+                        M0[i, j] = w.M[i, j]
+                # 1. predictor: one linearly implicit Euler step, (M0 + h T') dv = h (tau - C qd -
+                # G - T(qd0)); the friction over the RK4 stages is its linear model T(qd0) + T' dv
+                _friction_eval(fric, pw, z, dt)
+                for i in range(n):
+                    rhs[i] = dt * (w.h[i] - b[_TF, i])
+                if _factor_solve(pw, dt, rhs, res) != 0:
+                    return 1
+                for i in range(n):
+                    v[i] += res[i]
+                    tp[i] = b[_TF, i] + b[_DTDV, i] * res[i]
+                # 2. RK4 on (q, qd) under tau and the predicted friction; stage 1 reuses M(q0)'s
+                # factor
+                dyn.cholesky_substitute(w.L, tp, kv)
+                for i in range(n):
+                    kv[i] = b[_AFREE, i] - kv[i]
+                    qs[i] = q[i]
+                    vs[i] = qd[i]
+                    sq[i] = 0.0
+                    sv[i] = 0.0
+                continue
+            st += code
         wgt = 1.0 if (stage == 0 or stage == 3) else 2.0
         c = 0.5 * dt if stage < 2 else dt
         for i in range(n):

@@ -363,7 +363,7 @@ def cholesky_substitute(L, b, x):
         x[i] = s / L[i, i]
 
 
-@kernel(refcount=False)
+@kernel(refcount=False, python=True)
 def forward_dynamics(model, work, q, qd, tau, qdd):
     """Joint accelerations ``qdd = M^-1 (tau - C qd - G)`` (Eq. 10, second row, without T_F).
 

@@ -39,9 +39,7 @@ def ctc_step(p, st, t, q_meas, est, ref, tf_hat, tau, fb, sig):
     return finish_update(st, STATE, t, tau, tf_hat, fb)
 
 
-@component(CONTROLLER_SIG)
-def _ctc_c(p, st, t, q_meas, est, ref, tf_hat, tau, fb, sig):
-    return ctc_step(p, st, t, q_meas, est, ref, tf_hat, tau, fb, sig)
+_ctc_c = component(CONTROLLER_SIG)(ctc_step)
 
 
 @register("controller", "ctc", CTCConfig)

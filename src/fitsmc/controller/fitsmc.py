@@ -133,9 +133,7 @@ def fitsmc_step(p, st, t, q_meas, est, ref, tf_hat, tau, fb, sig):
     return 0
 
 
-@component(CONTROLLER_SIG)
-def _fitsmc_c(p, st, t, q_meas, est, ref, tf_hat, tau, fb, sig):
-    return fitsmc_step(p, st, t, q_meas, est, ref, tf_hat, tau, fb, sig)
+_fitsmc_c = component(CONTROLLER_SIG)(fitsmc_step)
 
 
 def reaching_time_bound(s0, reaching_linear, reaching_switch):

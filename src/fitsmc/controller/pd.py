@@ -68,9 +68,7 @@ def pd_step(p, st, t, q_meas, est, ref, tf_hat, tau, fb, sig):
     return finish_update(st, STATE, t, tau, tf_hat, fb)
 
 
-@component(CONTROLLER_SIG)
-def _pd_c(p, st, t, q_meas, est, ref, tf_hat, tau, fb, sig):
-    return pd_step(p, st, t, q_meas, est, ref, tf_hat, tau, fb, sig)
+_pd_c = component(CONTROLLER_SIG)(pd_step)
 
 
 @register("controller", "pd", PDConfig)

@@ -81,9 +81,7 @@ def pid_step(p, st, t, q_meas, est, ref, tf_hat, tau, fb, sig):
     return finish_update(st, STATE, t, tau, tf_hat, fb)
 
 
-@component(CONTROLLER_SIG)
-def _pid_c(p, st, t, q_meas, est, ref, tf_hat, tau, fb, sig):
-    return pid_step(p, st, t, q_meas, est, ref, tf_hat, tau, fb, sig)
+_pid_c = component(CONTROLLER_SIG)(pid_step)
 
 
 @register("controller", "pid", PIDConfig)

@@ -72,9 +72,7 @@ def smc_step(p, st, t, q_meas, est, ref, tf_hat, tau, fb, sig):
     return finish_update(st, STATE, t, tau, tf_hat, fb)
 
 
-@component(CONTROLLER_SIG)
-def _smc_c(p, st, t, q_meas, est, ref, tf_hat, tau, fb, sig):
-    return smc_step(p, st, t, q_meas, est, ref, tf_hat, tau, fb, sig)
+_smc_c = component(CONTROLLER_SIG)(smc_step)
 
 
 @register("controller", "smc", SMCConfig)

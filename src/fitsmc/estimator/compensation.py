@@ -40,9 +40,7 @@ def none_step(p, st, t, q_meas, est, fb, truth, tf_hat):
     return 0
 
 
-@component(ESTIMATOR_SIG)
-def _none_c(p, st, t, q_meas, est, fb, truth, tf_hat):
-    return none_step(p, st, t, q_meas, est, fb, truth, tf_hat)
+_none_c = component(ESTIMATOR_SIG)(none_step)
 
 
 @kernel(refcount=False)
@@ -53,9 +51,7 @@ def ideal_step(p, st, t, q_meas, est, fb, truth, tf_hat):
     return 0
 
 
-@component(ESTIMATOR_SIG)
-def _ideal_c(p, st, t, q_meas, est, fb, truth, tf_hat):
-    return ideal_step(p, st, t, q_meas, est, fb, truth, tf_hat)
+_ideal_c = component(ESTIMATOR_SIG)(ideal_step)
 
 
 #: the nominal LuGre copy's per-joint rows (fields of :class:`fitsmc.friction.LuGreModel`)
