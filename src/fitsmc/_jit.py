@@ -89,7 +89,9 @@ def kernel(fn=None, *, refcount: bool = True, python: bool = False, **kw):
     def wrap(f):
         if JIT_DISABLED:
             return f
-        if python:
+        # numba-IR inlined kernels are never compiled on their own inside a caller (and a star-
+        # args twin cannot inline them): a Python call compiles them with a wrapper, as before
+        if python or opts.get("inline") == "always":
             return numba.njit(**opts)(f)
         targetoptions = {k: v for k, v in opts.items() if k != "cache"}
         targetoptions.update(nopython=True, no_cpython_wrapper=True)

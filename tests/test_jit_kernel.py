@@ -1,0 +1,80 @@
+"""The kernel decorator (fitsmc._jit): kernels compile without numba's CPython wrapper, Python
+calls still work through a jitted twin that shares the compiled body (issue 14, first JIT)."""
+
+from __future__ import annotations
+
+import pickle
+
+import numpy as np
+import pytest
+
+from fitsmc._jit import JIT_DISABLED, Kernel, component, kernel
+from fitsmc.arm import dynamics as dyn
+from fitsmc.loop import run_loop
+
+pytestmark = pytest.mark.skipif(JIT_DISABLED, reason="dispatchers exist only when compiled")
+
+
+@kernel(refcount=False)
+def _axpy(a, x, y, out):
+    for i in range(x.shape[0]):
+        out[i] = a * x[i] + y[i]
+    return x.shape[0]
+
+
+@kernel(refcount=False)
+def _twice(a, x, y, out):
+    return _axpy(a, x, y, out) + _axpy(a, out, y, out)
+
+
+def test_a_kernel_has_no_python_wrapper_and_python_calls_share_its_body():
+    x, y, out = np.arange(3.0), np.ones(3), np.zeros(3)
+    assert isinstance(_axpy, Kernel) and _axpy.targetoptions["no_cpython_wrapper"]
+    assert _twice(2.0, x, y, out) == 6                 # a kernel calling a kernel
+    assert np.array_equal(out, 2.0 * (2.0 * x + 1.0) + 1.0)
+    assert _axpy(3.0, x, y, out) == 3                  # a Python call
+    assert np.array_equal(out, 3.0 * x + 1.0)
+    # one compiled body per signature, whether reached from a kernel or from Python
+    assert len(_axpy.signatures) == 1
+    with pytest.raises(TypeError, match="positional arguments only"):
+        _axpy(a=1.0, x=x, y=y, out=out)
+
+
+def test_entry_points_called_every_run_keep_their_wrapper():
+    # a Python call of these would otherwise compile a twin that links (and re-optimises)
+    # everything below it
+    for k in (run_loop, dyn.forward_dynamics):
+        assert not isinstance(k, Kernel) and not k.targetoptions.get("no_cpython_wrapper", False)
+
+
+def test_a_kernel_pickles_and_stays_callable():
+    k = pickle.loads(pickle.dumps(_axpy))
+    out = np.zeros(2)
+    assert k(1.0, np.ones(2), np.ones(2), out) == 2 and np.array_equal(out, [2.0, 2.0])
+
+
+def test_a_kernel_as_a_block_cfunc_compiles_its_own_source():
+    from fitsmc.blocks import ACTUATOR_SIG
+    from fitsmc.sensors import ideal_actuator
+
+    lc = component(ACTUATOR_SIG)(ideal_actuator)
+    assert lc.fn is ideal_actuator.py_func
+    tau = np.zeros(2)
+    assert lc(np.zeros(0), np.zeros(0), 0.0, np.array([1.0, -2.0]), tau) == 0
+    assert np.array_equal(tau, [1.0, -2.0])
+
+
+@kernel(inline="always", refcount=False)
+def _inlined(x):
+    return x[0] + 1.0
+
+
+@kernel(refcount=False)
+def _uses_inlined(x):
+    return _inlined(x) * 2.0
+
+
+def test_ir_inlined_kernels_are_plain_dispatchers_callable_from_python():
+    assert not isinstance(_inlined, Kernel)
+    x = np.array([1.5])
+    assert _inlined(x) == 2.5 and _uses_inlined(x) == 5.0
