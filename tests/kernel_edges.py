@@ -42,9 +42,17 @@ from fitsmc.controller import ctc as ctcm
 from fitsmc.controller import fitsmc as fsm
 from fitsmc.estimator import compensation as comp
 from fitsmc.estimator import nn as nnm
+from fitsmc.config.controller import FITSMCConfig
 from fitsmc.friction import LuGre, _phi12, bristle_torque, lugre_step, lugre_zdot, stribeck
 
 TINY, SUB, HUGE = 1e-300, 5e-324, 1e10
+
+
+def unchecked_fitsmc(arm, **kw):
+    """A FIT-SMC controller with gains past the config's ranges (e.g. boundary_layer = TINY): the
+    constructor validates like the config does, so an edge case of the kernel builds its table
+    without validation (pydantic's model_construct)."""
+    return fsm.FITSMC.from_model(arm, FITSMCConfig.model_construct(kind="fitsmc", **kw))
 V_EDGE = [0.0, -0.0, TINY, -TINY, SUB, -SUB, HUGE, -HUGE, 1.0, -1.0]
 V_NONFINITE = [math.nan, math.inf, -math.inf]
 H_EDGE = [0.0, SUB, TINY, 1e-4, 1.0]
@@ -433,7 +441,7 @@ def controller_fitsmc_edges():
     for switch in ("sat", "tanh", "sign"):
         for inside in (True, False):
             for feedback in ("minv_s", "s", "none"):
-                ctl = fsm.FITSMC(arm, switch=switch, boundary_layer=TINY, reaching_inside_mass=inside, feedback=feedback,
+                ctl = unchecked_fitsmc(arm, switch=switch, boundary_layer=TINY, reaching_inside_mass=inside, feedback=feedback,
                                  exponent=[0.5, 0.25, 0.75, 0.5])
                 out += _controller_sequence(ctl, CTL_Q, CTL_QD, CTL_T)
     return out
@@ -689,7 +697,7 @@ def loop_paper_blocks_at_edges():
     f = LuGre(4)
     out = []
     for qd0, z0 in ((np.zeros(4), f.z_bound()), (np.array([TINY, -TINY, SUB, 0.0]), -f.z_bound())):
-        out += _loop(dict(reference=Step(4, 0.0, [TINY, -1.0, 1.0, 0.0]), controller=FITSMC(arm, boundary_layer=TINY),
+        out += _loop(dict(reference=Step(4, 0.0, [TINY, -1.0, 1.0, 0.0]), controller=unchecked_fitsmc(arm, boundary_layer=TINY),
                           observer=obs.RED(4), estimator=LuGreObserver(f)), qd0, z0)
     return out
 
@@ -740,7 +748,7 @@ def deployed_step_edges():
     from fitsmc.reference import Step
 
     arm = arm4()
-    dc = DeployedController(FITSMC(arm, boundary_layer=TINY), obs.RED(4), LuGreObserver(LuGre(4)), Step(4, 0.0, TINY))
+    dc = DeployedController(unchecked_fitsmc(arm, boundary_layer=TINY), obs.RED(4), LuGreObserver(LuGre(4)), Step(4, 0.0, TINY))
     out = []
     for t, q in ((0.0, np.zeros(4)), (0.0, np.full(4, TINY)), (SUB, np.full(4, -TINY)), (1e-4, np.full(4, SUB)),
                  (2e-4, np.zeros(4))):

@@ -43,7 +43,9 @@ def test_a_kernel_has_no_python_wrapper_and_python_calls_share_its_body():
 def test_entry_points_called_every_run_keep_their_wrapper():
     # a Python call of these would otherwise compile a twin that links (and re-optimises)
     # everything below it
-    for k in (run_loop, dyn.forward_dynamics):
+    from fitsmc.plant_mujoco import run_loop_mujoco
+
+    for k in (run_loop, dyn.forward_dynamics, run_loop_mujoco):
         assert not isinstance(k, Kernel) and not k.targetoptions.get("no_cpython_wrapper", False)
 
 

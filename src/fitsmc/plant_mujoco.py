@@ -197,7 +197,7 @@ def mj_final(fric, q, qd, z, ref_f, ref_p, bus, t, dt, work, qfrc, damping, damp
 
 
 # the GIL is kept (nogil=False): MuJoCo's warnings reach the Python handler run_mujoco installs
-@kernel(refcount=False, nogil=False)
+@kernel(refcount=False, nogil=False, python=True)
 def run_loop_mujoco(fric, mj_step, m_addr, d_addr, q, qd, z, qacc, qfrc, damping, damping0, work, steps, params,
                     states, bus, iconf, fconf, log, status):
     """Run ``iconf[1]`` control periods with MuJoCo's ``mj_step`` as the plant, in place.
