@@ -132,10 +132,12 @@ def _lugre_obs_c(p, st, t, q_meas, est, fb, truth, tf_hat):
 
 
 @kernel(refcount=False)
-def nn_step(p, st, t, est, fb, truth, tf_hat):
-    """FFNN friction estimate with online output-layer adaptation.
+def nn_block_step(p, st, t, q_meas, est, fb, truth, tf_hat):
+    """FFNN friction estimate with online output-layer adaptation (``ESTIMATOR_SIG``; the
+    measured angles ``q_meas`` are not read).
 
-    Layouts :data:`NN_PARAMS`, :data:`NN_STATE`.
+    Layouts :data:`NN_PARAMS`, :data:`NN_STATE`.  The block's cfunc is compiled from this very
+    function (one compiled level, see :class:`fitsmc._jit.LazyComponent`).
     """
     n = tf_hat.shape[0]
     mode = int(p[NN_PARAMS.inputs])
@@ -190,15 +192,12 @@ def nn_step(p, st, t, est, fb, truth, tf_hat):
 
 
 @kernel(refcount=False)
-def nn_block_step(p, st, t, q_meas, est, fb, truth, tf_hat):
-    """FFNN block step (``ESTIMATOR_SIG``)."""
-    return nn_step(p, st, t, est, fb, truth, tf_hat)
+def nn_step(p, st, t, est, fb, truth, tf_hat):
+    """:func:`nn_block_step` without the measured angles it does not read."""
+    return nn_block_step(p, st, t, est[0], est, fb, truth, tf_hat)
 
 
-@component(ESTIMATOR_SIG)
-def _nn_c(p, st, t, q_meas, est, fb, truth, tf_hat):
-    # the working kernel itself (see _lugre_obs_c)
-    return nn_step(p, st, t, est, fb, truth, tf_hat)
+_nn_c = component(ESTIMATOR_SIG)(nn_block_step)
 
 
 # ============================================================================ Python blocks
