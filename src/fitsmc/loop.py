@@ -53,7 +53,9 @@ def make_log(n_samples: int, n: int, n_signals: int) -> Log:
                obs=np.zeros((K, 2, n)), tf_hat=z(), sig=np.zeros((K, max(int(n_signals), 1), n)), tau_cmd=z())
 
 
-@kernel(refcount=False)
+# the loop's small helpers are inlined at numba-IR level: one call site each, so they are typed
+# once either way, without a compile unit of their own (measured: ~0.4 s of the first JIT)
+@kernel(inline="always", refcount=False)
 def _check_state(q, qd, z, limit):
     """Index of the first joint whose state is non-finite or beyond ``limit``, or -1."""
     for i in range(q.shape[0]):
@@ -66,7 +68,7 @@ def _check_state(q, qd, z, limit):
     return -1
 
 
-@kernel(refcount=False)
+@kernel(inline="always", refcount=False)
 def _log_sample(k, t, q, qd, z, bus, log):
     """Write sample ``k``: the plant state, the bus signals and the time ``t`` [s]."""
     n = q.shape[0]

@@ -415,7 +415,7 @@ def plant_solve(arm, fric, pw, q, qd, z, tau, dt, tf_out):
     return 0
 
 
-@kernel(refcount=False)
+@kernel(inline="always", refcount=False)
 def plant_commit(pw, q, qd, z):
     """Second half of a plant step: ``(q, qd, z) <-`` the state :func:`plant_solve` computed."""
     b = pw.buf
@@ -437,7 +437,7 @@ def plant_step(arm, fric, pw, q, qd, z, tau, dt, tf_out):
     return st
 
 
-@kernel(refcount=False)
+@kernel(inline="always", refcount=False)
 def plant_truth(fric, q, qd, z, truth):
     """Fill the (5, n) truth rows: q, qd, z, dz/dt (Eq. 6) and T_F (Eq. 8) at this instant."""
     n = q.shape[0]
