@@ -87,3 +87,12 @@ def test_python_api_and_config_pack_the_same_params(arm):
     p = via_cfg.params()
     p[:] = 0.0
     assert np.array_equal(via_cfg.params(), FITSMC(arm, **table).params())
+
+
+def test_numpy_items_and_tuples_count_as_numbers_and_bools_do_not(arm):
+    a = FITSMC(arm, alpha=(np.float32(2.0), 3, np.int64(4), 5.0))
+    assert a.alpha.tolist() == [2.0, 3.0, 4.0, 5.0]
+    with pytest.raises(ValueError, match=r"^controller\.alpha: "):
+        FITSMC(arm, alpha=True)
+    with pytest.raises(ValueError, match=r"^controller\.alpha: must have at most 32 items"):
+        FITSMC(arm, alpha=np.ones(10_000))

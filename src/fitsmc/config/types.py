@@ -147,7 +147,7 @@ def _plain(v):
         return v.tolist() if v.ndim else v.item()
     if isinstance(v, np.generic):
         return v.item()
-    if isinstance(v, tuple):
+    if isinstance(v, (tuple, list)) and len(v) <= MAX_ITEMS:
         return [_plain(x) for x in v]
     return v
 
