@@ -83,31 +83,11 @@ def _g(f, v):
 
 def _held(f, v, z, dt):
     """Exact bristle update with v held: z_new, held torque T = sigma0 mean z + sigma1 mean dz/dt
-    + sigma2 v and its slope dT/dv with z fixed (NumPy, vectorised; fitsmc.friction.lugre_held)."""
-    s0, s1 = f["sigma0"], f["sigma1"]
-    av = np.abs(v)
-    xk = (av / f["omega_stribeck"]) ** f["exponent"]
-    e = np.exp(-xk)
-    dg = f["tau_static"] - f["tau_coulomb"]
-    g = f["tau_coulomb"] + dg * e
-    a = s0 * av / g
-    x = a * dt
-    small = x < 1e-2
-    xs = np.where(small, 1.0, x)
-    em = -np.expm1(-xs)
-    p1 = em / xs
-    p2 = (xs - em) / xs ** 2
-    phi1 = np.where(small, 1 - x / 2 + x ** 2 / 6 - x ** 3 / 24 + x ** 4 / 120 - x ** 5 / 720, p1)
-    phi2 = np.where(small, 0.5 - x / 6 + x ** 2 / 24 - x ** 3 / 120 + x ** 4 / 720 - x ** 5 / 5040, p2)
-    d1 = np.where(small, -0.5 + x / 3 - x ** 2 / 8 + x ** 3 / 30 - x ** 4 / 144 + x ** 5 / 840, (1 - em - p1) / xs)
-    d2 = np.where(small, -1 / 6 + x / 12 - x ** 2 / 40 + x ** 3 / 180 - x ** 4 / 1008 + x ** 5 / 6720, (p1 - 2 * p2) / xs)
-    r = v - a * z
-    da = np.sign(v) * s0 * (1.0 / g + dg * f["exponent"] * xk * e / g ** 2)
-    S = s0 * dt * phi2 + s1 * phi1
-    t = (s0 * (z + r * dt * phi2) + s1 * r * phi1 + f["sigma2"] * v) * f["enabled"]
-    d = ((1 - da * z) * S + r * dt * da * (s0 * dt * d2 + s1 * d1) + f["sigma2"]) * f["enabled"]
-    z_new = np.where(f["enabled"] != 0, z + r * dt * phi1, z)
-    return z_new, t, np.maximum(d, 0.0)
+    + sigma2 v and its slope dT/dv with z fixed (NumPy, vectorised; fitsmc.friction.lugre_held).
+    One NumPy version for this loop and the peers of ``fitsmc bench --peers``."""
+    from fitsmc.bench_peers import lugre_held
+
+    return lugre_held(f, v, z, dt)
 
 
 def fitsmc_numpy_loop(arm, friction, q_final, *, alpha=25.0, beta=2.0, exponent=0.5, ups1=25.0, ups2=1.0,

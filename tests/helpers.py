@@ -24,3 +24,19 @@ def short_config(tmp_path: Path, name="short.toml", **sim) -> Path:
     p = tmp_path / name
     p.write_text(short_config_text(**sim))
     return p
+
+
+def example_robot_file(rel: str):
+    """A URDF of the example-robot-data package (``rel`` under its robots/ folder); the test is
+    skipped when the package (a test extra) or the file is missing."""
+    import pytest
+
+    from fitsmc.arm.urdf_import import example_robot_data_dir
+
+    try:
+        p = example_robot_data_dir() / rel
+    except ValueError:
+        pytest.skip("example-robot-data is not installed")
+    if not p.is_file():
+        pytest.skip(f"{rel} not in example-robot-data")
+    return p

@@ -745,7 +745,7 @@ def loop_diverging_start():
 def mujoco_loop_at_edges():
     # the MuJoCo plant (issue 11) with the paper's blocks at edge velocities and the bristle state
     # at its bounds, then a start that overflows in the first step (status diverged, finite prefix)
-    from fitsmc.controller import FITSMC, PID
+    from fitsmc.controller import PID
     from fitsmc.estimator import LuGreObserver
     from fitsmc.reference import Step
 
@@ -755,8 +755,9 @@ def mujoco_loop_at_edges():
     for qd0, z0 in ((np.zeros(4), f.z_bound()), (np.array([TINY, -TINY, SUB, 0.0]), -f.z_bound())):
         res = simm.simulate(arm, f, t_final=0.0006, dt_plant=1e-4, control_period=2e-4, log_period=1e-4,
                             qd0=qd0, z0=z0, throw=False, engine="mujoco",
-                            reference=Step(4, 0.0, [TINY, -1.0, 1.0, 0.0]), controller=FITSMC(arm, boundary_layer=TINY),
-                            observer=obs.RED(4), estimator=LuGreObserver(f))
+                            reference=Step(4, 0.0, [TINY, -1.0, 1.0, 0.0]),
+                            controller=unchecked_fitsmc(arm, boundary_layer=TINY), observer=obs.RED(4),
+                            estimator=LuGreObserver(f))
         out += flat(len(res.time), res.q, res.qd, res.z, res.tau, res.friction)
     res = simm.simulate(arm, LuGre(4, enabled=False), t_final=0.01, dt_plant=1e-3, control_period=1e-3,
                         qd0=np.array([0.0, 0.0, HUGE, 0.0]), throw=False, engine="mujoco",

@@ -19,19 +19,15 @@ from fitsmc.arm.urdf_import import example_robot_data_dir
 from fitsmc.build import build
 from fitsmc.cli import main
 
+from helpers import example_robot_file  # noqa: E402
+
 ROOT = Path(__file__).resolve().parents[1]
 UR5 = "ur_description/urdf/ur5_robot.urdf"
 PANDA = "panda_description/urdf/panda.urdf"
 
 
 def _erd(rel: str) -> Path:
-    try:
-        p = example_robot_data_dir() / rel
-    except ValueError:
-        pytest.skip("example-robot-data is not installed")
-    if not p.is_file():
-        pytest.skip(f"{rel} not in example-robot-data")
-    return p
+    return example_robot_file(rel)
 
 
 # ============================================================================ speed check

@@ -20,17 +20,13 @@ from hypothesis import strategies as st
 from fitsmc.arm import Arm, ed7220c, from_urdf
 from fitsmc.arm.urdf_import import example_robot_data_dir
 
+from helpers import example_robot_file  # noqa: E402
+
 RTOL = 1e-10
 
 
 def _erd(rel: str) -> Path:
-    try:
-        p = example_robot_data_dir() / rel
-    except ValueError:
-        pytest.skip("example-robot-data is not installed")
-    if not p.is_file():
-        pytest.skip(f"{rel} not in example-robot-data")
-    return p
+    return example_robot_file(rel)
 
 
 ROBOTS = {
