@@ -253,6 +253,17 @@ def animate(result, out, *, fps: float = 25.0, speed: float = 1.0, dpi: float = 
     return {"path": out, "frames": len(times), "size": size, "fps": fps, "t": times}
 
 
+def _equal_3d(ax, box, unit: str) -> None:
+    """A 3-D axes over ``box`` ((lo, hi) per axis) with equal scales and x/y/z labels in ``unit``."""
+    ax.set_xlim(*box[0])
+    ax.set_ylim(*box[1])
+    ax.set_zlim(*box[2])
+    ax.set_box_aspect((1, 1, 1))
+    ax.set_xlabel(f"x [{unit}]")
+    ax.set_ylabel(f"y [{unit}]")
+    ax.set_zlabel(f"z [{unit}]")
+
+
 def plot_tool_path(res, arm, path, *, title=None):
     """The tool path in 3-D, actual against reference [mm], and the tool error over time."""
     from matplotlib.figure import Figure
@@ -274,14 +285,7 @@ def plot_tool_path(res, arm, path, *, title=None):
         ax.scatter(*a[-1], color=PALETTE[1], s=18, label="end")
         # a step reference is one point: mark where the reference ends
         ax.scatter(*r[-1], color="0.3", marker="x", s=30, label="reference end")
-    box = _axes_box(np.vstack([a, r]) if len(a) else np.zeros((1, 3)))
-    ax.set_xlim(*box[0])
-    ax.set_ylim(*box[1])
-    ax.set_zlim(*box[2])
-    ax.set_box_aspect((1, 1, 1))
-    ax.set_xlabel("x [mm]")
-    ax.set_ylabel("y [mm]")
-    ax.set_zlabel("z [mm]")
+    _equal_3d(ax, _axes_box(np.vstack([a, r]) if len(a) else np.zeros((1, 3))), "mm")
     ax.set_title("tool path")
     ax.legend(loc="upper left", fontsize=7)
     ax2 = fig.add_subplot(1, 2, 2)
@@ -318,13 +322,7 @@ class _MatplotlibFrames:
         self.fig = fig = Figure(figsize=(6.4, 4.8), dpi=dpi)
         FigureCanvasAgg(fig)
         ax = fig.add_subplot(projection="3d")
-        ax.set_xlim(*box[0])
-        ax.set_ylim(*box[1])
-        ax.set_zlim(*box[2])
-        ax.set_box_aspect((1, 1, 1))
-        ax.set_xlabel("x [m]")
-        ax.set_ylabel("y [m]")
-        ax.set_zlabel("z [m]")
+        _equal_3d(ax, box, "m")
         ax.set_title(title, fontsize=9)
         ax.plot(*trail_ref.T, color="0.6", lw=0.8, ls="--", label="reference tool path")
         self.ghost, = ax.plot([], [], [], color="0.55", lw=3, alpha=0.45, marker="o", ms=4, label="reference pose")
