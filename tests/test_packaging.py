@@ -134,7 +134,7 @@ def test_no_source_reads_the_repository_layout():
     returns None outside the repository."""
     for p in (ROOT / "src" / "fitsmc").rglob("*.py"):
         text = p.read_text()
-        if p.name == "bench.py":
+        if p.name == "bench_scenarios.py":
             continue
         assert "parents[2]" not in text and "parents[3]" not in text, p
         assert not re.search(r"""["']configs/""", text), p

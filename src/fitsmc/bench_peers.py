@@ -1,6 +1,6 @@
 """``fitsmc bench --peers``: fitsmc's kernel against what a user would pick instead.
 
-Scenario: the bench's "kernel" closed loop (:func:`fitsmc.bench.kernel_scenario`): 4 joints of
+Scenario: the bench's "kernel" closed loop (:func:`fitsmc.bench_scenarios.kernel_scenario`): 4 joints of
 the ED-7220C, LuGre friction of Table 2 on every joint, FIT-SMC (Eqs. 28, 37, reaching terms
 inside M, sat switch) on the true state, step reference, plant and control at ``dt = 0.1 ms``.
 
@@ -369,7 +369,7 @@ def closed_loop(peer, arm, friction, q_final, gains: dict, t_final: float, dt: f
 
 def fitsmc_trajectory(t_final: float, dt: float = 1e-4):
     """fitsmc's own trajectory of the kernel scenario, logged at every step, and its wall time."""
-    from .bench import kernel_scenario
+    from .bench_scenarios import kernel_scenario
     from .simulation import simulate
 
     arm, fr, kw = kernel_scenario(t_final=t_final, dt=dt)
@@ -393,7 +393,7 @@ def run_peers(names=PEERS, *, t_final: float = 0.2, dt: float = 1e-4, repeats: i
     the kernel bench's figure; else the horizon's own run) over the peer's median, and only for a
     peer that agrees.  A peer that is not installed is skipped with a note, never faked.
     """
-    from .bench import KERNEL_GAINS, Q_FINAL, _stats, kernel_scenario
+    from .bench_scenarios import KERNEL_GAINS, Q_FINAL, _stats, kernel_scenario
 
     if not (isinstance(t_final, (int, float)) and math.isfinite(t_final) and t_final >= dt):
         raise ValueError(f"peer horizon must be a finite number >= dt = {dt:g} s, got {t_final!r}")

@@ -1,0 +1,115 @@
+"""The writers of ``fitsmc bench``: the targets each figure is compared with (:data:`TARGETS`),
+the Markdown of docs/benchmarks.md (:func:`markdown_table`) and the peer table and keys.
+
+Changes here when a figure's target or its presentation changes.
+"""
+
+from __future__ import annotations
+
+from .bench_montecarlo import montecarlo_lines
+
+TARGETS = {
+    "kernel_steps_per_s": (">=", 250_000.0),
+    "numpy_ratio": (">=", 100.0),
+    "paper_run_s": ("<=", 0.5),
+    "jit_first_s": ("<=", 10.0),
+    "cold_start_s": ("<=", 3.0),
+    "batch_speedup": (">=", 1.7),
+    "step_latency_us": ("<=", 5.0),
+}
+
+
+def _met(key, value):
+    op, target = TARGETS[key]
+    if value is None:
+        return None
+    return bool(value >= target) if op == ">=" else bool(value <= target)
+
+
+def markdown_table(result: dict) -> str:
+    d = result["details"]
+    rows = []
+
+    def row(name, key, stat, unit, fmt="{:,.0f}"):
+        val = result.get(key)
+        op, target = TARGETS[key]
+        met = _met(key, val)
+        if stat is None:
+            rows.append(f"| {name} | n/a | | | {op} {target:g} {unit} | n/a |")
+            return
+        rows.append(f"| {name} | {fmt.format(stat['median'])} | {fmt.format(stat['min'])} | {fmt.format(stat['max'])} | "
+                    f"{op} {target:g} {unit} | {'yes' if met else 'no'} |")
+
+    row("kernel: plant steps/s (4 joints, LuGre, FIT-SMC, true state)", "kernel_steps_per_s", d["kernel"]["steps_per_s"], "steps/s")
+    if d.get("numpy"):
+        np_sps = d["numpy"]["steps_per_s"]
+        ratio = {k: d["kernel"]["steps_per_s"]["median"] / np_sps[k] for k in ("median", "min", "max")}
+        ratio["min"], ratio["max"] = d["kernel"]["steps_per_s"]["median"] / np_sps["max"], d["kernel"]["steps_per_s"]["median"] / np_sps["min"]
+        row("reference: kernel / plain NumPy loop", "numpy_ratio", ratio, "x", "{:,.0f}")
+    else:
+        row("reference: kernel / plain NumPy loop", "numpy_ratio", None, "x")
+    row("paper run after JIT [s] (RED + FFNN + FIT-SMC, 5 s)", "paper_run_s", d["paper"]["wall_s"], "s", "{:.3f}")
+    row("first JIT [s] (empty cache)", "jit_first_s", d["jit"].get("jit_first_s"), "s", "{:.2f}")
+    row("cold start to first result [s] (cache warm)", "cold_start_s", d["jit"]["cold_start_s"], "s", "{:.2f}")
+    b = d["batch"]
+    rows.append(f"| batch: 64 runs, 1 vs 2 workers speed-up | {b['speedup']:.2f} | | | >= 1.7 | "
+                f"{'yes' if _met('batch_speedup', b['speedup']) else 'no'} |")
+    row("deployment step latency [us] (5 joints)", "step_latency_us", d["step"]["latency_us"], "us", "{:.2f}")
+    m = result["machine"]
+    head = [
+        "# Benchmarks", "",
+        f"Measured by `fitsmc bench{' --peers' if d.get('peers') else ''}{' --montecarlo' if d.get('montecarlo') else ''} "
+        f"--markdown docs/benchmarks.md` ({'quick' if result['quick'] else 'full'} mode) on "
+        f"{m['cpu']}, {m['cores']} cores, Python {m['python']}, numpy {m['numpy']}, numba {m['numba']}, fitsmc {m['fitsmc']}. "
+        "Each figure is the median of the timed runs after a warm-up, with min and max; targets are from issue 4 "
+        "and are never asserted by tests.", "",
+        "| figure | median | min | max | target | met |", "|---|---|---|---|---|---|",
+    ]
+    tail = ["", f"Paper run converged: **{result['paper_converged']}** (largest relative change of a Table 3 metric at a "
+                f"quarter of the step: {d['paper']['max_relative_change']:.2%}). Serial and parallel batch results equal: "
+                f"**{d['batch']['serial_equals_parallel']}**.", ""]
+    if d.get("numpy"):
+        tail.append(f"NumPy loop: {d['numpy']['steps_per_s']['median']:,.0f} steps/s over {d['numpy']['steps']} steps.")
+    bd = d["jit"].get("compile_breakdown_s")
+    if bd:
+        tail += ["", "Where the first JIT goes (empty cache, one process, seconds): "
+                 + ", ".join(f"{k} {v:.1f}" for k, v in bd.items()) + ".  Numba's front end (type inference "
+                 "of the inlined dynamics) dominates, not LLVM (`NUMBA_OPT=0` saves under 10 %).  `make install` "
+                 "ends with `fitsmc warmup`, which puts every block and the loop into the on-disk cache once "
+                 "(~30 s), so users and the test suite start from the cold-start figure above."]
+    if d.get("peers"):
+        from .bench_peers import FAIRNESS_NOTE
+
+        tail += ["", "## Peers", "", FAIRNESS_NOTE]
+        head = head[:4] + peer_table(d["peers"], d["kernel"]["steps_per_s"]["median"]) + [
+            "", "How the peers are made comparable: see *Peers* below.", "", "## fitsmc's own figures", ""] + head[4:]
+    if d.get("montecarlo"):
+        tail += ["", montecarlo_lines(d["montecarlo"])]
+    return "\n".join(head + rows + tail) + "\n"
+
+
+def peer_keys(peers: dict) -> dict:
+    """``peer_ratios`` and ``peer_agreement_rad`` by peer (None for a skipped or disagreeing peer)."""
+    p = peers["peers"]
+    return {"peer_ratios": {k: v["ratio"] for k, v in p.items()},
+            "peer_agreement_rad": {k: v["agreement_rad"] for k, v in p.items()},
+            "peer_status": {k: v["status"] for k, v in p.items()}}
+
+
+def peer_table(peers: dict, kernel_steps_per_s: float) -> list[str]:
+    """Markdown lines: the peer table that leads docs/benchmarks.md."""
+    rows = [f"fitsmc's kernel against what a user would pick instead, on the same scenario (the kernel figure: 4 joints, "
+            f"LuGre, FIT-SMC on the true state, 0.1 ms), each peer stepped from Python over {peers['steps']:,} steps "
+            f"and its trajectory checked against fitsmc's at every step (max |dq| <= "
+            f"{peers['agreement_limit_rad']:g} rad) before its time counts.", "",
+            "| peer | steps/s (median) | min | max | max abs dq vs fitsmc [rad] | fitsmc / peer |",
+            "|---|---|---|---|---|---|",
+            f"| fitsmc kernel (numba) | {kernel_steps_per_s:,.0f} | | | | 1 |"]
+    for name, e in peers["peers"].items():
+        if e["status"] in ("skipped", "failed"):
+            rows.append(f"| {name} | {e['status']}: {e['note']} | | | | n/a |")
+            continue
+        sp = e["steps_per_s"]
+        ratio = f"{e['ratio']:,.0f}" if e["ratio"] is not None else "n/a (disagrees)"
+        rows.append(f"| {name} | {sp['median']:,.0f} | {sp['min']:,.0f} | {sp['max']:,.0f} | {e['agreement_rad']:.1e} | {ratio} |")
+    return rows
