@@ -11,7 +11,8 @@ value and the allowed range.  SI units and radians throughout; angles may be wri
 with the ``_deg`` variants where offered.
 
 The package is split by block (``plant``, ``reference``, ``sensor``, ``actuator``, ``observer``,
-``estimator``, ``controller``, ``experiments``; the error formatter in ``errors``).  The block
+``estimator``, ``controller``, ``experiments``; the error formatter in ``errors``, the file keys
+and their resolution in ``files``, ``--set`` overrides in ``overrides``).  The block
 tables are the config models of the block registry (:mod:`fitsmc.blocks`): the unions of
 ``[reference]`` ... ``[controller]``, the ``[compare]`` gain tables and the variant names are
 assembled from the registered implementations on first use (:func:`schema`), so a block
@@ -22,9 +23,7 @@ come from the assembled schema (rebuilt when a block registers later).
 
 from __future__ import annotations
 
-import json
 import math
-import re
 from pathlib import Path
 from types import SimpleNamespace
 from typing import TYPE_CHECKING, Annotated, Union
@@ -32,18 +31,20 @@ from typing import TYPE_CHECKING, Annotated, Union
 from pydantic import BaseModel, Field, ValidationError, create_model, model_validator
 
 from .. import blocks as _blocks
-from ..arm.urdf_import import ERD_SCHEME, resolve_urdf_path
 from .actuator import (ConstantDisturbanceConfig, IdealActuatorConfig, LimitedActuatorConfig,  # noqa: F401
                        NoDisturbanceConfig, SineDisturbanceConfig, StepDisturbanceConfig)
 from .controller import CTCConfig, FITSMCConfig, PIDConfig, SMCConfig  # noqa: F401
 from .errors import _kinds as _kinds_of
-from .errors import _shown, _check_sizes, format_errors
+from .errors import _check_sizes, format_errors
 from .estimator import (IdealEstimatorConfig, LuGreObserverConfig, NNEstimatorConfig,  # noqa: F401
                         NoEstimatorConfig, existing_file)
 from .experiments import (SAMPLE_FORBIDDEN, MAX_SAMPLE_KEYS, TARGET_METRICS, ChoiceDist,  # noqa: F401
                           Distribution, LogUniformDist, NormalDist, UniformDist, make_compare_config,
                           make_montecarlo_config, variant_table)
+from .files import FILE_KEYS, resolve_files  # noqa: F401
 from .observer import BackwardDifferenceConfig, LevantConfig, REDConfig, TrueStateConfig  # noqa: F401
+from .overrides import (MAX_OVERRIDES, _kind_hint, _overridden_files_from_cwd, apply_overrides,  # noqa: F401
+                        parse_override)
 from .plant import ArmConfig, FrictionConfig, FrictionScaleConfig, NominalConfig, PlantConfig, SimConfig, horizon_error  # noqa: F401
 from .reference import QuinticReferenceConfig, SineReferenceConfig, StepReferenceConfig  # noqa: F401
 from .sensor import EncoderConfig, IdealSensorConfig  # noqa: F401
@@ -334,129 +335,6 @@ def parse_config(data: dict, source: str = "config", folder: Path | None = None)
         raise ConfigError(format_errors(err, source, model)) from None
 
 
-#: config keys that name files; relative paths resolve against the folder of the config file
-FILE_KEYS = (("arm", "file"), ("arm", "urdf"), ("estimator", "file"))
-
-
-def resolve_files(cfg: Config, folder: Path | None, source: str = "config") -> Config:
-    """``cfg`` with every file key (:data:`FILE_KEYS`) made absolute and checked to exist.
-
-    A relative path resolves against ``folder`` (the folder of the config file that names it);
-    ``folder=None`` (a bundled config, or one built from a dict) resolves against the working
-    directory.  A missing file is a :class:`ConfigError` naming the key, the value written and
-    the resolved path."""
-    for table, key in FILE_KEYS:
-        sub = getattr(cfg, table)
-        val = getattr(sub, key, None)
-        if val is None:
-            continue
-        p = Path(val)
-        where = ""
-        if table == "arm" and key == "urdf" and val.startswith(ERD_SCHEME):
-            try:
-                p = resolve_urdf_path(val)
-            except ValueError as exc:
-                raise ConfigError(f"{source}: arm.urdf = {_shown(val)}: {exc}") from None
-        elif not p.is_absolute():
-            if folder is None:
-                where = " (relative to the working directory: the config has no folder)"
-                p = Path.cwd() / p
-            else:
-                where = f" (relative to the config's folder {folder})"
-                p = folder / p
-        try:
-            found = p.is_file()
-        except OSError as exc:  # a name too long for the file system, a loop of links
-            raise ConfigError(f"{source}: {table}.{key} = {_shown(val)}: cannot be a file ({exc.strerror})") from None
-        if not found:
-            raise ConfigError(f"{source}: {table}.{key} = {_shown(val)}: no such file {p}{where}")
-        cfg = cfg.model_copy(update={table: sub.model_copy(update={key: str(p)})})
-    return cfg
-
-
-#: most ``--set`` overrides on one command line (each is one key)
-MAX_OVERRIDES = 256
-
-
-def parse_override(text: str) -> tuple:
-    """``"controller.alpha=0.6"`` -> ``(("controller", "alpha"), 0.6)``.
-
-    The value is a TOML literal (``0.6``, ``1e-4``, ``[1, 2, 3]``, ``true``, ``"red"``,
-    ``{kind = "step"}``); a bare word that is no TOML literal (``red``) is taken as a string.
-    A ``ConfigError`` names the override when the key is not dotted names or the value is empty."""
-    import tomllib
-
-    if not isinstance(text, str) or "=" not in text:
-        raise ConfigError(f"--set {_shown(text)}: give KEY=VALUE, e.g. --set controller.alpha=0.6")
-    key, _, raw = text.partition("=")
-    key, raw = key.strip(), raw.strip()
-    parts = key.split(".")
-    if not key or not all(p.strip() and p.replace("_", "").replace("-", "").isalnum() and p.isascii() for p in parts):
-        raise ConfigError(f"--set {_shown(text)}: the key must be dotted names (letters, digits, '_'), "
-                          "e.g. sim.dt_plant or controller.alpha")
-    if not raw:
-        raise ConfigError(f"--set {key}=: give a value (a TOML literal: 0.6, 1e-4, [1, 2], true, \"red\")")
-    try:
-        value = tomllib.loads(f"v = {raw}")["v"]
-    except tomllib.TOMLDecodeError:
-        # a bare word is a string: kind names (red, quintic) and file paths (my_arm.toml,
-        # ../robots/ur5.urdf); what starts like a number, a list, a table or a quoted string is
-        # a broken literal, not a word (1.5s, [1, 2, "abc)
-        if (raw[0] in "0123456789+-[{\"'" or raw in ("inf", "nan") or any(c in raw for c in "[]{}\"'=,#")
-                or any(ord(c) < 32 or ord(c) == 127 for c in raw)):
-            raise ConfigError(f"--set {key}={_shown(raw)}: not a TOML value (a number, a string in quotes, "
-                              "a [list], true/false; quote a string that starts with a digit or a sign)") from None
-        value = raw
-    return tuple(parts), value
-
-
-def apply_overrides(data: dict, overrides, source: str = "config") -> dict:
-    """A copy of the parsed TOML mapping ``data`` with each ``--set KEY=VALUE`` of ``overrides``
-    applied (later ones win); missing tables on the way are created.  The result is then
-    validated exactly as a file is (:func:`parse_config`): an unknown key or a value out of range
-    is an error naming the dotted key."""
-    import copy
-
-    overrides = list(overrides or ())
-    if len(overrides) > MAX_OVERRIDES:
-        raise ConfigError(f"--set: at most {MAX_OVERRIDES} overrides, got {len(overrides)}")
-    out = copy.deepcopy(data)
-    for text in overrides:
-        parts, value = parse_override(text)
-        node = out
-        for k, part in enumerate(parts[:-1]):
-            nxt = node.get(part)
-            if nxt is None:
-                nxt = node[part] = {}
-            elif not isinstance(nxt, dict):
-                where = ".".join(parts[:k + 1])
-                raise ConfigError(f"--set {'.'.join(parts)}: {where} is not a table in {source} "
-                                  f"(it is {_shown(nxt)}); set {where} itself")
-            node = nxt
-        node[parts[-1]] = value
-    return out
-
-
-def _overridden_files_from_cwd(data: dict, overrides) -> dict:
-    """A relative file path typed on the command line (``--set arm.file=my_arm.toml``) names a
-    file in the working directory, as every other path on a command line does; only paths
-    written in the config file resolve against the config's folder."""
-    hit = set()
-    for text in overrides:
-        parts, value = parse_override(text)
-        for table, key in FILE_KEYS:
-            if parts == (table, key) or (parts == (table,) and isinstance(value, dict) and key in value):
-                hit.add((table, key))
-    for table, key in hit:
-        sub = data.get(table)
-        if not isinstance(sub, dict):
-            continue
-        val = sub.get(key)
-        if isinstance(val, str) and val and not Path(val).is_absolute():
-            sub[key] = str(Path.cwd() / val)
-    return data
-
-
 def load_config(path, overrides=None) -> Config:
     """Read, size-check (<= 1 MiB), parse and validate a TOML config file.
 
@@ -486,22 +364,6 @@ def load_config(path, overrides=None) -> Config:
     except ConfigError as exc:
         raise ConfigError(_kind_hint(str(exc), overrides) + str(exc)) from None
     return resolve_files(cfg, folder, source)
-
-
-def _kind_hint(message: str, overrides) -> str:
-    """``--set estimator.kind=none`` keeps the file's other ``[estimator]`` keys, which belong to
-    the old kind and are now unknown: say how to replace the whole table instead."""
-    for text in overrides or ():
-        try:
-            parts, value = parse_override(text)
-        except ConfigError:
-            continue
-        if len(parts) == 2 and parts[1] == "kind" and re.search(rf"(^|[ :|]){re.escape(parts[0])}\.\w+: unknown key",
-                                                               message):
-            # first: a long list of unknown keys is cut at the end by the CLI
-            return (f"--set {parts[0]}.kind changes only the kind; the file's other {parts[0]} keys are the old "
-                    f"kind's: replace the table instead, e.g. --set '{parts[0]}={{kind = {json.dumps(value)}}}': ")
-    return ""
 
 
 def config_to_dict(cfg: Config) -> dict:
