@@ -31,7 +31,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from fitsmc import io
+from fitsmc import io, readers
 from fitsmc.cli import main
 from fitsmc.estimator.nn import FrictionNN
 from fitsmc.simulation import SimResult
@@ -301,7 +301,7 @@ def result_file(tmp_path_factory):
 
 def test_hostile_result_npz(result_file, tmp_path, monkeypatch):
     """SimResult.load_npz (no command reads a result): a one-line ValueError for every variant."""
-    monkeypatch.setattr(io, "MAX_NPZ_BYTES", 64 << 20)      # a bomb over the limit stays cheap to make
+    monkeypatch.setattr(readers, "MAX_NPZ_BYTES", 64 << 20)  # a bomb over the limit stays cheap to make
     cases = npz_corpus(result_file, tmp_path, bomb_member="q.npy", bomb_bytes=96 << 20)
     good = dict(np.load(result_file))
     header = json.loads(str(good["header"]))
