@@ -178,7 +178,7 @@ def _dynamics(arm, q, qd, tau):
 
 
 @case("dynamics.forward_kinematics", "dynamics.crba", "dynamics.rnea", "dynamics.cholesky_solve", "dynamics.cholesky_substitute",
-      "dynamics.coriolis_matrix", "dynamics.energy", "dynamics.forward_dynamics", "dynamics._cross",
+      "coriolis.coriolis_matrix", "dynamics.energy", "dynamics.forward_dynamics", "coriolis._cross",
       "dynamics._dot3")
 def arm_dynamics_edges():
     arm = arm4()
@@ -190,7 +190,7 @@ def arm_dynamics_edges():
 
 
 @case("dynamics.forward_kinematics", "dynamics.crba", "dynamics.rnea", "dynamics.cholesky_solve",
-      "dynamics.coriolis_matrix", "dynamics.energy", "dynamics.forward_dynamics")
+      "coriolis.coriolis_matrix", "dynamics.energy", "dynamics.forward_dynamics")
 def arm_dynamics_zero_masses():
     # M = 0: Cholesky reports "not positive definite" (status 1) instead of dividing by zero
     arm = massless(arm4())
@@ -200,14 +200,14 @@ def arm_dynamics_zero_masses():
     return out
 
 
-@case("dynamics.forward_dynamics", "dynamics.rnea", "dynamics.coriolis_matrix", "dynamics.energy")
+@case("dynamics.forward_dynamics", "dynamics.rnea", "coriolis.coriolis_matrix", "dynamics.energy")
 def arm_dynamics_huge_velocity():
     # |qd| = 1e10: |C qd| ~ 1e20 and T ~ 1e20 J, still finite
     arm = arm4()
     return _dynamics(arm, np.zeros(4), np.array([HUGE, -HUGE, HUGE, -HUGE]), np.full(4, HUGE))
 
 
-@case("dynamics.forward_kinematics", "dynamics.crba", "dynamics.rnea", "dynamics.coriolis_matrix",
+@case("dynamics.forward_kinematics", "dynamics.crba", "dynamics.rnea", "coriolis.coriolis_matrix",
       "dynamics.forward_dynamics", "dynamics.energy")
 def arm_dynamics_ordinary_configurations():
     # not an edge: seeded poses inside the joint ranges, so that M, G, C are compared between
