@@ -66,7 +66,6 @@ def machine() -> dict:
             "platform": platform.platform()}
 
 
-
 def run_bench(*, json_out: bool = False, markdown: str | None = None, quick: bool = False, repeats: int = 5,
               peers: bool = False, montecarlo: bool = False) -> int:
     if isinstance(repeats, bool) or repeats < 1:

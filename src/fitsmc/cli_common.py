@@ -80,6 +80,7 @@ def _json_dump(obj, path: Path):
 # ------------------------------------------------------------------ options shared by config commands
 RESULT_FORMATS = ("npz", "csv", "mat")
 
+
 def _formats(text: str, flag: str = "--format") -> tuple:
     names = [x.strip().lower() for x in str(text).split(",") if x.strip()]
     for x in names:

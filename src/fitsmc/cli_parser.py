@@ -33,7 +33,6 @@ def _add_config_options(p, *, formats: str | None = None, figures: bool = True) 
                        help="figure formats, comma-separated, of png, svg, pdf (default: png)")
 
 
-
 def build_parser(commands) -> argparse.ArgumentParser:
     """The parser of every command; ``commands`` holds ``cmd_<name>`` for each (a module)."""
     p = _Parser(prog="fitsmc", description=(
