@@ -25,14 +25,16 @@ def _cross(a, b, out):
     out[2] = z
 
 
+# ----------------------------------------------------------------------------- Coriolis matrix
 @kernel(refcount=False)
 def coriolis_matrix(model, work, qd, C, Jv, Jw, Jvd, Jwd, vo):
     """Coriolis/centrifugal matrix ``C(q, qd)`` with ``dM/dt = C + C^T`` (Property IV, Eq. 5).
 
     Jacobian factorisation ``C = sum_i m_i Jv_i^T dJv_i + Jw_i^T (I_i dJw_i + [w_i]x I_i Jw_i)``;
     then ``C qd`` equals the RNEA bias without gravity and ``dM/dt - 2C`` is skew-symmetric.
-    Needs :func:`forward_kinematics` first; ``Jv, Jw, Jvd, Jwd`` are (3, n) and ``vo`` (n+1, 3)
-    scratch.  Not on the hot path (the controllers use :func:`rnea`).
+    Needs :func:`fitsmc.arm.dynamics.forward_kinematics` first; ``Jv, Jw, Jvd, Jwd`` are (3, n)
+    and ``vo`` (n+1, 3) scratch.  Not on the hot path (the controllers use
+    :func:`fitsmc.arm.dynamics.rnea`).
     """
     n = model.mass.shape[0]
     R = work.R
