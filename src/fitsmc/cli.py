@@ -292,6 +292,11 @@ def cmd_montecarlo(args) -> int:
     # known to be ours, just before its first change
     on_write = _ACTIVE.start_writing if _ACTIVE is not None else None
     _compile_notice(args)
+    if args.check_step:
+        from .montecarlo.stepcheck import cli_check_step
+
+        with figs:
+            return cli_check_step(args, cfg, out, on_write)
     try:
         with figs:
             s = run_montecarlo(cfg, args.runs, out, seed=args.seed, workers=args.workers, scheduler=args.scheduler,
@@ -498,6 +503,9 @@ def make_parser() -> argparse.ArgumentParser:
     m.add_argument("--out", default="results/montecarlo", help="output directory (default: results/montecarlo)")
     m.add_argument("--quiet", action="store_true", help="no progress bar")
     m.add_argument("--no-plots", action="store_true", help="skip the figures")
+    m.add_argument("--check-step", action="store_true",
+                   help="plant-step check: the batch at sim.dt_plant, /2 and /4 (in --out/dt_<step>, resumed), "
+                        "medians, p95 and target fractions compared with bootstrap intervals; exit 1 when it fails")
     _add_config_options(m)
     m.set_defaults(func=cmd_montecarlo)
 
