@@ -201,7 +201,10 @@ def check_step(cfg: C.Config, runs: int, out, *, seed: int | None = None, worker
     from .records import RUNS_FILE, scan_runs
     from .run import run_montecarlo
 
-    checks.integer("--runs", runs, min_runs, 1_000_000)
+    checks.integer("--runs", runs, 1, 1_000_000)
+    if runs < min_runs:
+        raise ValueError(f"--runs {runs}: --check-step needs at least {min_runs} runs (bootstrap intervals of a "
+                         f"median and a 95th percentile of fewer mean nothing); allowed [{min_runs}, 1000000]")
     if "sim.dt_plant" in cfg.montecarlo.sample:
         raise ValueError("--check-step: [montecarlo.sample] varies sim.dt_plant; the check compares fixed plant steps "
                          "(remove the key or run the check on a config without it)")
