@@ -25,6 +25,7 @@ from .arm import Arm, load_preset
 from .arm.model import combine_bodies
 from .blocks import BLOCK_ORDER, BuildContext, build_block, lookup
 from .friction import LuGre
+from .plant import arm_key
 from .simulation import SimResult, check_memory, estimate_memory, simulate
 
 
@@ -113,17 +114,31 @@ def build_nominal_arm(arm_cfg: C.ArmConfig, nom: C.NominalConfig) -> Arm:
     every factor 1 and the plant's payload the arrays equal the plant's bit for bit.
     """
     base = build_arm(arm_cfg, payload=0.0)
+    payload = arm_cfg.payload if nom.payload is None else nom.payload
+    # the controllers of one Monte Carlo run share this arm: built (and validated) once
+    key = (arm_key(base), float(payload), *(np.asarray(getattr(nom, k), dtype=np.float64).tobytes()
+                                            for k in ("mass_scale", "com_scale", "inertia_scale", "armature_scale")))
+    hit = _NOMINAL_CACHE.get(key)
+    if hit is not None:
+        return hit
     n = base.n
     mass = base.mass * _scale(nom.mass_scale, n)
     com = base.com * _scale(nom.com_scale, n)[:, None]
     inertia = base.inertia * _scale(nom.inertia_scale, n)[:, None, None]
     armature = base.armature * _scale(nom.armature_scale, n)
-    payload = arm_cfg.payload if nom.payload is None else nom.payload
     if payload > 0:
         m, c, I = combine_bodies(mass[-1], com[-1], inertia[-1], payload, base.tool_offset, np.zeros((3, 3)))
         mass[-1], com[-1], inertia[-1] = m, c, I
-    return base.replace(name=base.name + "-nominal", mass=mass, com=com, inertia=inertia, armature=armature,
-                        payload=float(payload))
+    arm = base.replace(name=base.name + "-nominal", mass=mass, com=com, inertia=inertia, armature=armature,
+                       payload=float(payload))
+    if len(_NOMINAL_CACHE) >= 8:
+        _NOMINAL_CACHE.pop(next(iter(_NOMINAL_CACHE)))
+    _NOMINAL_CACHE[key] = arm
+    return arm
+
+
+#: {(arm_key of the base arm, nominal payload, scale factors): nominal Arm} (Arms are immutable)
+_NOMINAL_CACHE: dict = {}
 
 
 def build_nominal_friction(friction: LuGre, nom: C.NominalConfig) -> LuGre:

@@ -140,16 +140,52 @@ def _mass_matrices(arm, poses) -> list:
     return out
 
 
+def arm_key(arm, *extra) -> bytes:
+    """A digest of everything of ``arm`` that its dynamics and joint ranges depend on (every array
+    field and the joint types; not the name or provenance), and of ``extra`` arrays: equal arms
+    built twice get the same key."""
+    import hashlib
+
+    from .arm.model import _FIELDS
+
+    h = hashlib.blake2b(digest_size=16)
+    for f in _FIELDS:
+        v = getattr(arm, f)
+        if isinstance(v, np.ndarray):
+            h.update(f"{f}{v.dtype.str}{v.shape}".encode())
+            h.update(np.ascontiguousarray(v).tobytes())
+        elif f in ("joint_types", "payload"):
+            h.update(f"{f}{v!r}".encode())
+    for x in extra:
+        h.update(b"-" if x is None else np.ascontiguousarray(x, dtype=np.float64).tobytes())
+    return h.digest()
+
+
+#: {arm_key(arm, q): _inertia_range(arm, q)}: a Monte Carlo's runs and controllers share the
+#: plant arm (the samples vary its friction or the nominal model), so a worker checks it once
+_INERTIA_CACHE: dict = {}
+_INERTIA_CACHE_SIZE = 16
+
+
 def _inertia_range(arm, q) -> tuple[float, float]:
     """(smallest, largest) eigenvalue of M over ``q`` and :data:`MAX_STEP_POSES` seeded poses inside
     the joint limits (the stick modes of identical joint friction are M's eigenvectors).
 
     M comes from :func:`fitsmc.arm.dynamics.forward_dynamics` on :func:`kernel_model`, the very
     function and types the plant step compiles, so this check compiles nothing of its own
-    (``arm.mass_matrix`` computes the same matrix by the same CRBA, with other argument types)."""
+    (``arm.mass_matrix`` computes the same matrix by the same CRBA, with other argument types).
+    Cached by content (:func:`arm_key`)."""
+    key = arm_key(arm, q)
+    hit = _INERTIA_CACHE.get(key)
+    if hit is not None:
+        return hit
     eig = [np.linalg.eigvalsh(M)[[0, -1]] for M in _mass_matrices(arm, _check_poses(arm, q))]
     eig = np.array(eig)
-    return float(eig[:, 0].min()), float(eig[:, 1].max())
+    out = (float(eig[:, 0].min()), float(eig[:, 1].max()))
+    if len(_INERTIA_CACHE) >= _INERTIA_CACHE_SIZE:
+        _INERTIA_CACHE.pop(next(iter(_INERTIA_CACHE)))
+    _INERTIA_CACHE[key] = out
+    return out
 
 
 def max_step(arm, friction, q=None, stops=None) -> float:

@@ -47,7 +47,30 @@ def input_files(base: dict) -> dict:
     return out
 
 
+#: per process: {(path, mtime_ns, size): sha256} (a worker hashes an unchanged input file once,
+#: not once per run; a file rewritten mid-batch has another key and is hashed again)
+_SHA_CACHE: dict = {}
+#: per process: {canonical JSON of a base config: its validated Config} (the base of a batch is
+#: the same for every run; parsing it again per run was ~0.6 ms of Python)
+_BASE_CACHE: dict = {}
+_CACHE_SIZE = 8
+
+
+def _remember(cache: dict, key, value):
+    if len(cache) >= _CACHE_SIZE:
+        cache.pop(next(iter(cache)))
+    cache[key] = value
+    return value
+
+
 def file_sha256(key: str, path) -> str:
+    try:
+        st = os.stat(path)
+        fkey = (os.path.abspath(os.fspath(path)), st.st_mtime_ns, st.st_size)
+    except (OSError, ValueError, TypeError):
+        fkey = None                           # the read below names the problem
+    if fkey is not None and fkey in _SHA_CACHE:
+        return _SHA_CACHE[fkey]
     h = hashlib.sha256()
     try:
         with open(path, "rb") as fh:
@@ -55,7 +78,15 @@ def file_sha256(key: str, path) -> str:
                 h.update(chunk)
     except OSError as exc:
         raise ValueError(f"{key} = {str(path)[:200]!r}: cannot read it ({exc.strerror or exc})") from None
-    return h.hexdigest()
+    return h.hexdigest() if fkey is None else _remember(_SHA_CACHE, fkey, h.hexdigest())
+
+
+def base_config(base: dict) -> C.Config:
+    """The validated config of a batch's base dict, parsed once per process (the dict's canonical
+    JSON is the key, so an equal dict from another pickle hits; Config objects are immutable)."""
+    key = json.dumps(base, sort_keys=True, allow_nan=True)
+    hit = _BASE_CACHE.get(key)
+    return hit if hit is not None else _remember(_BASE_CACHE, key, C.parse_config(base, source="montecarlo config"))
 
 
 def experiment_ingredients(base: dict, seed: int) -> dict:
@@ -104,7 +135,7 @@ def run_one(base: dict, i: int, seed: int, expect: dict | None = None) -> dict:
     from ..compare import evaluate, nan_metrics
 
     t0 = time.perf_counter()
-    cfg = C.parse_config(base, source="montecarlo config")
+    cfg = base_config(base)
     sample = sample_run(cfg, seed, i)
     nseed = noise_seed(seed, i) if cfg.sensor.kind == "encoder" else None
     rec = {"run": int(i), "experiment": None, "seed": int(seed), "sample": sample,
@@ -158,7 +189,7 @@ def _lost_record(base: dict, i: int, seed: int, expect: dict, message: str = "wo
     raised in the worker: ``message``)."""
     from ..compare import nan_metrics
 
-    cfg = C.parse_config(base, source="montecarlo config")
+    cfg = base_config(base)
     rec = {"run": int(i), "experiment": expect["id"], "seed": int(seed), "sample": sample_run(cfg, seed, i),
            "noise_seed": noise_seed(seed, i) if cfg.sensor.kind == "encoder" else None,
            "status": "failed", "message": _short(message),
