@@ -7,6 +7,7 @@ from __future__ import annotations
 import os
 
 import numpy as np
+import pytest
 
 from fitsmc import build as B
 from fitsmc import config as C
@@ -132,3 +133,14 @@ def test_run_records_are_the_same_with_warm_and_cold_caches():
         cold.append(E.run_one(base, i, 0))
     assert [comparable(r) for r in warm] == [comparable(r) for r in cold]
     assert all(r["status"] == "ok" for r in warm)
+
+
+def test_workers_that_die_at_start_stop_the_batch_with_one_line(tmp_path, monkeypatch):
+    # before: a pool whose workers die before any run started was resubmitted for ever
+    from fitsmc.montecarlo import CRASH_ENV, run_montecarlo
+
+    cfg = C.parse_config(mc_dict(t_final=0.05))
+    monkeypatch.setenv(CRASH_ENV, "start")
+    with pytest.raises(ValueError, match=r"worker processes exited before running anything \(2 pools in a row\); "
+                                         r"run with --workers 1"):
+        run_montecarlo(cfg, 3, tmp_path / "x", workers=2, progress=False, plots=False, report=lambda m: None)

@@ -31,8 +31,10 @@ CONNECT_TIMEOUT_S = 10.0
 #: FFNN fit) [bytes]; measured: 277 MB peak RSS for one run of configs/realistic.toml (3 controllers)
 WORKER_BASE_BYTES = 300 * 2**20
 #: test hook: "RUN" kills the worker computing RUN at every attempt, "RUN@0" at the first only;
-#: "RUN:raise" raises an error in the task instead
+#: "RUN:raise" raises an error in the task instead; "start" kills every worker as it starts
 CRASH_ENV = "FITSMC_MC_TEST_CRASH"
+#: pools in a row whose workers all died before starting a run: then the batch stops
+START_FAILURES = 2
 
 
 class Terminated(BaseException):
@@ -121,6 +123,8 @@ def _worker_init(parent_pid: int, started: str):
     # the parent handles Ctrl-C and stops the workers: a worker must not die with a traceback
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     _die_with_parent(parent_pid)
+    if os.environ.get(CRASH_ENV) == "start":
+        os._exit(1)
 
 
 def _pool_task(base, i, seed, attempt, expect):
@@ -168,6 +172,7 @@ def _run_pool(base, todo, seed, workers, sink, expect, report):
     ctx = mp.get_context("spawn")
     attempts = {i: 0 for i in todo}
     queue, alone = list(todo), []
+    dead_starts = 0         # pools in a row that lost their workers before any run started
     while queue or alone:
         if queue:
             batch, n, queue = queue, min(workers, len(queue)), []
@@ -200,7 +205,15 @@ def _run_pool(base, todo, seed, workers, sink, expect, report):
         finally:
             os.unlink(started)
         if not lost:
+            dead_starts = 0
             continue
+        # workers that die before they start anything (a failing import, a script that spawns
+        # without an `if __name__ == "__main__":` guard) would be resubmitted for ever
+        dead_starts = dead_starts + 1 if not began and len(lost) == len(batch) else 0
+        if dead_starts >= START_FAILURES:
+            raise ValueError(f"the worker processes exited before running anything ({dead_starts} pools in a row); "
+                             "run with --workers 1 to see the error in this process (a script calling "
+                             "run_montecarlo must guard it with `if __name__ == \"__main__\":`)")
         again, retry, dead = [], [], []
         for i in sorted(lost):
             if i not in began:
