@@ -196,3 +196,17 @@ def test_cli_check_step_refuses_a_scheduler(tmp_path, capsys):
                  "--out", str(tmp_path / "x")])
     err = capsys.readouterr().err
     assert code == 2 and "--check-step" in err and "Traceback" not in err
+
+
+def test_intervals_are_simultaneous_so_a_null_step_passes():
+    # independent batches of one distribution ("a step without effect"): with 11 differences at
+    # 95 % each about 0.55 would exclude 0 by chance per check; the Bonferroni intervals keep the
+    # family's false alarms at <= 5 %
+    passed = 0
+    for seed in range(8):
+        rng = np.random.default_rng(100 + seed)
+        rep = S.compare_steps(_cfg(), {1e-3: _records(_metrics(rng, 40)), 5e-4: _records(_metrics(rng, 40))},
+                              rel_tol=0.0, fraction_tol=0.0)
+        assert rep["interval_confidence"] == pytest.approx(1 - 0.05 / 11)
+        passed += rep["passed"]
+    assert passed >= 7

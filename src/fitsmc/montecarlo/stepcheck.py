@@ -13,8 +13,13 @@ The check runs the same batch (same samples, same noise seeds) at the config's p
 * the fraction of runs meeting each ``[montecarlo.targets]`` bound.
 
 Each difference (coarse minus fine) gets a paired bootstrap confidence interval
-(``scipy.stats.bootstrap``, ``paired=True``, percentile method, :data:`CONFIDENCE`,
-:data:`RESAMPLES` resamples, seeded: the same report every time).  A difference passes when its
+(``scipy.stats.bootstrap``, ``paired=True``, percentile method, :data:`RESAMPLES` resamples,
+seeded: the same report every time).  The intervals are simultaneous (Bonferroni): with ``m``
+differences each interval has confidence ``1 - (1 - CONFIDENCE) / m``, so that a step without
+any effect passes with probability >= :data:`CONFIDENCE` (with 66 differences at 95 % each,
+about 3 would exclude 0 by chance alone: measured on the realistic batch, 0.5 ms "failed"
+against 0.25 ms on FIT-SMC's p95 final tool error, 0.271 vs 0.324 mm, while the p95 at 1, 0.5,
+0.25, 0.125, 0.1 ms is 0.304, 0.271, 0.324, 0.287, 0.285 mm: noise, no trend).  A difference passes when its
 interval contains 0 (no step effect is resolved) **or** its size is within the stated tolerance:
 :data:`REL_TOL` of the finer step's statistic for a metric, :data:`FRACTION_TOL` for a pass
 fraction.  The step passes when every difference passes, no run failed at any step, and the
@@ -44,8 +49,9 @@ STATS = {"median": 50.0, "p95": 95.0}
 REL_TOL = 0.05
 #: a target's pass-fraction difference within this (absolute, 0..1) passes
 FRACTION_TOL = 0.03
+#: family confidence of all intervals of one check together (Bonferroni, see the module docstring)
 CONFIDENCE = 0.95
-RESAMPLES = 2000
+RESAMPLES = 10000
 #: fewer runs give bootstrap intervals of a p95 that mean nothing
 MIN_RUNS = 20
 #: the finer steps: dt / 2 and dt / 4
@@ -79,14 +85,14 @@ def _fraction(x, y, axis=-1):
     return np.mean(x, axis=axis) - np.mean(y, axis=axis)
 
 
-def _interval(a, b, statistic, seed: int) -> tuple[float, float]:
-    """Paired bootstrap interval of ``statistic(a, b)`` (see the module docstring)."""
+def _interval(a, b, statistic, seed: int, level: float) -> tuple[float, float]:
+    """Paired bootstrap interval of ``statistic(a, b)`` at confidence ``level`` (see the module docstring)."""
     from scipy.stats import bootstrap
 
     if np.array_equal(a, b):
         return 0.0, 0.0                   # identical samples: every resample's difference is 0
-    res = bootstrap((a, b), statistic, paired=True, vectorized=True, n_resamples=RESAMPLES,
-                    confidence_level=CONFIDENCE, method="percentile", rng=np.random.default_rng(seed))
+    res = bootstrap((a, b), statistic, paired=True, vectorized=True, n_resamples=RESAMPLES, batch=2000,
+                    confidence_level=level, method="percentile", rng=np.random.default_rng(seed))
     lo, hi = res.confidence_interval
     return float(lo), float(hi)
 
@@ -117,9 +123,13 @@ def compare_steps(cfg: C.Config, by_step: dict, *, seed: int = 0, rel_tol: float
     common = sorted(set.intersection(*(set(r) for r in by_step.values())))
     failed = {f"{h:g}": sorted(i for i in common if by_step[h][i]["status"] != "ok") for h in steps}
     report = {"dt_plant": dt, "steps": steps, "runs": len(common), "rel_tol": rel_tol, "fraction_tol": fraction_tol,
-              "confidence": CONFIDENCE, "resamples": RESAMPLES, "method": "paired bootstrap, percentile",
+              "confidence": CONFIDENCE, "resamples": RESAMPLES,
+              "method": "paired bootstrap, percentile, Bonferroni-simultaneous intervals",
               "failed_runs": failed, "comparisons": []}
     ok_runs = [i for i in common if all(by_step[h][i]["status"] == "ok" for h in steps)]
+    m_total = (len(steps) - 1) * len(mc.controllers) * (len(HEADLINE_METRICS) * len(STATS) + len(mc.targets))
+    level = 1.0 - (1.0 - CONFIDENCE) / max(m_total, 1)
+    report["interval_confidence"] = level
     k = 0
     for fine in steps[1:]:
         for ctl in mc.controllers:
@@ -135,7 +145,7 @@ def compare_steps(cfg: C.Config, by_step: dict, *, seed: int = 0, rel_tol: float
                                    why="not measured in these runs" if a.size == 0 else "fewer than 2 runs")
                     else:
                         ca, cb = float(np.percentile(a, p)), float(np.percentile(b, p))
-                        lo, hi = _interval(a, b, _stat(p), seed + k)
+                        lo, hi = _interval(a, b, _stat(p), seed + k, level)
                         tol = rel_tol * abs(cb)
                         passed, why = _verdict(ca - cb, lo, hi, tol)
                         row.update(coarse=ca, fine=cb, diff=ca - cb, lo=lo, hi=hi, tol=tol, passed=passed, why=why)
@@ -151,7 +161,7 @@ def compare_steps(cfg: C.Config, by_step: dict, *, seed: int = 0, rel_tol: float
                                passed=False, why="fewer than 2 runs")
                 else:
                     ca, cb = float(ha.mean()), float(hb.mean())
-                    lo, hi = _interval(ha, hb, _fraction, seed + k)
+                    lo, hi = _interval(ha, hb, _fraction, seed + k, level)
                     passed, why = _verdict(ca - cb, lo, hi, fraction_tol)
                     row.update(coarse=ca, fine=cb, diff=ca - cb, lo=lo, hi=hi, tol=fraction_tol, passed=passed, why=why)
                 report["comparisons"].append(row)
@@ -243,8 +253,8 @@ def check_markdown(cfg: C.Config, rep: dict) -> str:
     steps = ", ".join(f"{h:g}" for h in rep["steps"])
     ms = rep.get("plant_max_step") or {}
     L = [f"# Plant-step check: {cfg.name}\n",
-         f"{rep['runs']} runs at sim.dt_plant = {steps} s; paired bootstrap ({rep['confidence']:.0%}, "
-         f"{rep['resamples']} resamples) of coarse - fine; a difference passes when its interval contains 0 or "
+         f"{rep['runs']} runs at sim.dt_plant = {steps} s; paired bootstrap of coarse - fine ({rep['resamples']} "
+         f"resamples; simultaneous {rep['confidence']:.0%} intervals, each at {rep['interval_confidence']:.3%}); a difference passes when its interval contains 0 or "
          f"|diff| <= {rep['rel_tol']:.0%} of the fine value (pass fractions: <= {rep['fraction_tol']:g}).\n",
          f"**{'PASS' if rep['passed'] else 'FAIL'}**: {rep['failed_comparisons']} of {len(rep['comparisons'])} "
          "differences fail; failed runs: " + ", ".join(f"{k} s: {len(v)}" for k, v in rep["failed_runs"].items())
