@@ -44,3 +44,9 @@ def test_profile_parts_add_up():
     assert parts["simulation kernel (numba run_loop)"] > 0
     assert sum(parts.values()) == pytest.approx(p["cpu_s_per_run"], rel=1e-9)
     assert p["per_worker_s"]["network training (cache miss)"] > p["per_worker_s"]["network load (cache hit)"]
+    # a fresh interpreter's start-up, measured as a spawned worker pays it
+    assert p["per_worker_s"]["start-up: imports"] > 0.05
+    assert p["config"] == {"dt_plant": 1e-3, "t_final": 3.0, "controllers": ["fitsmc", "smc", "pid"]}
+    text = bench.montecarlo_lines({"config": "configs/realistic.toml", "controllers": ["fitsmc", "smc", "pid"],
+                                   "batches": [], "profile": p})
+    assert "3 controllers x 3 s at the plant step 1 ms (9,000 plant steps)" in text

@@ -422,8 +422,38 @@ def montecarlo_profile(runs: int = 10) -> dict:
         writes = (time.process_time() - c0) / runs
     parts["result transport (pipe)"] = transport
     parts["file writes (runs.jsonl)"] = writes
+    start = _worker_startup()
     return {"runs": runs, "cpu_s_per_run": per_run + transport + writes, "parts_s": parts,
-            "per_worker_s": {"network training (cache miss)": train, "network load (cache hit)": load}}
+            "config": {"dt_plant": cfg.sim.dt_plant, "t_final": cfg.sim.t_final,
+                       "controllers": list(cfg.montecarlo.controllers)},
+            "per_worker_s": {"network training (cache miss)": train, "network load (cache hit)": load,
+                             "start-up: imports": start["import"],
+                             "start-up: the first run's extra (JIT cache loads, jitted twins, network load)": start["first_extra"]}}
+
+
+def _worker_startup() -> dict:
+    """CPU seconds a fresh worker spends before its runs cost their steady price, measured in a
+    new interpreter as a spawned worker starts: importing the worker's modules, then the first
+    run of configs/realistic.toml minus a later one (JIT cache loads, jitted twins, network load)."""
+    import json
+    import subprocess
+    import sys
+
+    code = (
+        "import time, json\n"
+        "t0 = time.process_time()\n"
+        "from fitsmc import config as C\n"
+        "from fitsmc.montecarlo.experiment import run_one\n"
+        "t1 = time.process_time()\n"
+        f"base = C.config_to_dict(C.load_config({str(Path(__file__).resolve().parent / 'configs' / 'realistic.toml')!r}))\n"
+        "run_one(base, 0, 0)\n"
+        "t2 = time.process_time()\n"
+        "run_one(base, 1, 0)\n"
+        "t3 = time.process_time()\n"
+        "print(json.dumps({'import': t1 - t0, 'first_extra': (t2 - t1) - (t3 - t2)}))\n")
+    out = subprocess.run([sys.executable, "-c", code], check=True, capture_output=True, text=True,
+                         env={**os.environ, "PYTHONPATH": os.pathsep.join(sys.path)})
+    return json.loads(out.stdout.strip().splitlines()[-1])
 
 
 def montecarlo_lines(mc: dict) -> str:
@@ -452,24 +482,36 @@ def montecarlo_lines(mc: dict) -> str:
         for k, v in prof["per_worker_s"].items():
             rows.append(f"| once per worker: {k} | {v:.3f} | |")
         text += "\n" + "\n".join(rows)
+    cfg = (prof or {}).get("config")
+    if cfg:
+        steps = len(cfg["controllers"]) * cfg["t_final"] / cfg["dt_plant"]
+        text += (f"\n\nEach run simulates {len(cfg['controllers'])} controllers x {cfg['t_final']:g} s at the plant step "
+                 f"{cfg['dt_plant'] * 1e3:g} ms ({steps:,.0f} plant steps).")
     return text + "\n\n" + MONTECARLO_NOTE
 
 
 #: the measured findings under the Monte Carlo figure (issue 14 item 2)
 MONTECARLO_NOTE = (
-    "The simulation kernel is most of a run: each run simulates 3 controllers x 3 s at the plant step 0.1 ms, "
-    "90,000 plant steps, and a plant step (implicit friction around RK4, 4 mass-matrix factorisations) costs about "
-    "as much as the kernel figure above says.  Fixed per-run work (building arms and blocks, plant checks, metrics, "
-    "config parsing) is most of the rest; result transport and file writes are negligible.  Levers taken: the friction "
-    "network is trained once per machine, not once per worker (an on-disk cache by content hash, "
-    "`fitsmc.estimator.nn.cache`, ~2.5 CPU s per worker per batch and per `fitsmc compare`), and a parsed arm file is "
-    "reused.  Lever refused after checking: the plant step at the control period (1 ms) is inside `plant.max_step` "
-    "(2.1 ms) but fails the convergence check at half the step: per-run final tool errors move by up to 10x between "
-    "1 ms and 0.5 ms (e.g. FIT-SMC 0.10 -> 1.03 mm), and even 0.1 ms against 0.05 ms moves them by up to 2.7x "
-    "(FIT-SMC 1.17 -> 3.11 mm; the stick-slip end of the move is sensitive to the step), so a coarser step would "
-    "change the Monte Carlo's answer, not only its speed.  What would close the gap: a plant step 3x cheaper (the "
-    "kernel work of issue 14 items 3-4), or several runs advanced in lockstep in one kernel so the per-step work "
-    "vectorises across runs."
+    "Lever taken, after checking: the plant step of configs/realistic.toml is the control period, 1 ms (was 0.1 ms: "
+    "3.5x the CPU per run).  The earlier refusal compared runs one by one (per-run final tool errors moved 10x between "
+    "1 and 0.5 ms), but with quantised, jittering encoders per-run values converge at no step: 0.1 ms fails that "
+    "same check against 0.05 ms (up to 15x).  A Monte Carlo reports distributions, so the check is by distribution "
+    "(`fitsmc montecarlo configs/realistic.toml --runs 200 --check-step`, `fitsmc.montecarlo.stepcheck`): the same "
+    "200 samples at 1, 0.5 and 0.25 ms (and 0.125 and 0.1 ms), per controller the median and p95 of final tool error, "
+    "ITAE, RMS and max error and peak torque and the 0.5 mm pass fraction, paired bootstrap intervals, simultaneous "
+    "at 95 %.  1 ms passes against every finer step (no difference resolved; largest point difference 6.3 %, FIT-SMC's "
+    "p95 final error 0.304 vs 0.324 mm, which wanders 0.27-0.32 mm over the finer steps too); the plant's `max_step` "
+    "over the 200 sampled plants is 1.64 ms.  What 200 runs cannot resolve: a shift of the final-error median below "
+    "about +-35 % (FIT-SMC; PID +-15 %), of ITAE medians below 2-9 %.  Levers taken before: the friction network is "
+    "trained once per machine (an on-disk cache by content hash, `fitsmc.estimator.nn.cache`), a parsed arm file is "
+    "reused.  Per-run reuse (issue 14): a worker parses the batch's base config once, hashes input files once per "
+    "content, builds the nominal arm once per content (a run's 3 controllers share it) and computes the plant's "
+    "inertia range for `max_step` once per arm (the same plant arm in every run); records bitwise unchanged.  "
+    "Where the rest goes: the kernel is about 60 % of a run at 1 ms; of the Python left per run, metrics, the result's "
+    "sanity checks, the 3 variant configs' validation and the blocks' build are the largest parts (1-4 ms each), in "
+    "modules outside the Monte Carlo; a fresh worker spends about 1 s importing and 1.3 s on its first run's JIT "
+    "cache loads and jitted twins (3 Python-callable twins of kernels are recompiled in every process, ~0.15 s each), "
+    "which is most of the fixed cost of a 200-run batch."
 )
 
 
