@@ -347,9 +347,10 @@ _MC_PARTS = (
 def montecarlo_profile(runs: int = 10) -> dict:
     """CPU seconds per Monte Carlo run of configs/realistic.toml by part, in one warm process.
 
-    A cProfile (process-time clock) of :func:`fitsmc.montecarlo.experiment.run_one`; the
-    profiler inflates Python-heavy parts, so the shares are scaled to the run's CPU time measured
-    without it.  Per worker, once: importing fitsmc, and training the friction network (the
+    The kernel's CPU time is measured directly (a process-time clock around each kernel call);
+    the Python parts are a cProfile (process-time clock) of
+    :func:`fitsmc.montecarlo.experiment.run_one`, whose shares of the profiled Python time are
+    scaled to the Python time measured without the profiler (which inflates Python, not the kernel).  Per worker, once: importing fitsmc, and training the friction network (the
     on-disk cache's miss, :mod:`fitsmc.estimator.nn.cache`) against loading it (its hit).
     Transport = the record sent through a multiprocessing pipe and back (what a worker sends); file write = appending
     it to runs.jsonl.
@@ -385,10 +386,28 @@ def montecarlo_profile(runs: int = 10) -> dict:
                 os.environ.pop(nn_cache.CACHE_ENV, None)
             else:
                 os.environ[nn_cache.CACHE_ENV] = old
+    from . import simulation
+
     run_one(base, 0, 0)                                   # warm (JIT cache, nets)
-    c0 = time.process_time()
-    recs = [run_one(base, i, 0) for i in range(1, runs + 1)]
-    per_run = (time.process_time() - c0) / runs
+    # the kernel's CPU time is measured directly (the profiler inflates only the Python around it)
+    kernel_s = [0.0]
+    loop = simulation.run_loop
+
+    def timed_loop(*a):
+        k0 = time.process_time()
+        try:
+            return loop(*a)
+        finally:
+            kernel_s[0] += time.process_time() - k0
+
+    simulation.run_loop = timed_loop
+    try:
+        c0 = time.process_time()
+        recs = [run_one(base, i, 0) for i in range(1, runs + 1)]
+        per_run = (time.process_time() - c0) / runs
+    finally:
+        simulation.run_loop = loop
+    kernel = kernel_s[0] / runs
     pr = cProfile.Profile(time.process_time)
     pr.enable()
     for i in range(1, runs + 1):
@@ -396,10 +415,16 @@ def montecarlo_profile(runs: int = 10) -> dict:
     pr.disable()
     st = pstats.Stats(pr).stats  # type: ignore[attr-defined]
     total = sum(v[2] for v in st.values())
-    parts = {}
-    for label, kind, fname, func in _MC_PARTS:
+    kern_prof = sum(v[2] for k, v in st.items() if k[0].endswith("loop.py") and k[2] == "run_loop")
+    if kernel_s[0] == 0.0:
+        # simulate no longer calls simulation.run_loop: fall back to the profiled share
+        kernel = kern_prof / total * per_run
+    python = max(total - kern_prof, 1e-12)
+    parts = {_MC_PARTS[0][0]: kernel}
+    # the Python parts: their shares of the profiled Python time, scaled to the measured Python time
+    for label, kind, fname, func in _MC_PARTS[1:]:
         idx = 2 if kind == "tot" else 3
-        parts[label] = sum(v[idx] for k, v in st.items() if k[0].endswith(fname) and k[2] == func) / total * per_run
+        parts[label] = sum(v[idx] for k, v in st.items() if k[0].endswith(fname) and k[2] == func) / python * (per_run - kernel)
     parts["other Python (result assembly, checks, records)"] = per_run - sum(parts.values())
     # what a worker's record costs to send: through a multiprocessing pipe and back, as the
     # process pool moves it (serialised by multiprocessing; fitsmc itself never unpickles files)
@@ -507,11 +532,13 @@ MONTECARLO_NOTE = (
     "reused.  Per-run reuse (issue 14): a worker parses the batch's base config once, hashes input files once per "
     "content, builds the nominal arm once per content (a run's 3 controllers share it) and computes the plant's "
     "inertia range for `max_step` once per arm (the same plant arm in every run); records bitwise unchanged.  "
-    "Where the rest goes: the kernel is about 60 % of a run at 1 ms; of the Python left per run, metrics, the result's "
-    "sanity checks, the 3 variant configs' validation and the blocks' build are the largest parts (1-4 ms each), in "
-    "modules outside the Monte Carlo; a fresh worker spends about 1 s importing and 1.3 s on its first run's JIT "
-    "cache loads and jitted twins (3 Python-callable twins of kernels are recompiled in every process, ~0.15 s each), "
-    "which is most of the fixed cost of a 200-run batch."
+    "Where the rest goes: the kernel is about two thirds of a run at 1 ms; of the Python left per run (~20 ms), "
+    "metrics, the result's sanity checks, the 3 variant configs' validation and the blocks' build are the largest parts "
+    "(1-4 ms each), in modules outside the Monte Carlo; a fresh worker spends 0.75-1.1 CPU s importing and as much on "
+    "its first run's JIT cache loads and jitted twins (3 Python-callable twins of kernels, `fitsmc._jit.Kernel`, are "
+    "compiled again in every process, ~0.15 s each), which is most of the fixed cost of a 200-run batch.  What would "
+    "cut further: those twins cached on disk, metrics and sanity checks in one jitted pass over the log, and one "
+    "validation per run for the 3 variant configs."
 )
 
 
