@@ -161,7 +161,7 @@ def arm_key(arm, *extra) -> bytes:
     return h.digest()
 
 
-#: {arm_key(arm, q): _inertia_range(arm, q)}: a Monte Carlo's runs and controllers share the
+#: {(arm_key(arm, q), MAX_STEP_POSES): _inertia_range(arm, q)}: a Monte Carlo's runs and controllers share the
 #: plant arm (the samples vary its friction or the nominal model), so a worker checks it once
 _INERTIA_CACHE: dict = {}
 _INERTIA_CACHE_SIZE = 16
@@ -175,7 +175,7 @@ def _inertia_range(arm, q) -> tuple[float, float]:
     function and types the plant step compiles, so this check compiles nothing of its own
     (``arm.mass_matrix`` computes the same matrix by the same CRBA, with other argument types).
     Cached by content (:func:`arm_key`)."""
-    key = arm_key(arm, q)
+    key = (arm_key(arm, q), MAX_STEP_POSES)
     hit = _INERTIA_CACHE.get(key)
     if hit is not None:
         return hit
