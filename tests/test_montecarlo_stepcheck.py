@@ -210,3 +210,17 @@ def test_intervals_are_simultaneous_so_a_null_step_passes():
         assert rep["interval_confidence"] == pytest.approx(1 - 0.05 / 11)
         passed += rep["passed"]
     assert passed >= 7
+
+
+def test_a_folder_of_another_experiment_is_refused_before_anything_runs(tmp_path):
+    d = mc_dict(t_final=0.05)
+    d["sim"]["dt_plant"] = 1e-3
+    cfg = C.parse_config(d)
+    out = tmp_path / "chk"
+    fine = S.step_dir(out, 2.5e-4)
+    fine.mkdir(parents=True)
+    (fine / "runs.jsonl").write_text('{"run": 0}\n')
+    (fine / "experiment.json").write_text('{"id": "someone-else"}')
+    with pytest.raises(ValueError, match=r"dt_0.00025 holds runs of another experiment .*'someone-else'.*choose another --out"):
+        S.check_step(cfg, 20, out, workers=1, progress=False)
+    assert not S.step_dir(out, 1e-3).exists()          # nothing ran

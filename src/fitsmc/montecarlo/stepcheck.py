@@ -222,6 +222,7 @@ def check_step(cfg: C.Config, runs: int, out, *, seed: int | None = None, worker
     steps = step_levels(cfg.sim.dt_plant, levels)
     cfgs = {h: step_config(cfg, h) for h in steps}    # every step validated before anything runs
     out = Path(out)
+    _check_folders(cfgs, out, seed)                   # and every step's folder, before any runs
     by_step, wall = {}, {}
     for h in steps:
         d = step_dir(out, h)
@@ -243,6 +244,27 @@ def check_step(cfg: C.Config, runs: int, out, *, seed: int | None = None, worker
     if plots:
         plot_steps(cfg, by_step, out / "step_check.png")
     return rep
+
+
+def _check_folders(cfgs: dict, out: Path, seed: int) -> None:
+    """Refuse, before anything runs, a step folder that holds another experiment's runs (another
+    config, seed or version), which ``run_montecarlo`` would refuse only when its step comes."""
+    from .experiment import EXPERIMENT_FILE, experiment_ingredients, ingredients_id
+    from .records import RUNS_FILE
+
+    for h, c in cfgs.items():
+        d = step_dir(out, h)
+        if not ((d / RUNS_FILE).exists() and (d / RUNS_FILE).stat().st_size > 0):
+            continue
+        want = ingredients_id(experiment_ingredients(C.config_to_dict(c), seed))
+        try:
+            have = json.loads((d / EXPERIMENT_FILE).read_text(encoding="utf-8")).get("id")
+        except (OSError, ValueError, AttributeError):
+            have = None
+        if have != want:
+            raise ValueError(f"--check-step: {d} holds runs of another experiment (its {EXPERIMENT_FILE} is "
+                             f"{'missing or unreadable' if have is None else repr(have)}, this check's step "
+                             f"{h:g} s is {want!r}: another config, seed or version); choose another --out")
 
 
 def _g(x) -> str:
