@@ -153,6 +153,11 @@ def cmd_montecarlo(args) -> int:
     # known to be ours, just before its first change
     on_write = _ACTIVE.start_writing if _ACTIVE is not None else None
     _compile_notice(args)
+    if args.check_step:
+        from .montecarlo.stepcheck import cli_check_step
+
+        with figs:
+            return cli_check_step(args, cfg, out, on_write)
     try:
         with figs:
             s = run_montecarlo(cfg, args.runs, out, seed=args.seed, workers=args.workers, scheduler=args.scheduler,

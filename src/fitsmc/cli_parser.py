@@ -89,6 +89,9 @@ def build_parser(commands) -> argparse.ArgumentParser:
     m.add_argument("--out", default="results/montecarlo", help="output directory (default: results/montecarlo)")
     m.add_argument("--quiet", action="store_true", help="no progress bar")
     m.add_argument("--no-plots", action="store_true", help="skip the figures")
+    m.add_argument("--check-step", action="store_true",
+                   help="plant-step check: the batch at sim.dt_plant, /2 and /4 (in --out/dt_<step>, resumed), "
+                        "medians, p95 and target fractions compared with bootstrap intervals; exit 1 when it fails")
     _add_config_options(m)
     m.set_defaults(func=commands.cmd_montecarlo)
 
