@@ -4,6 +4,9 @@ Scenarios (each figure the median of ``repeats`` >= 5 timed runs after a warm-up
 
 * **kernel** - 4 joints (waist..wrist pitch), LuGre plant, FIT-SMC (computed torque + sliding
   mode) on the true state, 5 s at 0.1 ms with one control update per step: plant steps/s;
+* **fused** - the kernel scenario hand-fused into one numba function (:mod:`fitsmc.bench_fused`),
+  timed alternately with the kernel in CPU seconds: ``kernel_vs_hand_fused`` (fitsmc / fused
+  steps/s), counted only when the two trajectories agree to 1e-12 rad at every step;
 * **reference** - the same closed loop as a plain NumPy per-step loop
   (``benchmarks/numpy_loop.py``, checked against the kernel by ``tests/test_bench_reference.py``)
   on a short horizon: the ratio kernel / NumPy in steps/s;
@@ -46,6 +49,7 @@ TARGETS = {
     "cold_start_s": ("<=", 3.0),
     "batch_speedup": (">=", 1.7),
     "step_latency_us": ("<=", 5.0),
+    "kernel_vs_hand_fused": (">=", 1.0),
 }
 
 
@@ -503,6 +507,8 @@ def markdown_table(result: dict) -> str:
         row("reference: kernel / plain NumPy loop", "numpy_ratio", ratio, "x", "{:,.0f}")
     else:
         row("reference: kernel / plain NumPy loop", "numpy_ratio", None, "x")
+    row("kernel / hand-fused numba kernel, same run (steps/s ratio)", "kernel_vs_hand_fused",
+        d["fused"]["ratio"] if d.get("fused") else None, "x", "{:.2f}")
     row("paper run after JIT [s] (RED + FFNN + FIT-SMC, 5 s)", "paper_run_s", d["paper"]["wall_s"], "s", "{:.3f}")
     row("first JIT [s] (empty cache)", "jit_first_s", d["jit"].get("jit_first_s"), "s", "{:.2f}")
     row("cold start to first result [s] (cache warm)", "cold_start_s", d["jit"]["cold_start_s"], "s", "{:.2f}")
@@ -525,6 +531,10 @@ def markdown_table(result: dict) -> str:
                 f"**{d['batch']['serial_equals_parallel']}**.", ""]
     if d.get("numpy"):
         tail.append(f"NumPy loop: {d['numpy']['steps_per_s']['median']:,.0f} steps/s over {d['numpy']['steps']} steps.")
+    if d.get("fused"):
+        from .bench_fused import fused_lines
+
+        tail += ["", fused_lines(d["fused"])]
     bd = d["jit"].get("compile_breakdown_s")
     if bd:
         tail += ["", "Where the first JIT goes (empty cache, one process, seconds): "
@@ -589,6 +599,10 @@ def run_bench(*, json_out: bool = False, markdown: str | None = None, quick: boo
     details = {}
     _log(f"kernel ({t_kernel:g} s simulated, {repeats} runs)")
     details["kernel"] = bench_kernel(repeats, t_kernel)
+    _log("hand-fused kernel (same scenario, alternating with fitsmc's)")
+    from .bench_fused import bench_fused
+
+    details["fused"] = bench_fused(repeats, t_kernel, log=_log)
     _log("plain NumPy loop")
     details["numpy"] = bench_numpy(max(1, min(repeats, 3)), t_numpy)
     _log("paper run")
@@ -615,6 +629,7 @@ def run_bench(*, json_out: bool = False, markdown: str | None = None, quick: boo
         "cold_start_s": details["jit"]["cold_start_s"]["median"],
         "batch_speedup": details["batch"]["speedup"],
         "step_latency_us": details["step"]["latency_us"]["median"],
+        "kernel_vs_hand_fused": details["fused"]["kernel_vs_hand_fused"],
         "machine": machine(),
         "quick": quick,
         "targets": {k: {"op": op, "value": v, "met": _met(k, None if k not in ("kernel_steps_per_s",) else ksps)}

@@ -928,8 +928,28 @@ def bench_fused(repeats: int = 5, t_final: float = 5.0, log=None) -> dict:
     fit = steps / np.median(t_fit)
     fus = steps / np.median(t_fus)
     ratio = float(fit / fus) if check["agrees"] else None
-    return {"steps": steps, "repeats": repeats, "clock": "process_time",
+    # per alternating pair: fitsmc steps/s over fused steps/s = fused time over fitsmc time
+    pairs = [b / a for a, b in zip(t_fit, t_fus)]
+    stats = ({"median": ratio, "min": float(min(pairs)), "max": float(max(pairs)), "n": repeats}
+             if ratio is not None else None)
+    return {"ratio": stats, "steps": steps, "repeats": repeats, "clock": "process_time",
             "fitsmc_steps_per_s": float(fit), "fused_steps_per_s": float(fus),
             "fitsmc_cpu_s": [float(x) for x in t_fit], "fused_cpu_s": [float(x) for x in t_fus],
             "kernel_vs_hand_fused": ratio, "agreement_rad": check["agreement_rad"], "bitwise": check["bitwise"],
             "agrees": check["agrees"]}
+
+
+def fused_lines(fused: dict) -> str:
+    """The sentence under fitsmc's own figures (docs/benchmarks.md) on the hand-fused ceiling."""
+    agree = (f"its trajectory equals fitsmc's {'bitwise' if fused['bitwise'] else 'to ' + format(fused['agreement_rad'], '.1e') + ' rad'} "
+             f"at every one of the {fused['steps']:,} plant steps")
+    if fused["kernel_vs_hand_fused"] is None:
+        verdict = (f"it disagrees with fitsmc's ({fused['agreement_rad']:.1e} rad > {AGREEMENT_LIMIT_RAD:g} rad), "
+                   "so no ratio is reported")
+    else:
+        verdict = (f"fitsmc's kernel runs at {fused['kernel_vs_hand_fused']:.2f}x of it "
+                   f"({fused['fitsmc_steps_per_s']:,.0f} against {fused['fused_steps_per_s']:,.0f} steps/s, "
+                   f"CPU time, {fused['repeats']} alternating runs each)")
+    return ("Hand-fused ceiling (`fitsmc.bench_fused`): the kernel scenario written by hand as one numba function "
+            "(every block, the dynamics, the friction solve and RK4 inlined into loops over plain arrays, no "
+            f"tuples or cfuncs); {agree}; {verdict}.")
