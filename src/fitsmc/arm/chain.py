@@ -26,6 +26,7 @@ from typing import NamedTuple
 import numpy as np
 
 from .._jit import kernel
+from .._view import view2, view3
 
 REVOLUTE = 0.0
 PRISMATIC = 1.0
@@ -170,19 +171,19 @@ def unpack_model(p, off):
     o += n
     offset = p[o:o + n]
     o += n
-    rot = p[o:o + 9 * n].reshape((n, 3, 3))
+    rot = view3(p, o, n, 3, 3)
     o += 9 * n
-    pos = p[o:o + 3 * n].reshape((n, 3))
+    pos = view2(p, o, n, 3)
     o += 3 * n
-    base_rot = p[o:o + 9].reshape((3, 3))
+    base_rot = view2(p, o, 3, 3)
     o += 9
     base_pos = p[o:o + 3]
     o += 3
     mass = p[o:o + n]
     o += n
-    com = p[o:o + 3 * n].reshape((n, 3))
+    com = view2(p, o, n, 3)
     o += 3 * n
-    inertia = p[o:o + 9 * n].reshape((n, 3, 3))
+    inertia = view3(p, o, n, 3, 3)
     o += 9 * n
     armature = p[o:o + n]
     o += n
@@ -200,28 +201,28 @@ def work_size(n: int) -> int:
 def work_from_buffer(b, off, n):
     """An :class:`ArmWork` of views into the flat buffer ``b`` from ``off``; returns (work, next)."""
     o = off
-    R = b[o:o + 9 * (n + 1)].reshape((n + 1, 3, 3))
+    R = view3(b, o, n + 1, 3, 3)
     o += 9 * (n + 1)
-    og = b[o:o + 3 * (n + 1)].reshape((n + 1, 3))
+    og = view2(b, o, n + 1, 3)
     o += 3 * (n + 1)
-    c = b[o:o + 3 * n].reshape((n, 3))
+    c = view2(b, o, n, 3)
     o += 3 * n
-    Iw = b[o:o + 9 * n].reshape((n, 3, 3))
+    Iw = view3(b, o, n, 3, 3)
     o += 9 * n
-    om = b[o:o + 3 * n].reshape((n, 3))
+    om = view2(b, o, n, 3)
     o += 3 * n
-    al = b[o:o + 3 * n].reshape((n, 3))
+    al = view2(b, o, n, 3)
     o += 3 * n
-    F = b[o:o + 3 * n].reshape((n, 3))
+    F = view2(b, o, n, 3)
     o += 3 * n
-    N = b[o:o + 3 * n].reshape((n, 3))
+    N = view2(b, o, n, 3)
     o += 3 * n
-    M = b[o:o + n * n].reshape((n, n))
+    M = view2(b, o, n, n)
     o += n * n
-    L = b[o:o + n * n].reshape((n, n))
+    L = view2(b, o, n, n)
     o += n * n
     h = b[o:o + n]
     o += n
-    v3 = b[o:o + 24].reshape((8, 3))
+    v3 = view2(b, o, 8, 3)
     o += 24
     return ArmWork(R, og, c, Iw, om, al, F, N, M, L, h, v3), o
