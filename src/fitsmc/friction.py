@@ -277,7 +277,7 @@ def lugre_step(m, v, z, dt, z_new, z_mean, zdot_mean):
         zdot_mean[i] = r * phi1
 
 
-@kernel(refcount=False)
+@kernel(forceinline=True, refcount=False)
 def _phi12_d(x):
     """phi1, phi2 of :func:`_phi12` and their derivatives phi1'(x), phi2'(x) for x >= 0.
 
@@ -299,7 +299,7 @@ def _phi12_d(x):
     return phi1, phi2, d1, d2
 
 
-@kernel(refcount=False)
+@kernel(forceinline=True, refcount=False)
 def lugre_held(m, i, v, z0, dt):
     """Joint ``i`` over a step ``dt`` with ``v`` held: ``(z_new, T_held, dT_held/dv)``.
 

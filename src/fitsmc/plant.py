@@ -282,7 +282,7 @@ def _factor_solve(pw, dt, rhs, x):
     return dyn.cholesky_solve(A, rhs, pw.mat[2], x)
 
 
-@kernel(refcount=False)
+@kernel(forceinline=True, refcount=False)
 def _friction_eval(fric, pw, z, dt):
     """Held friction ``T``, clamped slope ``max(dT/dv, 0)`` and ``z_new`` at the ``v`` in ``pw``."""
     b = pw.buf

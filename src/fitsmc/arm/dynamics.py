@@ -363,7 +363,7 @@ def cholesky_substitute(L, b, x):
         x[i] = s / L[i, i]
 
 
-@kernel(refcount=False, python=True)
+@kernel(refcount=False, python=True, forceinline=True)
 def forward_dynamics(model, work, q, qd, tau, qdd):
     """Joint accelerations ``qdd = M^-1 (tau - C qd - G)`` (Eq. 10, second row, without T_F).
 
@@ -371,10 +371,11 @@ def forward_dynamics(model, work, q, qd, tau, qdd):
 
     Notes
     -----
-    Its callees are inlined into it at numba-IR level, and it is itself a normal call: measured
-    on this machine, this halves the plant step against plain calls (every call passes the
-    model and scratch tuples by value) at half the compile time of inlining everything
-    (6.2 s vs 11.2 s for the plant step, same speed within noise).
+    Its callees are inlined into it by LLVM (``forceinline``), and so is it into the plant step:
+    as a call it passed the model and scratch tuples (~200 machine words) by value four times
+    per plant step; inlined, the kernel scenario ran about 8 % faster (CPU time, issue 14
+    item 4), with no longer first JIT (LLVM inlining, not numba-IR inlining, which had cost
+    5 s of compile time).
     """
     forward_kinematics(model, work, q)
     crba(model, work, work.M, True)
