@@ -7,7 +7,7 @@ import sys
 import pytest
 
 KEYS = ("kernel_steps_per_s", "numpy_ratio", "paper_run_s", "paper_converged", "jit_first_s", "cold_start_s",
-        "batch_speedup", "step_latency_us", "machine")
+        "batch_speedup", "step_latency_us", "kernel_vs_hand_fused", "machine")
 
 
 @pytest.mark.slow

@@ -49,9 +49,13 @@ def test_one_compiled_signature_per_dynamics_kernel(tmp_path):
     out = subprocess.run([sys.executable, "-c", _PROBE], env=env, capture_output=True, text=True, check=True)
     sigs = json.loads(out.stdout.strip().splitlines()[-1])
     for name, s in sigs.items():
-        # the plant (run_loop), the FIT-SMC controller and check_step reach each kernel with one type
-        assert len(s) == 1, (name, s)
-        assert "readonly" not in s[0], (name, s[0])
+        # the plant (run_loop), the FIT-SMC controller and check_step reach each kernel with one type;
+        # rnea twice on purpose: with qdd (the controllers) and qdd = None (the plant's bias, no qdd terms)
+        if name == "rnea":
+            assert len(s) == 2 and sum("none" in x for x in s) == 1, (name, s)
+        else:
+            assert len(s) == 1, (name, s)
+        assert not any("readonly" in x for x in s), (name, s)
 
 
 def test_kernel_model_is_a_writable_equal_copy():

@@ -293,7 +293,9 @@ def _friction_eval(fric, pw, z, dt):
         b[_DTDV, i] = d_i if d_i > 0.0 else 0.0
 
 
-@kernel(refcount=False)
+# inlined into the loop by LLVM (its one call site passes ~300 words of model and scratch
+# tuples by value per plant step)
+@kernel(forceinline=True, refcount=False)
 def plant_solve(arm, fric, pw, q, qd, z, tau, dt, tf_out):
     """Compute one plant step from ``(q, qd, z)`` into ``pw`` (module docstring); no state change.
 

@@ -213,7 +213,11 @@ def rnea(model, work, qd, qdd, gravity_scale, tau, include_actuator=True):
     """Inverse dynamics ``tau = M qdd + C(q, qd) qd + gravity_scale * G(q)`` (Eq. 1 without T_F).
 
     Recursive Newton-Euler in base-frame coordinates; needs :func:`forward_kinematics` first.
-    Gravity enters as an upward acceleration of the base.
+    Gravity enters as an upward acceleration of the base.  ``qdd = None`` is ``qdd = 0`` (the
+    bias ``C qd + gravity_scale G``): numba compiles that case without the ``qdd`` terms, which
+    would only add products with an exact 0 (the same numbers up to the sign of a zero; measured
+    with the plant's four calls per step, with the LLVM-inlined plant step: ~9 % of the kernel
+    scenario's CPU time, issue 14 item 4).
     """
     n = model.mass.shape[0]
     R = work.R
@@ -236,20 +240,31 @@ def rnea(model, work, qd, qdd, gravity_scale, tau, include_actuator=True):
         z1 = R[i, 1, 2]
         z2 = R[i, 2, 2]
         qdi = qd[i]
-        qddi = qdd[i]
         if model.jtype[i] == 0.0:
             # alpha_i = alpha_{i-1} + z qdd + w_{i-1} x z qd
-            a0 += z0 * qddi + (w1 * z2 - w2 * z1) * qdi
-            a1 += z1 * qddi + (w2 * z0 - w0 * z2) * qdi
-            a2 += z2 * qddi + (w0 * z1 - w1 * z0) * qdi
+            if qdd is None:
+                a0 += (w1 * z2 - w2 * z1) * qdi
+                a1 += (w2 * z0 - w0 * z2) * qdi
+                a2 += (w0 * z1 - w1 * z0) * qdi
+            else:
+                qddi = qdd[i]
+                a0 += z0 * qddi + (w1 * z2 - w2 * z1) * qdi
+                a1 += z1 * qddi + (w2 * z0 - w0 * z2) * qdi
+                a2 += z2 * qddi + (w0 * z1 - w1 * z0) * qdi
             w0 += z0 * qdi
             w1 += z1 * qdi
             w2 += z2 * qdi
         else:
             # the link's point at o_i slides: a += z qdd + 2 w x z qd (w, alpha unchanged)
-            ao[0] += z0 * qddi + 2.0 * (w1 * z2 - w2 * z1) * qdi
-            ao[1] += z1 * qddi + 2.0 * (w2 * z0 - w0 * z2) * qdi
-            ao[2] += z2 * qddi + 2.0 * (w0 * z1 - w1 * z0) * qdi
+            if qdd is None:
+                ao[0] += 2.0 * (w1 * z2 - w2 * z1) * qdi
+                ao[1] += 2.0 * (w2 * z0 - w0 * z2) * qdi
+                ao[2] += 2.0 * (w0 * z1 - w1 * z0) * qdi
+            else:
+                qddi = qdd[i]
+                ao[0] += z0 * qddi + 2.0 * (w1 * z2 - w2 * z1) * qdi
+                ao[1] += z1 * qddi + 2.0 * (w2 * z0 - w0 * z2) * qdi
+                ao[2] += z2 * qddi + 2.0 * (w0 * z1 - w1 * z0) * qdi
         om[i, 0] = w0
         om[i, 1] = w1
         om[i, 2] = w2
@@ -313,7 +328,7 @@ def rnea(model, work, qd, qdd, gravity_scale, tau, include_actuator=True):
             t = R[i, 0, 2] * n0 + R[i, 1, 2] * n1 + R[i, 2, 2] * n2
         else:
             t = R[i, 0, 2] * f[0] + R[i, 1, 2] * f[1] + R[i, 2, 2] * f[2]
-        if include_actuator:
+        if include_actuator and qdd is not None:
             t += model.armature[i] * qdd[i]
         tau[i] = t
 
@@ -380,13 +395,16 @@ def forward_dynamics(model, work, q, qd, tau, qdd):
     forward_kinematics(model, work, q)
     crba(model, work, work.M, True)
     n = q.shape[0]
-    # bias h = C qd + G via RNEA with qdd = 0 (qdd buffer reused as zero input)
-    for i in range(n):
-        qdd[i] = 0.0
-    rnea(model, work, qd, qdd, 1.0, work.h, True)
+    # bias h = C qd + G via RNEA with qdd = 0
+    rnea(model, work, qd, None, 1.0, work.h, True)
     for i in range(n):
         work.h[i] = tau[i] - work.h[i]
-    return cholesky_solve(work.M, work.h, work.L, qdd)
+    code = cholesky_solve(work.M, work.h, work.L, qdd)
+    if code != 0:
+        # M not positive definite: no acceleration (as before the bias skipped the zeroed qdd)
+        for i in range(n):
+            qdd[i] = 0.0
+    return code
 
 
 # ----------------------------------------------------------------------------- Coriolis matrix
