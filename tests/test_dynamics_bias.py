@@ -1,7 +1,6 @@
 """rnea with qdd = None (the bias C qd + G) equals rnea with zero accelerations, on any chain."""
 
 import numpy as np
-import pytest
 from hypothesis import given, settings, strategies as st
 
 import fitsmc

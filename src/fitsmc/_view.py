@@ -12,8 +12,6 @@ Under ``NUMBA_DISABLE_JIT`` it is the slice and reshape it replaces.
 
 from __future__ import annotations
 
-import numpy as np
-
 from ._jit import JIT_DISABLED
 
 
@@ -92,4 +90,4 @@ else:
         return _c_view_unchecked(a, off, (d0, d1, d2))
 
 
-__all__ = ["view2", "view3", "np"]
+__all__ = ["view2", "view3"]

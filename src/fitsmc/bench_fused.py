@@ -27,14 +27,10 @@ from __future__ import annotations
 
 import time
 
+import numba
 import numpy as np
 
 from ._jit import JIT_DISABLED
-
-try:  # the kernel is plain Python under NUMBA_DISABLE_JIT (numba.njit returns the function)
-    import numba
-except ImportError:  # pragma: no cover - numba is a hard dependency of fitsmc
-    numba = None
 
 #: per-link columns of the ``link`` array (the chain of :mod:`fitsmc.arm.chain`)
 L_OFFSET, L_ROT, L_POS, L_MASS, L_COM, L_INERTIA, L_ARMATURE = 0, 1, 10, 13, 14, 17, 26
@@ -51,7 +47,8 @@ FUSED_OK, FUSED_DIVERGED, FUSED_SINGULAR, FUSED_TORQUE = 0, 1, 2, 3
 
 
 def _njit(f):
-    if JIT_DISABLED or numba is None:
+    # plain Python under NUMBA_DISABLE_JIT (coverage and debuggers see the source)
+    if JIT_DISABLED:
         return f
     # the settings of every fitsmc kernel (fitsmc._jit.kernel): IEEE NaN semantics, no fastmath
     return numba.njit(cache=True, nogil=True, error_model="numpy", _nrt=True)(f)
