@@ -108,6 +108,8 @@ def test_run_fused_refuses_bad_times(bad):
         bf.run_fused(bad)
     with pytest.raises(ValueError, match=r"dt must be a finite number > 0 s"):
         bf.run_fused(0.01, dt=bad)
+    with pytest.raises(ValueError, match=r"log_period must be a finite number > 0 s"):
+        bf.run_fused(0.01, log_period=bad)
 
 
 def test_fused_reports_a_non_finite_torque():

@@ -842,7 +842,7 @@ def run_fused(t_final: float = 5.0, dt: float = 1e-4, log_period: float | None =
     ``packed`` replaces :func:`pack_scenario`'s arrays (a test perturbs them)."""
     from .bench import Q_FINAL, kernel_scenario
 
-    for name, val in (("t_final", t_final), ("dt", dt)):
+    for name, val in (("t_final", t_final), ("dt", dt), ("log_period", 1.0 if log_period is None else log_period)):
         if isinstance(val, bool) or not isinstance(val, (int, float)) or not (np.isfinite(val) and val > 0):
             raise ValueError(f"bench_fused: {name} must be a finite number > 0 s, got {val!r}")
     arm, fr, kw = kernel_scenario(t_final, dt)
