@@ -16,6 +16,10 @@ from helpers import ROOT
 SRC = ROOT / "src" / "fitsmc"
 #: the most lines a module may have (the issue's "about 500"; aim for ~450 to leave room for hooks)
 MAX_LINES = 500
+#: modules allowed past it, each with its reason (a test below checks they still need it)
+EXEMPT = {
+    "bench_fused_kernel.py": "one hand-fused numba function on purpose (issue 14's ceiling): splitting it would undo what it measures",
+}
 
 
 def _modules() -> dict:
@@ -36,9 +40,15 @@ def oversized(limit: int = MAX_LINES, root: Path = SRC) -> list:
 
 
 def test_no_module_is_over_500_lines():
-    big = oversized()
+    big = [(n, p) for n, p in oversized() if p not in EXEMPT]
     assert not big, "modules over %d lines (split them by reason to change): %s" % (
         MAX_LINES, ", ".join(f"{p} ({n})" for n, p in big))
+
+
+def test_every_exemption_is_still_needed():
+    # an exempt module that shrank below the limit loses its exemption
+    big = {p for _, p in oversized()}
+    assert set(EXEMPT) <= big, f"exempt but no longer over {MAX_LINES} lines: {sorted(set(EXEMPT) - big)}"
 
 
 def test_the_size_check_names_the_offenders(tmp_path):

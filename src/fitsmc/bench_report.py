@@ -16,6 +16,7 @@ TARGETS = {
     "cold_start_s": ("<=", 3.0),
     "batch_speedup": (">=", 1.7),
     "step_latency_us": ("<=", 5.0),
+    "kernel_vs_hand_fused": (">=", 1.0),
 }
 
 
@@ -48,6 +49,8 @@ def markdown_table(result: dict) -> str:
         row("reference: kernel / plain NumPy loop", "numpy_ratio", ratio, "x", "{:,.0f}")
     else:
         row("reference: kernel / plain NumPy loop", "numpy_ratio", None, "x")
+    row("kernel / hand-fused numba kernel, same run (steps/s ratio)", "kernel_vs_hand_fused",
+        d["fused"]["ratio"] if d.get("fused") else None, "x", "{:.2f}")
     row("paper run after JIT [s] (RED + FFNN + FIT-SMC, 5 s)", "paper_run_s", d["paper"]["wall_s"], "s", "{:.3f}")
     row("first JIT [s] (empty cache)", "jit_first_s", d["jit"].get("jit_first_s"), "s", "{:.2f}")
     row("cold start to first result [s] (cache warm)", "cold_start_s", d["jit"]["cold_start_s"], "s", "{:.2f}")
@@ -70,6 +73,10 @@ def markdown_table(result: dict) -> str:
                 f"**{d['batch']['serial_equals_parallel']}**.", ""]
     if d.get("numpy"):
         tail.append(f"NumPy loop: {d['numpy']['steps_per_s']['median']:,.0f} steps/s over {d['numpy']['steps']} steps.")
+    if d.get("fused"):
+        from .bench_fused import fused_lines
+
+        tail += ["", fused_lines(d["fused"])]
     bd = d["jit"].get("compile_breakdown_s")
     if bd:
         tail += ["", "Where the first JIT goes (empty cache, one process, seconds): "

@@ -1,0 +1,185 @@
+"""The bench's kernel scenario written by hand as one numba function: the ceiling fitsmc is held to.
+
+:func:`fitsmc.bench.kernel_scenario` (4 joints of the ED-7220C, LuGre on every joint, FIT-SMC
+with ``feedback = "none"`` on the true state, plant step 0.1 ms, one control update per plant
+step) is coded here the way a competent numba programmer would write that one closed loop:
+one ``@njit`` function (:func:`fitsmc.bench_fused_kernel.fused_run`) whose body holds the step reference, FIT-SMC (Eqs. 27-37 as corrected
+in :mod:`fitsmc.controller.fitsmc`), the forward kinematics, CRBA and RNEA of the chain
+(Eq. 1), the Cholesky solves, the implicit LuGre friction solve (Eqs. 6-9, exact bristle
+update, :mod:`fitsmc.friction`) and RK4 (:mod:`fitsmc.plant`), as loops over plain float64
+arrays: no tuples, no cfuncs, no function pointers, no calls, scratch allocated once per run.
+
+It computes the same map as fitsmc's kernel, operation for operation (the same expressions in
+the same order, no ``fastmath``), so its trajectory is bitwise fitsmc's; the test
+``tests/test_bench_fused.py`` checks the agreement at every plant step.  What it does not do
+that fitsmc does: it knows the blocks at compile time (no block dispatch), skips the RNEA's
+``qdd`` terms in the plant's bias (they are products with an exact 0), logs only ``q, qd, z,
+tau``, and has no end stops, no frictionless joints, no prismatic joints (the scenario has
+none; :func:`pack_scenario` refuses them).  The controller's kinematics at ``q`` are not shared
+with the plant's, although the scenario's nominal model equals the plant's: fitsmc's controller
+only knows the nominal model, so sharing them would measure a shortcut no fitsmc run may take.
+
+:func:`bench_fused` times both kernels in the same process, alternating repeats, and reports
+``kernel_vs_hand_fused`` = fitsmc steps/s over fused steps/s (``fitsmc bench --json``).
+"""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+
+
+from .bench_fused_kernel import (L_OFFSET, L_ROT, L_POS, L_MASS, L_COM, L_INERTIA, L_ARMATURE, LINK_COLS, W_BASE_ROT, W_BASE_POS, W_GRAVITY, F_S0, F_S1, F_S2, F_TC, F_TS, F_WS, F_K, G_ALPHA, G_BETA, G_GAMMA, G_U1, G_U2, G_PHI, X_Q, X_QD, X_Z, X_TAU, FUSED_OK, FUSED_DIVERGED, FUSED_SINGULAR, FUSED_TORQUE, fused_run)  # noqa: F401
+
+
+def pack_scenario(arm, friction, controller, q_final):
+    """The arrays :func:`fused_run` takes, from the scenario's objects: ``(link, world, fric, gains,
+    q_final)``.  Refuses what the hand-fused kernel does not code (one-line ValueError)."""
+    from .controller import FITSMC
+
+    m = arm.model
+    n = arm.n
+    if np.any(np.asarray(m.jtype) != 0.0):
+        raise ValueError(f"bench_fused: arm.jtype must be all revolute (0), got {np.asarray(m.jtype).tolist()}")
+    if np.any(np.asarray(friction.enabled) != 1.0):
+        raise ValueError(f"bench_fused: friction.enabled must be true on every joint, got {friction.enabled.tolist()}")
+    if not isinstance(controller, FITSMC):
+        raise ValueError(f"bench_fused: controller must be FITSMC, got {type(controller).__name__}")
+    for key, want in (("switch", "sat"), ("feedback", "none"), ("reaching_inside_mass", True)):
+        if getattr(controller, key) != want:
+            raise ValueError(f"bench_fused: controller.{key} must be {want!r}, got {getattr(controller, key)!r}")
+    if controller.n != n or friction.n != n:
+        raise ValueError(f"bench_fused: controller and friction must have {n} joints, got {controller.n}, {friction.n}")
+    link = np.zeros((n, LINK_COLS))
+    link[:, L_OFFSET] = m.offset
+    link[:, L_ROT:L_ROT + 9] = np.asarray(m.rot).reshape(n, 9)
+    link[:, L_POS:L_POS + 3] = m.pos
+    link[:, L_MASS] = m.mass
+    link[:, L_COM:L_COM + 3] = m.com
+    link[:, L_INERTIA:L_INERTIA + 9] = np.asarray(m.inertia).reshape(n, 9)
+    link[:, L_ARMATURE] = m.armature
+    world = np.concatenate([np.asarray(m.base_rot).ravel(), m.base_pos, m.gravity]).astype(np.float64)
+    fric = np.stack([friction.sigma0, friction.sigma1, friction.sigma2, friction.tau_coulomb, friction.tau_static,
+                     friction.omega_stribeck, friction.exponent], axis=1).astype(np.float64)
+    gains = np.stack([controller.alpha, controller.beta, controller.exponent, controller.reaching_linear,
+                      controller.reaching_switch, controller.boundary_layer], axis=1).astype(np.float64)
+    qf = np.ascontiguousarray(np.broadcast_to(np.asarray(q_final, dtype=np.float64), (n,)))
+    return (np.ascontiguousarray(link), world, np.ascontiguousarray(fric), np.ascontiguousarray(gains), qf)
+
+
+def run_fused(t_final: float = 5.0, dt: float = 1e-4, log_period: float | None = None, packed=None) -> dict:
+    """The hand-fused kernel on :func:`fitsmc.bench.kernel_scenario`: logs ``t`` (K,) and ``q, qd,
+    z, tau`` (K, n) every ``log_period`` (default: the scenario's, 1 ms), the final state included.
+
+    ``packed`` replaces :func:`pack_scenario`'s arrays (a test perturbs them)."""
+    from .bench_scenarios import Q_FINAL, kernel_scenario
+
+    for name, val in (("t_final", t_final), ("dt", dt), ("log_period", 1.0 if log_period is None else log_period)):
+        if isinstance(val, bool) or not isinstance(val, (int, float)) or not (np.isfinite(val) and val > 0):
+            raise ValueError(f"bench_fused: {name} must be a finite number > 0 s, got {val!r}")
+    arm, fr, kw = kernel_scenario(t_final, dt)
+    log_period = kw["log_period"] if log_period is None else log_period
+    log_every = max(1, int(round(log_period / dt)))
+    if packed is None:
+        packed = pack_scenario(arm, fr, kw["controller"], Q_FINAL)
+    n_steps = int(round(t_final / dt))
+    n_log = n_steps // log_every + 1
+    log_t = np.zeros(n_log)
+    log_x = np.zeros((n_log, 4, arm.n))
+    status = np.zeros(3, dtype=np.int64)
+    x0 = np.zeros((3, arm.n))
+    fused_run(*packed, x0, float(dt), n_steps, log_every, log_t, log_x, status)
+    k = int(status[2])
+    return {"time": log_t[:k], "q": log_x[:k, X_Q], "qd": log_x[:k, X_QD], "z": log_x[:k, X_Z],
+            "tau": log_x[:k, X_TAU], "code": int(status[0]), "steps": int(status[1])}
+
+
+#: the largest |q_fitsmc - q_fused| [rad] at any plant step for the two kernels to count as the same map
+AGREEMENT_LIMIT_RAD = 1e-12
+
+
+def agreement(fitsmc_q, fused_q) -> float:
+    """max |q_fitsmc - q_fused| [rad] over every logged sample and joint; inf when the two logs
+    differ in length or hold a non-finite value (NaN never passes)."""
+    a = np.asarray(fitsmc_q, dtype=np.float64)
+    b = np.asarray(fused_q, dtype=np.float64)
+    if a.shape != b.shape or a.size == 0:
+        return float("inf")
+    d = np.abs(a - b)
+    if not np.all(np.isfinite(d)):
+        return float("inf")
+    return float(d.max())
+
+
+def check_agreement(t_final: float = 5.0, dt: float = 1e-4, packed=None) -> dict:
+    """Both kernels with a log at every plant step: ``{"agreement_rad", "bitwise", "steps", "agrees"}``."""
+    from .simulation import simulate
+    from .bench_scenarios import kernel_scenario
+
+    arm, fr, kw = kernel_scenario(t_final, dt)
+    kw["log_period"] = dt
+    res = simulate(arm, fr, **kw)
+    fz = run_fused(t_final, dt, log_period=dt, packed=packed)
+    d = agreement(res.q, fz["q"])
+    bitwise = bool(d == 0.0 and all(np.array_equal(getattr(res, k), fz[k]) for k in ("qd", "z", "tau")))
+    return {"agreement_rad": d, "bitwise": bitwise, "steps": int(res.meta["plant_steps"]),
+            "agrees": bool(d <= AGREEMENT_LIMIT_RAD), "limit_rad": AGREEMENT_LIMIT_RAD}
+
+
+def bench_fused(repeats: int = 5, t_final: float = 5.0, log=None) -> dict:
+    """fitsmc's kernel scenario (``simulate``, as ``fitsmc bench``'s kernel figure) and the hand-fused
+    kernel timed in the same process, alternating, ``max(5, repeats)`` runs each after a warm-up.
+
+    Times are CPU seconds of this process (``time.process_time``), so other load on a shared
+    machine inflates neither side; the ratio counts only when the trajectories agree.
+    """
+    from .simulation import simulate
+    from .bench_scenarios import Q_FINAL, kernel_scenario
+
+    repeats = max(5, int(repeats))
+    check = check_agreement(t_final)
+    if log:
+        log(f"hand-fused kernel agrees with fitsmc's to {check['agreement_rad']:.1e} rad "
+            f"({'bitwise' if check['bitwise'] else 'not bitwise'}) over {check['steps']:,} steps")
+    arm, fr, kw = kernel_scenario(t_final)
+    packed = pack_scenario(arm, fr, kw["controller"], Q_FINAL)
+    simulate(arm, fr, **kw)
+    run_fused(t_final, packed=packed)
+    t_fit, t_fus = [], []
+    steps = int(round(t_final / 1e-4))
+    for _ in range(repeats):
+        c0 = time.process_time()
+        simulate(arm, fr, **kw)
+        t_fit.append(time.process_time() - c0)
+        c0 = time.process_time()
+        run_fused(t_final, packed=packed)
+        t_fus.append(time.process_time() - c0)
+    fit = steps / np.median(t_fit)
+    fus = steps / np.median(t_fus)
+    ratio = float(fit / fus) if check["agrees"] else None
+    # per alternating pair: fitsmc steps/s over fused steps/s = fused time over fitsmc time
+    pairs = [b / a for a, b in zip(t_fit, t_fus)]
+    stats = ({"median": ratio, "min": float(min(pairs)), "max": float(max(pairs)), "n": repeats}
+             if ratio is not None else None)
+    return {"ratio": stats, "steps": steps, "repeats": repeats, "clock": "process_time",
+            "fitsmc_steps_per_s": float(fit), "fused_steps_per_s": float(fus),
+            "fitsmc_cpu_s": [float(x) for x in t_fit], "fused_cpu_s": [float(x) for x in t_fus],
+            "kernel_vs_hand_fused": ratio, "agreement_rad": check["agreement_rad"], "bitwise": check["bitwise"],
+            "agrees": check["agrees"]}
+
+
+def fused_lines(fused: dict) -> str:
+    """The sentence under fitsmc's own figures (docs/benchmarks.md) on the hand-fused ceiling."""
+    agree = (f"its trajectory equals fitsmc's {'bitwise' if fused['bitwise'] else 'to ' + format(fused['agreement_rad'], '.1e') + ' rad'} "
+             f"at every one of the {fused['steps']:,} plant steps")
+    if fused["kernel_vs_hand_fused"] is None:
+        verdict = (f"it disagrees with fitsmc's ({fused['agreement_rad']:.1e} rad > {AGREEMENT_LIMIT_RAD:g} rad), "
+                   "so no ratio is reported")
+    else:
+        verdict = (f"fitsmc's kernel runs at {fused['kernel_vs_hand_fused']:.2f}x of it "
+                   f"({fused['fitsmc_steps_per_s']:,.0f} against {fused['fused_steps_per_s']:,.0f} steps/s, "
+                   f"CPU time, {fused['repeats']} alternating runs each)")
+    return ("Hand-fused ceiling (`fitsmc.bench_fused`): the kernel scenario written by hand as one numba function "
+            "(every block, the dynamics, the friction solve and RK4 inlined into loops over plain arrays, no "
+            f"tuples or cfuncs); {agree}; {verdict}.")
