@@ -59,9 +59,7 @@ def step_reference(p, t, out):
     return 0
 
 
-@component(REFERENCE_SIG)
-def _step_c(p, t, out):
-    return step_reference(p, t, out)
+_step_c = component(REFERENCE_SIG)(step_reference)
 
 
 @register("reference", "step", StepReferenceConfig)
@@ -153,9 +151,7 @@ def quintic_reference(p, t, out):
     return 0
 
 
-@component(REFERENCE_SIG)
-def _quintic_c(p, t, out):
-    return quintic_reference(p, t, out)
+_quintic_c = component(REFERENCE_SIG)(quintic_reference)
 
 
 @register("reference", "quintic", QuinticReferenceConfig)
@@ -230,9 +226,7 @@ def sine_reference(p, t, out):
     return 0
 
 
-@component(REFERENCE_SIG)
-def _sine_c(p, t, out):
-    return sine_reference(p, t, out)
+_sine_c = component(REFERENCE_SIG)(sine_reference)
 
 
 @register("reference", "sine", SineReferenceConfig)

@@ -57,9 +57,7 @@ def ideal_encoder(p, st, t, truth, q_meas):
     return 0
 
 
-@component(SENSOR_SIG)
-def _ideal_encoder_c(p, st, t, truth, q_meas):
-    return ideal_encoder(p, st, t, truth, q_meas)
+_ideal_encoder_c = component(SENSOR_SIG)(ideal_encoder)
 
 
 @kernel
@@ -70,9 +68,7 @@ def ideal_actuator(p, st, t, tau_cmd, tau):
     return 0
 
 
-@component(ACTUATOR_SIG)
-def _ideal_actuator_c(p, st, t, tau_cmd, tau):
-    return ideal_actuator(p, st, t, tau_cmd, tau)
+_ideal_actuator_c = component(ACTUATOR_SIG)(ideal_actuator)
 
 
 @register("sensor", "ideal", IdealSensorConfig)
@@ -174,9 +170,7 @@ def encoder_step(p, st, t, truth, q_meas):
     return 0
 
 
-@component(SENSOR_SIG)
-def _encoder_c(p, st, t, truth, q_meas):
-    return encoder_step(p, st, t, truth, q_meas)
+_encoder_c = component(SENSOR_SIG)(encoder_step)
 
 
 def _per_joint(name, v, n, *, lo, lo_open, unit):
@@ -346,9 +340,7 @@ def limited_actuator_step(p, st, t, tau_cmd, tau):
     return 0
 
 
-@component(ACTUATOR_SIG)
-def _limited_actuator_c(p, st, t, tau_cmd, tau):
-    return limited_actuator_step(p, st, t, tau_cmd, tau)
+_limited_actuator_c = component(ACTUATOR_SIG)(limited_actuator_step)
 
 
 @kernel
