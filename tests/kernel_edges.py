@@ -815,3 +815,51 @@ def run_all(names=None) -> dict:
 
 if __name__ == "__main__":
     json.dump(run_all(), sys.stdout)
+
+
+@case("_view.view2", "_view.view3")
+def view_edges():
+    # empty views (a zero dimension, offset at the very end), the whole buffer, and offsets or
+    # sizes past the end (ValueError under the JIT as in Python)
+    from fitsmc._view import view2, view3
+
+    a = np.arange(12.0)
+    out = []
+    for off, d0, d1 in ((0, 0, 5), (12, 0, 0), (0, 3, 4), (6, 2, 3), (11, 1, 1)):
+        out += flat(view2(a, off, d0, d1))
+    for off, d0, d1, d2 in ((0, 0, 2, 2), (0, 2, 2, 3), (4, 2, 2, 2)):
+        out += flat(view3(a, off, d0, d1, d2))
+    for bad in ((-1, 1, 1), (11, 1, 2), (0, 13, 1)):
+        try:
+            view2(a, *bad)
+            out.append(0.0)
+        except ValueError:
+            out.append(1.0)
+    try:
+        view3(a, 10, 1, 1, 3)
+        out.append(0.0)
+    except ValueError:
+        out.append(1.0)
+    return out
+
+
+@case("bench_fused_kernel.fused_run")
+def fused_run_edges():
+    # the hand-fused ceiling: no step at all (only the initial sample), a subnormal step, and a
+    # huge start state (the divergence check stops it at once with its code)
+    from fitsmc.bench_fused import pack_scenario
+    from fitsmc.bench_fused_kernel import fused_run
+    from fitsmc.bench_scenarios import Q_FINAL, kernel_scenario
+
+    arm, fr, kw = kernel_scenario(0.001, 1e-4)
+    packed = pack_scenario(arm, fr, kw["controller"], Q_FINAL)
+    out = []
+    for dt, n_steps, x_fill in ((1e-4, 0, 0.0), (SUB, 3, 0.0), (1e-4, 3, HUGE * 10), (1e-4, 3, 0.0)):
+        log_t = np.zeros(n_steps + 1)
+        log_x = np.zeros((n_steps + 1, 4, arm.n))
+        status = np.zeros(3, dtype=np.int64)
+        x0 = np.full((3, arm.n), x_fill)
+        fused_run(*packed, x0, float(dt), n_steps, 1, log_t, log_x, status)
+        k = int(status[2])
+        out += flat(status, log_t[:k], np.clip(log_x[:k], -1e300, 1e300))
+    return out
