@@ -15,6 +15,7 @@ after a warm-up, with min and max (:func:`_stats`).
 
 from __future__ import annotations
 
+import os
 import sys
 import time
 from concurrent.futures import ProcessPoolExecutor
@@ -136,6 +137,23 @@ def _batch_task(i: int) -> float:
     return float(res.q[-1, 0])
 
 
+def _batch_pid(_i: int) -> int:
+    time.sleep(0.05)       # long enough that an idle, initialised worker takes the next task
+    return os.getpid()
+
+
+def _every_worker_warm(ex, workers: int, rounds: int = 400) -> None:
+    """Return once every one of ``workers`` has run its initializer and a task.  A plain warm-up
+    map can be served by the first worker alone while the second still loads its JIT cache
+    (~1 s) inside the timed batch: measured, the speed-up read 1.33 and 1.83 in two runs."""
+    seen: set = set()
+    for _ in range(rounds):
+        seen |= set(ex.map(_batch_pid, range(workers)))
+        if len(seen) >= workers:
+            return
+    raise RuntimeError(f"bench batch: only {len(seen)} of {workers} workers started")
+
+
 def bench_batch(repeats: int, n_runs: int = 64) -> dict:
     import multiprocessing as mp
 
@@ -145,7 +163,7 @@ def bench_batch(repeats: int, n_runs: int = 64) -> dict:
         # a few runs per message: one run of 1 s simulated is ~30 ms, and per-task IPC is ~1 ms
         chunk = max(1, n_runs // (8 * workers))
         with ProcessPoolExecutor(max_workers=workers, mp_context=ctx, initializer=_batch_worker_init) as ex:
-            list(ex.map(_batch_task, range(workers)))          # every worker warm
+            _every_worker_warm(ex, workers)
             times = []
             for _ in range(max(1, repeats)):
                 t0 = time.perf_counter()
