@@ -33,6 +33,17 @@ def _add_config_options(p, *, formats: str | None = None, figures: bool = True) 
                        help="figure formats, comma-separated, of png, svg, pdf (default: png)")
 
 
+def _add_run_outputs(p, out_default, out_help=None, plots_help="skip the figures") -> None:
+    """``--out`` (required when ``out_default`` is None), ``--quiet`` and ``--no-plots`` of the
+    commands that simulate and plot (simulate, compare, montecarlo)."""
+    if out_default is None:
+        p.add_argument("--out", required=True, help=out_help)
+    else:
+        p.add_argument("--out", default=out_default, help=out_help or f"output directory (default: {out_default})")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.add_argument("--no-plots", action="store_true", help=plots_help)
+
+
 def build_parser(commands) -> argparse.ArgumentParser:
     """The parser of every command; ``commands`` holds ``cmd_<name>`` for each (a module)."""
     p = _Parser(prog="fitsmc", description=(
@@ -48,9 +59,7 @@ def build_parser(commands) -> argparse.ArgumentParser:
                        description="Simulate the closed loop described by a TOML config; write result.npz, "
                                    "result.csv, metrics.json, response.png and tool_path.png into --out.")
     s.add_argument("config", help="TOML config file (see configs/)")
-    s.add_argument("--out", required=True, help="output directory (created if missing)")
-    s.add_argument("--quiet", action="store_true", help="no progress bar")
-    s.add_argument("--no-plots", action="store_true", help="skip the figure")
+    _add_run_outputs(s, None, "output directory (created if missing)", "skip the figure")
     _add_config_options(s, formats="npz,csv")
     s.set_defaults(func=commands.cmd_simulate)
 
@@ -65,9 +74,7 @@ def build_parser(commands) -> argparse.ArgumentParser:
     c.add_argument("--engines", default=None,
                    help="comma-separated plant engines, e.g. fitsmc,mujoco: every controller on each, rows "
                         "labelled controller@engine (default: the config's plant.engine)")
-    c.add_argument("--out", default="results/compare", help="output directory (default: results/compare)")
-    c.add_argument("--quiet", action="store_true", help="no progress bar")
-    c.add_argument("--no-plots", action="store_true", help="skip the figures")
+    _add_run_outputs(c, "results/compare")
     _add_config_options(c, formats="")
     c.set_defaults(func=commands.cmd_compare)
 
@@ -86,9 +93,7 @@ def build_parser(commands) -> argparse.ArgumentParser:
     m.add_argument("--scheduler", default=None, metavar="ADDRESS",
                    help="run on a Dask distributed cluster, e.g. tcp://127.0.0.1:8786")
     m.add_argument("--resume", action="store_true", help="continue an interrupted batch in --out")
-    m.add_argument("--out", default="results/montecarlo", help="output directory (default: results/montecarlo)")
-    m.add_argument("--quiet", action="store_true", help="no progress bar")
-    m.add_argument("--no-plots", action="store_true", help="skip the figures")
+    _add_run_outputs(m, "results/montecarlo")
     m.add_argument("--check-step", action="store_true",
                    help="plant-step check: the batch at sim.dt_plant, /2 and /4 (in --out/dt_<step>, resumed), "
                         "medians, p95 and target fractions compared with bootstrap intervals; exit 1 when it fails")

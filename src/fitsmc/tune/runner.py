@@ -54,6 +54,17 @@ def _set_constraints(trial, tune, cons) -> None:
             trial.set_constraint(k, float(v))
 
 
+def _prune(study, trial, reason: str, progress=None) -> None:
+    """Tell ``trial`` PRUNED with its ``prune_reason`` (infeasible), and count it as done."""
+    import optuna
+
+    trial.set_user_attr("prune_reason", reason)
+    trial.set_user_attr("constraints", [0.0])
+    study.tell(trial, state=optuna.trial.TrialState.PRUNED)
+    if progress:
+        progress(trial.number)
+
+
 def _run_trials(cfg, controller: str, storage_url: str, out: Path, seed: int, count: int, progress=None) -> None:
     """Ask, run and tell ``count`` trials of the study (one process)."""
     import optuna
@@ -73,11 +84,7 @@ def _run_trials(cfg, controller: str, storage_url: str, out: Path, seed: int, co
         try:
             d = trial_config(cfg, controller, params)
         except ValueError as exc:
-            trial.set_user_attr("prune_reason", f"invalid gains: {' '.join(str(exc).split())[:300]}")
-            trial.set_user_attr("constraints", [0.0])
-            study.tell(trial, state=optuna.trial.TrialState.PRUNED)
-            if progress:
-                progress(trial.number)
+            _prune(study, trial, f"invalid gains: {' '.join(str(exc).split())[:300]}", progress)
             continue
         name = f"trial_{trial.number:04d}.toml"
         trial.set_user_attr("config_file", f"trials/{name}")
@@ -87,11 +94,7 @@ def _run_trials(cfg, controller: str, storage_url: str, out: Path, seed: int, co
         try:
             res = evaluate_scenarios(cfg, d)
         except Exception as exc:           # a block refused these gains: the trial fails, the study goes on
-            trial.set_user_attr("prune_reason", f"build/run error: {type(exc).__name__}: {' '.join(str(exc).split())[:300]}")
-            trial.set_user_attr("constraints", [0.0])
-            study.tell(trial, state=optuna.trial.TrialState.PRUNED)
-            if progress:
-                progress(trial.number)
+            _prune(study, trial, f"build/run error: {type(exc).__name__}: {' '.join(str(exc).split())[:300]}", progress)
             continue
         values, reason, cons = _score(cfg.tune, res, baseline)
         trial.set_user_attr("status", res["status"])
