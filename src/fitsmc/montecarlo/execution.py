@@ -307,14 +307,9 @@ def connect_dask(address: str, timeout: float | None = None):
     2 x ``timeout`` seconds (default :data:`CONNECT_TIMEOUT_S`; a handshake probe for tcp://,
     then the client created in a thread that is abandoned when it does not return in time)."""
     timeout = CONNECT_TIMEOUT_S if timeout is None else float(timeout)
-    try:
-        from distributed import Client
-    except ImportError:
-        # distributed (with dask and tornado) is an optional extra, used only here
-        raise ValueError("--scheduler needs Dask's 'distributed' package, which is not installed: "
-                         "pip install 'fitsmc[cluster]' (or run without --scheduler: local worker processes)") from None
-    if address.startswith("tcp://") or "://" not in address:
-        _probe_dask(address, timeout)
+    check_scheduler(address, timeout)     # distributed (an optional extra, used only here) installed, the handshake
+    from distributed import Client
+
     box = {}
 
     def make():
