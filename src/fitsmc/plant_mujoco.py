@@ -294,7 +294,7 @@ def run_mujoco(arm, friction, q, qd, z, steps, params, states, bus, *, n_sub: in
 
 def _run(mj, arm, friction, q, qd, z, steps, params, states, bus, *, n_sub, n_ctl, log_every, dt, t0, log, status,
          bar, joint_limits, chunk_wall_time, compiled):
-    from .simulation import _next_chunk
+    from .simulation import drive_chunks
 
     m = mujoco_model(arm, dt=dt, joint_limits=joint_limits)
     # a non-finite acceleration must reach the divergence check, not reset the state silently
@@ -311,21 +311,10 @@ def _run(mj, arm, friction, q, qd, z, steps, params, states, bus, *, n_sub, n_ct
     code = 0
     if fn is not None:
         fconf = np.array([dt, float(t0), DIVERGENCE_LIMIT])
-        done, step0, k = 0, 0, 1
-        while done < n_ctl:
-            last = done + k >= n_ctl
-            iconf = np.array([n_sub, k, log_every, step0, 1 if last else 0], dtype=np.int64)
-            c0 = _time.perf_counter()
-            code = run_loop_mujoco(fric, fn, m._address, d._address, qpos, qvel, z, d.qacc, qfrc, damping, damping0,
-                                   work, steps, params, states, bus, iconf, fconf, log, status)
-            done += k
-            if bar is not None:
-                bar.update(int(status[ST_STEP]) - step0)
-            step0 = int(status[ST_STEP])
-            if code != 0:
-                break
-            k = _next_chunk(k, _time.perf_counter() - c0, chunk_wall_time if math.isfinite(chunk_wall_time) else
-                            math.inf, n_ctl - done)
+        code, _calls = drive_chunks(
+            lambda iconf: run_loop_mujoco(fric, fn, m._address, d._address, qpos, qvel, z, d.qacc, qfrc, damping,
+                                          damping0, work, steps, params, states, bus, iconf, fconf, log, status),
+            n_ctl=n_ctl, n_sub=n_sub, log_every=log_every, status=status, bar=bar, chunk_wall_time=chunk_wall_time)
     else:
         code = _python_loop(mj, m, d, fric, qpos, qvel, z, qfrc, damping, damping0, work, steps, params, states, bus,
                             n_sub=n_sub, n_ctl=n_ctl, log_every=log_every, dt=dt, t0=t0, log=log, status=status,

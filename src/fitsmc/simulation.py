@@ -207,6 +207,32 @@ def _next_chunk(prev_k: int, prev_wall: float, target: float, remaining: int) ->
     return max(1, min(k, 8 * prev_k, remaining))
 
 
+def drive_chunks(call, *, n_ctl: int, n_sub: int, log_every: int, status, bar=None,
+                 chunk_wall_time: float = CHUNK_WALL_TIME) -> tuple[int, int]:
+    """Run ``n_ctl`` control updates as successive kernel calls ``call(iconf) -> code`` (both
+    engines' loops take ``iconf = [n_sub, k, log_every, start_step, last_chunk]``), so that Python
+    sees a KeyboardInterrupt between two calls; the first call is one update (it may include
+    loading the compiled kernel), later ones aim at ``chunk_wall_time`` seconds (all at once when
+    it is not finite).  Returns ``(code of the last call, number of calls)``."""
+    target = chunk_wall_time if math.isfinite(chunk_wall_time) else math.inf
+    done, step0, calls, code = 0, 0, 0, 0
+    k = 1 if math.isfinite(target) else n_ctl
+    while done < n_ctl:
+        last = done + k >= n_ctl
+        iconf = np.array([n_sub, k, log_every, step0, 1 if last else 0], dtype=np.int64)
+        c0 = _time.perf_counter()
+        code = call(iconf)
+        calls += 1
+        done += k
+        if bar is not None:
+            bar.update(int(status[ST_STEP]) - step0)
+        step0 = int(status[ST_STEP])
+        if code != 0:
+            break
+        k = _next_chunk(k, _time.perf_counter() - c0, target, n_ctl - done)
+    return code, calls
+
+
 def simulate(arm, friction, *, reference, controller, observer=None, estimator=None, sensor=None,
              actuator=None, t_final: float, dt_plant: float, control_period: float | None = None,
              log_period: float | None = None, q0=None, qd0=None, z0=None, t0: float = 0.0,
@@ -365,11 +391,6 @@ def simulate(arm, friction, *, reference, controller, observer=None, estimator=N
     # that Python sees a KeyboardInterrupt between two kernel calls (numba code cannot be
     # interrupted); chunked and single calls are bitwise identical
     wall0 = _time.perf_counter()
-    step0 = 0
-    done = 0
-    # the first call is one update (it may include loading the compiled kernel); later calls grow
-    k = 1 if math.isfinite(chunk_wall_time) else n_ctl
-    n_calls = 0
     if engine == "mujoco":
         from .plant_mujoco import run_mujoco
 
@@ -382,21 +403,10 @@ def simulate(arm, friction, *, reference, controller, observer=None, estimator=N
                    # not fitsmc's end stops (docs/robots.md compares the two)
                    joint_limits=joint_stops is not None)
         n_calls = 1
-        done = n_ctl
-    while done < n_ctl:
-        last = done + k >= n_ctl
-        iconf = np.array([n_sub, k, log_every, step0, 1 if last else 0], dtype=np.int64)
-        c0 = _time.perf_counter()
-        code = run_loop(model, fmodel, pw, q, qd, z, steps, params, states, bus, iconf,
-                        fconf, log, status)
-        n_calls += 1
-        done += k
-        if bar is not None:
-            bar.update(int(status[ST_STEP]) - step0)
-        step0 = int(status[ST_STEP])
-        if code != 0:
-            break
-        k = _next_chunk(k, _time.perf_counter() - c0, chunk_wall_time, n_ctl - done)
+    else:
+        _code, n_calls = drive_chunks(
+            lambda iconf: run_loop(model, fmodel, pw, q, qd, z, steps, params, states, bus, iconf, fconf, log, status),
+            n_ctl=n_ctl, n_sub=n_sub, log_every=log_every, status=status, bar=bar, chunk_wall_time=chunk_wall_time)
     if bar is not None:
         bar.close()
     wall = _time.perf_counter() - wall0
