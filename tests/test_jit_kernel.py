@@ -45,8 +45,28 @@ def test_entry_points_called_every_run_keep_their_wrapper():
     # everything below it
     from fitsmc.plant_mujoco import run_loop_mujoco
 
-    for k in (run_loop, dyn.forward_dynamics, run_loop_mujoco):
+    for k in (run_loop, run_loop_mujoco):
         assert not isinstance(k, Kernel) and not k.targetoptions.get("no_cpython_wrapper", False)
+
+
+def test_the_step_checks_of_every_run_call_no_compiled_dynamics(monkeypatch):
+    """The plant's step checks take M from NumPy (fitsmc.arm.numpy_dynamics), so the forward
+    dynamics is a kernel without a wrapper: no Python call of it is on a run's path."""
+    from fitsmc import plant
+    from fitsmc.arm.model import ed7220c
+    from fitsmc.arm.stops import end_stops
+    from fitsmc.friction import LuGre
+
+    assert isinstance(dyn.forward_dynamics, Kernel)
+
+    def boom(*a):
+        raise AssertionError("the compiled forward dynamics was called from Python")
+
+    monkeypatch.setattr(dyn, "forward_dynamics", boom)
+    plant._INERTIA_CACHE.clear()
+    arm = ed7220c()
+    assert plant.max_step(arm, LuGre(arm.n)) > 0
+    assert plant.stop_step(arm, end_stops(arm)) > 0
 
 
 def test_a_kernel_pickles_and_stays_callable():

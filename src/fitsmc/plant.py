@@ -34,6 +34,7 @@ import numpy as np
 
 from ._jit import kernel
 from .arm import dynamics as dyn
+from .arm.numpy_dynamics import mass_matrices
 from .friction import bristle_rate, lugre_held
 
 #: Newton steps of the corrector at most, after its first quasi-Newton step (which converges
@@ -124,20 +125,12 @@ def _check_poses(arm, q) -> list:
     return poses + [lo + (hi - lo) * rng.random(arm.n) for _ in range(MAX_STEP_POSES)]
 
 
-def _mass_matrices(arm, poses) -> list:
-    """M (with the rotor inertia) at each pose, from :func:`fitsmc.arm.dynamics.forward_dynamics`
-    on :func:`kernel_model`: the very function and types the plant step compiles, so the step
-    checks compile nothing of their own."""
-    model = kernel_model(arm.model)
-    work = dyn.make_work(arm.n)
-    zero = np.zeros(arm.n)
-    qdd = np.zeros(arm.n)
-    out = []
-    for p in poses:
-        # M is left in work.M whether or not it is positive definite
-        dyn.forward_dynamics(model, work, np.ascontiguousarray(p, dtype=np.float64), zero, zero, qdd)
-        out.append(work.M.copy())
-    return out
+def _mass_matrices(arm, poses) -> np.ndarray:
+    """M (with the rotor inertia) at each pose (P, n, n), by the NumPy CRBA of
+    :func:`fitsmc.arm.numpy_dynamics.mass_matrices`: the kernel's arithmetic term by term, with no
+    compile unit of its own (the compiled forward dynamics called from here was one more, with its
+    CPython wrapper unboxing the model and scratch tuples, on the first run's critical path)."""
+    return mass_matrices(arm.model, np.array(poses, dtype=np.float64).reshape(len(poses), arm.n))
 
 
 def arm_key(arm, *extra) -> bytes:
@@ -171,16 +164,14 @@ def _inertia_range(arm, q) -> tuple[float, float]:
     """(smallest, largest) eigenvalue of M over ``q`` and :data:`MAX_STEP_POSES` seeded poses inside
     the joint limits (the stick modes of identical joint friction are M's eigenvectors).
 
-    M comes from :func:`fitsmc.arm.dynamics.forward_dynamics` on :func:`kernel_model`, the very
-    function and types the plant step compiles, so this check compiles nothing of its own
-    (``arm.mass_matrix`` computes the same matrix by the same CRBA, with other argument types).
-    Cached by content (:func:`arm_key`)."""
+    M comes from :func:`_mass_matrices` (NumPy, nothing to compile).  Cached by content
+    (:func:`arm_key`)."""
     key = (arm_key(arm, q), MAX_STEP_POSES)
     hit = _INERTIA_CACHE.get(key)
     if hit is not None:
         return hit
-    eig = [np.linalg.eigvalsh(M)[[0, -1]] for M in _mass_matrices(arm, _check_poses(arm, q))]
-    eig = np.array(eig)
+    # one LAPACK call for the stack of matrices
+    eig = np.linalg.eigvalsh(_mass_matrices(arm, _check_poses(arm, q)))[:, [0, -1]]
     out = (float(eig[:, 0].min()), float(eig[:, 1].max()))
     if len(_INERTIA_CACHE) >= _INERTIA_CACHE_SIZE:
         _INERTIA_CACHE.pop(next(iter(_INERTIA_CACHE)))

@@ -370,7 +370,7 @@ def cholesky_substitute(L, b, x):
         x[i] = s / L[i, i]
 
 
-@kernel(refcount=False, python=True, forceinline=True)
+@kernel(refcount=False, forceinline=True)
 def forward_dynamics(model, work, q, qd, tau, qdd):
     """Joint accelerations ``qdd = M^-1 (tau - C qd - G)`` (Eq. 10, second row, without T_F).
 
