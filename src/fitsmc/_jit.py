@@ -16,6 +16,7 @@ cfuncs).
 
 from __future__ import annotations
 
+import os
 import warnings
 
 import numba
@@ -27,6 +28,16 @@ from numba.core.errors import NumbaExperimentalFeatureWarning
 warnings.filterwarnings("ignore", category=NumbaExperimentalFeatureWarning)
 
 JIT_DISABLED: bool = bool(_nbconfig.DISABLE_JIT)
+
+#: False in the child process of :mod:`fitsmc.jit_parallel`: it compiles a run's block cfuncs
+#: into the on-disk cache while its parent compiles the loop, and saves only those cfuncs (the
+#: kernels below them it compiles too, but the parent may be writing their cache entries, and
+#: two writers of one numba cache index can pair an entry with the other's data file)
+CACHE_KERNELS: bool = os.environ.get("FITSMC_JIT_CHILD") != "1"
+
+#: every :class:`LazyComponent` by ``"module:qualname:signature"`` of its step function
+#: (``LazyComponent.key``), so that the compile child finds the very object its parent reads
+COMPONENTS: dict = {}
 
 
 class Kernel(CPUDispatcher):
@@ -49,7 +60,7 @@ class Kernel(CPUDispatcher):
 
             # cached on disk like every kernel: numba keys a closure's entry on the closed-over
             # dispatcher, so each kernel gets its own entry
-            pub = numba.njit(cache=True, **opts)(call)
+            pub = numba.njit(cache=CACHE_KERNELS, **opts)(call)
             self.__dict__["_public_dispatcher"] = pub
         return pub
 
@@ -77,7 +88,7 @@ def kernel(fn=None, *, refcount: bool = True, python: bool = False, **kw):
     # error_model="numpy": a float division by zero gives inf/nan (IEEE, caught by the loop's
     # divergence check) instead of raising, which inside a block cfunc numba could only print
     # and ignore; the pure-Python path (NUMBA_DISABLE_JIT) guards every such division itself
-    opts = dict(cache=True, nogil=True, error_model="numpy")
+    opts = dict(cache=CACHE_KERNELS, nogil=True, error_model="numpy")
     # no C-callable wrapper per kernel: numba builds one for every njit function so that it can
     # be passed as a first-class function value, and no kernel is (blocks are passed as the
     # cfuncs of LazyComponent, which make their own); measured: about 0.5 s of the first JIT
@@ -96,7 +107,8 @@ def kernel(fn=None, *, refcount: bool = True, python: bool = False, **kw):
         targetoptions = {k: v for k, v in opts.items() if k != "cache"}
         targetoptions.update(nopython=True, no_cpython_wrapper=True)
         d = Kernel(py_func=f, locals={}, targetoptions=targetoptions)
-        d.enable_caching()
+        if CACHE_KERNELS:
+            d.enable_caching()
         return d
 
     return wrap(fn) if fn is not None else wrap
@@ -121,6 +133,13 @@ class LazyComponent:
         self._cf = None
         self.__doc__ = fn.__doc__
         self.__name__ = getattr(fn, "__name__", "component")
+        self.key = f"{getattr(fn, '__module__', '')}:{getattr(fn, '__qualname__', self.__name__)}:{signature}"
+        COMPONENTS.setdefault(self.key, self)
+
+    @property
+    def compiled(self) -> bool:
+        """Whether this process has compiled (or loaded) the cfunc already."""
+        return self._cf is not None
 
     def compile(self):
         if self._cf is None:

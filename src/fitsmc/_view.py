@@ -12,7 +12,7 @@ Under ``NUMBA_DISABLE_JIT`` it is the slice and reshape it replaces.
 
 from __future__ import annotations
 
-from ._jit import JIT_DISABLED
+from ._jit import CACHE_KERNELS, JIT_DISABLED
 
 
 def _view_py(a, off, shape):
@@ -75,14 +75,14 @@ else:
 
         return retty(a, off, shape), codegen
 
-    @numba.njit(inline="always", cache=True)
+    @numba.njit(inline="always", cache=CACHE_KERNELS)
     def view2(a, off, d0, d1):
         """A C-contiguous (d0, d1) view of ``a[off:off + d0 d1]`` (ValueError past the end)."""
         if off < 0 or off + d0 * d1 > a.shape[0]:
             raise ValueError("c_view: the view runs past the end of the buffer")
         return _c_view_unchecked(a, off, (d0, d1))
 
-    @numba.njit(inline="always", cache=True)
+    @numba.njit(inline="always", cache=CACHE_KERNELS)
     def view3(a, off, d0, d1, d2):
         """A C-contiguous (d0, d1, d2) view of ``a[off:off + d0 d1 d2]`` (ValueError past the end)."""
         if off < 0 or off + d0 * d1 * d2 > a.shape[0]:

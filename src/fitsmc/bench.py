@@ -13,7 +13,9 @@ Scenarios (each figure the median of ``repeats`` >= 5 timed runs after a warm-up
 * **paper** - ``fitsmc reproduce``'s main run (RED + FFNN + FIT-SMC, 5 s) after JIT, and whether
   it is converged (Table 3 at its step and at a quarter of it within 1 % or one sample);
 * **jit** - in fresh processes with an empty numba cache directory: the compile time of the
-  first result; then a second process's wall time to its first result with that cache warm;
+  first result as a user gets it (blocks compiled in a child beside the loop when a core is
+  idle, :mod:`fitsmc.jit_parallel`) and in one process, each with the CPU time of the process
+  tree; then a second process's wall time to its first result with that cache warm;
 * **batch** - 64 runs (the kernel scenario, 1 s simulated each) on 1 and on 2 worker
   processes, a few runs per task message: the speed-up;
 * **step** - latency of one :meth:`fitsmc.deploy.DeployedController.step` (observer, estimator
@@ -108,6 +110,9 @@ def run_bench(*, json_out: bool = False, markdown: str | None = None, quick: boo
         "paper_converged": details["paper"]["converged"],
         "jit_first_s": details["jit"]["jit_first_s"]["median"] if details["jit"]["jit_first_s"] else None,
         "cold_start_s": details["jit"]["cold_start_s"]["median"],
+        "jit_first_serial_s": (details["jit"]["jit_first_serial_s"]["median"]
+                               if details["jit"].get("jit_first_serial_s") else None),
+        "jit_first_cpu_s": details["jit"]["jit_first_cpu_s"]["median"] if details["jit"].get("jit_first_cpu_s") else None,
         "batch_speedup": details["batch"]["speedup"],
         "step_latency_us": details["step"]["latency_us"]["median"],
         "kernel_vs_hand_fused": details["fused"]["kernel_vs_hand_fused"],

@@ -77,13 +77,7 @@ def markdown_table(result: dict) -> str:
         from .bench_fused import fused_lines
 
         tail += ["", fused_lines(d["fused"])]
-    bd = d["jit"].get("compile_breakdown_s")
-    if bd:
-        tail += ["", "Where the first JIT goes (empty cache, one process, seconds): "
-                 + ", ".join(f"{k} {v:.1f}" for k, v in bd.items()) + ".  Numba's front end (type inference "
-                 "of the inlined dynamics) dominates, not LLVM (`NUMBA_OPT=0` saves under 10 %).  `make install` "
-                 "ends with `fitsmc warmup`, which puts every block and the loop into the on-disk cache once "
-                 "(~30 s), so users and the test suite start from the cold-start figure above."]
+    tail += jit_lines(d["jit"])
     if d.get("peers"):
         from .bench_peers import FAIRNESS_NOTE
 
@@ -120,3 +114,27 @@ def peer_table(peers: dict, kernel_steps_per_s: float) -> list[str]:
         ratio = f"{e['ratio']:,.0f}" if e["ratio"] is not None else "n/a (disagrees)"
         rows.append(f"| {name} | {sp['median']:,.0f} | {sp['min']:,.0f} | {sp['max']:,.0f} | {e['agreement_rad']:.1e} | {ratio} |")
     return rows
+
+
+def jit_lines(j: dict) -> list[str]:
+    """Markdown lines on the first JIT: one process against two, CPU beside wall, and where the
+    serial compile goes."""
+    out = []
+    if j.get("jit_first_serial_s"):
+        ch = j.get("jit_first_child") or []
+        out += ["", f"First JIT as a user gets it (the figure above: `FITSMC_JIT_PARALLEL` at its default, so the blocks' "
+                    f"cfuncs compile in a child process beside the loop when a core is idle; the child ran in "
+                    f"{sum(bool(c) for c in ch)} of {len(ch)} runs): {j['jit_first_s']['median']:.2f} s wall, "
+                    f"{j['jit_first_cpu_s']['median']:.2f} s CPU of the process tree.  In one process "
+                    f"(`FITSMC_JIT_PARALLEL=0`, also what a one-core or busy machine gets): "
+                    f"{j['jit_first_serial_s']['median']:.2f} s (min {j['jit_first_serial_s']['min']:.2f}, max "
+                    f"{j['jit_first_serial_s']['max']:.2f}), {j['jit_first_serial_cpu_s']['median']:.2f} s CPU."]
+    bd = j.get("compile_breakdown_s")
+    if bd:
+        out += ["", "Where the serial first JIT goes (empty cache, one process, seconds): "
+                + ", ".join(f"{k} {v:.1f}" for k, v in bd.items()) + ".  By numba's pipeline timings, lowering "
+                "(LLVM IR generation, optimisation and machine code) is about 60 % of it and type inference the "
+                "rest; every compile unit re-optimises the code it inlines, and `NUMBA_OPT` 1 to 3 change it by "
+                "under 5 %.  `make install` ends with `fitsmc warmup`, which puts every block and the loop into the "
+                "on-disk cache once (~30 s), so users and the test suite start from the cold-start figure above."]
+    return out

@@ -16,6 +16,7 @@ import types
 
 import numpy as np
 
+from . import jit_parallel
 from .blocks import BLOCK_ORDER
 from .control import make_bus
 from .loop import (DIVERGENCE_LIMIT, ST_BCODE, ST_BLOCK, ST_CODE, ST_JOINT, ST_NLOG, ST_STEP, STATUS_SIZE,
@@ -32,6 +33,20 @@ __all__ = [
     "STATUS_NAMES", "RANGE_MARGIN", "ESTIMATE_RATIO", "VELOCITY_FLOOR", "FRICTION_FLOOR",
 ]
 _REEXPORTED = (_check_state, _log_sample, _json_default)   # kept importable from here for old callers
+
+
+#: where :func:`fitsmc.loop.run_loop` takes the blocks' step functions
+LOOP_STEPS_ARG = 6
+
+
+def loop_probe(model, fmodel, pw, q, qd, z, fconf, status) -> tuple:
+    """Arguments of :func:`fitsmc.loop.run_loop` with the types of a run's, before its blocks'
+    parameters, states, bus and log exist (numba types carry no shapes): what
+    :mod:`fitsmc.jit_parallel` compiles the loop for.  ``None`` stands for the blocks' steps."""
+    n = q.shape[0]
+    k = len(BLOCK_ORDER)
+    return (model, fmodel, pw, q, qd, z, None, (np.zeros(1),) * k, (np.zeros(1),) * k, make_bus(n, 1),
+            np.zeros(5, dtype=np.int64), fconf, make_log(1, n, 1), status)
 
 
 # ============================================================================ Python front
@@ -336,7 +351,6 @@ def simulate(arm, friction, *, reference, controller, observer=None, estimator=N
         joint_stops = np.asarray(joint_stops, dtype=np.float64)
         if joint_stops.shape != (4, n) or np.any(np.isnan(joint_stops)) or np.any(joint_stops[2:] < 0):
             raise ValueError(f"joint_stops must be fitsmc.arm.stops.end_stops rows (4, {n}) with k, c >= 0")
-    check_step(arm, friction, dt_plant, q, joint_stops)     # the plant's accuracy bound, from the model
     z = vec("z0", z0)
     zb = friction.z_bound()
     if np.any(np.abs(z) > zb * (1 + 1e-12)):
@@ -351,9 +365,6 @@ def simulate(arm, friction, *, reference, controller, observer=None, estimator=N
             raise TypeError(f"{kind} must be a {kind} block, got {type(b).__name__}")
         if getattr(b, "n", n) != n:
             raise ValueError(f"{kind} {b.name!r} is built for {b.n} joints, the arm has {n}")
-    # under NUMBA_DISABLE_JIT a block's step is a plain function, which binds to the instance
-    # when read through it; pass the function itself, as the cfunc would be
-    steps = tuple(b.step.__func__ if isinstance(b.step, types.MethodType) else b.step for b in blocks)
     # estimate what this run preallocates before any of it is allocated (a block such as the
     # encoder reports its run-length data through an optional memory_bytes(n_updates) hook)
     sig_names = tuple(controller.signal_names)
@@ -365,22 +376,40 @@ def simulate(arm, friction, *, reference, controller, observer=None, estimator=N
             est_mem["noise"] += int(hook(n_ctl))
     est_mem["total"] = est_mem["logs"] + est_mem["noise"] + est_mem["training"]
     check_memory(est_mem, memory_budget_mb)
-    # hook: blocks that need the run length (a sensor's pre-drawn, seeded noise table) build it
-    # in Python before their parameters are read; Block.prepare is a no-op by default
-    for b in blocks:
-        prepare = getattr(b, "prepare", None)
-        if prepare is not None:
-            prepare(n_ctl, control_period)
-    params = tuple(np.ascontiguousarray(b.params(), dtype=np.float64) for b in blocks)
-    states = tuple(np.ascontiguousarray(b.initial_state(q.copy(), t0), dtype=np.float64) for b in blocks)
-    log = make_log(n_log, n, len(sig_names))
-    bus = make_bus(n, len(sig_names))
+    # on an empty cache and an idle second core, the blocks' cfuncs compile in a child process
+    # from here on, while this one compiles the plant and the loop (fitsmc.jit_parallel); the
+    # loop's argument types do not depend on the run's values, so placeholders give them now
     fconf = np.array([dt_plant, float(t0), DIVERGENCE_LIMIT])
     status = np.zeros(STATUS_SIZE, dtype=np.int64)
     pw = make_plant_work(n, joint_stops)
     # writable copies, so that the plant shares the blocks' compiled kernels (kernel_model)
     model = kernel_model(arm.model)
     fmodel = kernel_model(friction.model)
+    parallel = None
+    if engine == "fitsmc":
+        probe = loop_probe(model, fmodel, pw, q, qd, z, fconf, status)
+        parallel = jit_parallel.start(blocks, run_loop, probe, LOOP_STEPS_ARG)
+    try:
+        check_step(arm, friction, dt_plant, q, joint_stops)     # the plant's accuracy bound, from the model
+        # hook: blocks that need the run length (a sensor's pre-drawn, seeded noise table) build
+        # it in Python before their parameters are read; Block.prepare is a no-op by default
+        for b in blocks:
+            prepare = getattr(b, "prepare", None)
+            if prepare is not None:
+                prepare(n_ctl, control_period)
+        if parallel is not None:
+            jit_parallel.compile_loop(run_loop, probe, LOOP_STEPS_ARG, blocks)
+            parallel.join()
+    finally:
+        if parallel is not None:
+            parallel.cancel()
+    params = tuple(np.ascontiguousarray(b.params(), dtype=np.float64) for b in blocks)
+    states = tuple(np.ascontiguousarray(b.initial_state(q.copy(), t0), dtype=np.float64) for b in blocks)
+    log = make_log(n_log, n, len(sig_names))
+    bus = make_bus(n, len(sig_names))
+    # under NUMBA_DISABLE_JIT a block's step is a plain function, which binds to the instance
+    # when read through it; pass the function itself, as the cfunc would be
+    steps = tuple(b.step.__func__ if isinstance(b.step, types.MethodType) else b.step for b in blocks)
     bar = None
     if progress:
         from tqdm.auto import tqdm

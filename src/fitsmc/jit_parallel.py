@@ -1,0 +1,267 @@
+"""The first JIT on two cores: a run's block cfuncs, and the plant kernels that the loop's
+compile reaches last, compile in a child process into the numba on-disk cache while this process
+compiles the loop; the loop then finds them in the cache.
+
+Why (measured with numba's pipeline timings on the kernel scenario, issue 14 item 3): on an
+empty cache the first result costs ~12.5 s of one core, of which ~8 s is the loop's critical
+path (the plant chain and the loop itself, which need no block code: the loop calls the blocks
+through function pointers of a fixed signature, :mod:`fitsmc.blocks`) and ~4 s the blocks'
+cfuncs (the FIT-SMC controller with its nominal dynamics).  Compiled side by side they cost
+about 0.7 s more CPU (the child's interpreter and the dynamics that both compile) and ~3.5 s
+less wall time.
+
+When (``FITSMC_JIT_PARALLEL``): ``0`` never, ``1`` whenever something is to compile, ``auto``
+(default) only when it can pay: the JIT is on, this is not a worker process of a pool (a batch
+has its own parallelism), at least two cores are usable and one of them is idle now (measured
+over 0.1 s), some block cfunc of the run is neither compiled in this process nor in the cache,
+and neither is the loop for the run's argument types.
+
+Order in the child: first the plant step's friction evaluation, factor-and-solve and residual
+(:data:`PLANT_LATE`, ~1 s), which the loop's compile reaches only after the forward dynamics, so
+this process finds them cached when it gets there; then the blocks.
+
+Safety: the child saves only those (``FITSMC_JIT_CHILD=1``, :data:`fitsmc._jit.CACHE_KERNELS`):
+the kernels below them are the ones this process may be saving at the same time, and two
+writers of one numba index with different entries can pair an entry with the other's data file
+(two writers of the same entry, as when this process reaches a plant kernel before the child
+has saved it, write the same file name with equivalent code).  The child's results
+are numba's own cache entries, checked by numba on load (source stamp, signature, CPU); a child
+that fails, is killed or is not done within :data:`JOIN_TIMEOUT_S` only means this process
+compiles the rest itself, and the numbers of a run never depend on where a block was compiled.
+"""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+from . import _jit
+
+ENV = "FITSMC_JIT_PARALLEL"
+MODES = ("0", "1", "auto")
+#: the longest the loop waits for the child before it compiles the remaining blocks itself [s]
+JOIN_TIMEOUT_S = 300.0
+#: an idle core: at least this fraction of one core's time idle over the probe window
+IDLE_CORE = 0.8
+PROBE_S = 0.1
+
+
+def mode() -> str:
+    """The ``FITSMC_JIT_PARALLEL`` setting; a ValueError names the variable and its values."""
+    m = os.environ.get(ENV, "auto").strip().lower() or "auto"
+    if m not in MODES:
+        raise ValueError(f"{ENV} must be one of 0, 1, auto (got {os.environ.get(ENV)!r})")
+    return m
+
+
+def usable_cpus() -> int:
+    try:
+        return len(os.sched_getaffinity(0))
+    except (AttributeError, OSError):
+        return os.cpu_count() or 1
+
+
+def _cpu_times():
+    with open("/proc/stat", encoding="ascii") as f:
+        vals = [int(x) for x in f.readline().split()[1:]]
+    idle = vals[3] + (vals[4] if len(vals) > 4 else 0)   # idle + iowait
+    return idle, sum(vals)
+
+
+def idle_cores(window_s: float = PROBE_S) -> float:
+    """Cores idle now: measured from ``/proc/stat`` over ``window_s`` (Linux), else from the
+    one-minute load average."""
+    n = os.cpu_count() or 1
+    try:
+        i0, t0 = _cpu_times()
+        time.sleep(window_s)
+        i1, t1 = _cpu_times()
+        if t1 > t0:
+            return n * (i1 - i0) / (t1 - t0)
+    except (OSError, ValueError, IndexError):
+        pass
+    try:
+        return max(0.0, n - os.getloadavg()[0])
+    except (AttributeError, OSError):
+        return 0.0
+
+
+def _in_worker() -> bool:
+    import multiprocessing
+
+    return multiprocessing.parent_process() is not None
+
+
+def _codegen():
+    from numba.core.registry import cpu_target
+
+    return cpu_target.target_context.codegen()
+
+
+def _on_disk(py_func, sig) -> bool:
+    """Whether numba's cache holds ``py_func`` compiled for ``sig`` (a numba Signature for a
+    cfunc, an argument-type tuple for a dispatcher), read from the cache index as numba's own
+    load would (source stamp included).  Any doubt counts as cached: then nothing is started."""
+    try:
+        from numba.core.caching import FunctionCache
+
+        cache = FunctionCache(py_func)
+        return cache._index_key(sig, _codegen()) in cache._cache_file._load_index()
+    except Exception:       # a numba without these internals: fall back to the serial compile
+        return True
+
+
+def _cfunc_signature(component):
+    from numba.core import sigutils
+    from numba.core.typing import signature
+
+    args, ret = sigutils.normalize_signature(component.signature)
+    return signature(ret, *args)
+
+
+def components_of(blocks) -> list:
+    """The :class:`fitsmc._jit.LazyComponent` behind each block's ``step`` (None for a block
+    whose step is something else, which then compiles where it is read)."""
+    out = []
+    for b in blocks:
+        comp = None
+        for klass in type(b).__mro__:
+            if "step" in klass.__dict__:
+                comp = klass.__dict__["step"]
+                break
+        out.append(comp if isinstance(comp, _jit.LazyComponent) else None)
+    return out
+
+
+def to_compile(blocks) -> list:
+    """The block components of a run that neither this process nor the cache has compiled and
+    that a child can import (a step defined in ``__main__`` is not the child's to find)."""
+    return [c for c in components_of(blocks)
+            if c is not None and not c.compiled and not c.key.startswith("__main__:")
+            and not _on_disk(c.fn, _cfunc_signature(c))]
+
+
+def loop_types(args, steps_index: int, components) -> tuple:
+    """The loop's argument types with the blocks' function types in place of ``args[steps_index]``
+    (what ``numba.typeof`` gives for the tuple of compiled cfuncs, without compiling them)."""
+    import numba
+    from numba.core import types
+
+    fts = [types.FunctionType(_cfunc_signature(c)) for c in components]
+    return tuple(types.BaseTuple.from_types(fts) if i == steps_index else numba.typeof(a) for i, a in enumerate(args))
+
+
+class BlockCompile:
+    """A child process compiling block cfuncs into the cache (``join`` waits for it)."""
+
+    def __init__(self, keys):
+        self.keys = list(keys)
+        pkg_root = str(Path(_jit.__file__).resolve().parents[1])
+        env = dict(os.environ, FITSMC_JIT_CHILD="1", **{ENV: "0"})
+        # the child imports this very fitsmc (a caller may have put another one on sys.path)
+        env["PYTHONPATH"] = os.pathsep.join([pkg_root] + ([env["PYTHONPATH"]] if env.get("PYTHONPATH") else []))
+        self.started = time.perf_counter()
+        self.proc = subprocess.Popen([sys.executable, "-m", "fitsmc.jit_parallel", *self.keys], env=env,
+                                     stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL,
+                                     stderr=subprocess.DEVNULL)
+
+    def join(self, timeout: float = JOIN_TIMEOUT_S) -> bool:
+        """Wait for the child; True if it compiled every block it was given."""
+        try:
+            return self.proc.wait(timeout=timeout) == 0
+        except subprocess.TimeoutExpired:
+            self.cancel()
+            return False
+
+    def cancel(self) -> None:
+        if self.proc.poll() is None:
+            self.proc.kill()
+            self.proc.wait()
+
+
+def start(blocks, loop, args, steps_index: int):
+    """Start the block compile beside the loop's, or None when it would not pay (module docstring).
+
+    ``loop`` is the loop dispatcher and ``args`` its arguments, with any placeholder at
+    ``steps_index`` (the blocks' cfuncs, which are not compiled yet).
+    """
+    m = mode()
+    if m == "0" or _jit.JIT_DISABLED or not _jit.CACHE_KERNELS or not sys.executable:
+        return None
+    comps = components_of(blocks)
+    if any(c is None for c in comps):
+        return None
+    pending = to_compile(blocks)
+    if not pending:
+        return None
+    sig = loop_types(args, steps_index, comps)
+    if sig in loop.overloads or _on_disk(loop.py_func, sig):
+        return None     # the loop is ready: the blocks compiling here cost less than a child
+    if m == "auto" and (_in_worker() or usable_cpus() < 2 or idle_cores() < IDLE_CORE):
+        return None
+    try:
+        return BlockCompile([PLANT_KEY] + [c.key for c in pending])
+    except OSError:
+        return None
+
+
+def compile_loop(loop, args, steps_index: int, blocks) -> None:
+    """Compile ``loop`` for the run's argument types without the blocks' cfuncs (while the
+    child compiles those)."""
+    loop.compile(loop_types(args, steps_index, components_of(blocks)))
+
+
+#: the plant step's kernels that its solve reaches last (after the dynamics): the child compiles
+#: and saves them first, so that the parent finds them in the cache when it gets there
+PLANT_LATE = ("_friction_eval", "_factor_solve", "_residual")
+
+
+PLANT_KEY = "plant:late"
+
+
+def _plant_late() -> None:
+    import numba
+    import numpy as np
+
+    from . import plant
+    from .friction import LuGre
+
+    n = 2
+    fr = plant.kernel_model(LuGre(n).model)
+    pw = plant.make_plant_work(n)
+    v = np.zeros(n)
+    dt = 1e-4
+    sigs = {"_friction_eval": (fr, pw, v, dt), "_factor_solve": (pw, dt, v, v), "_residual": (pw, v, v, dt, v)}
+    for name in PLANT_LATE:
+        d = getattr(plant, name)
+        d.enable_caching()
+        d.compile(tuple(numba.typeof(a) for a in sigs[name]))
+
+
+def _child(keys) -> int:
+    import importlib
+    import warnings
+
+    warnings.simplefilter("ignore")
+    bad = 0
+    for key in keys:
+        if key == PLANT_KEY:
+            try:
+                _plant_late()
+            except Exception:
+                bad = 1
+            continue
+        mod = key.split(":", 1)[0]
+        try:
+            importlib.import_module(mod)
+            _jit.COMPONENTS[key].compile()
+        except Exception:   # the parent compiles what is missing; exit 1 says something was
+            bad = 1
+    return bad
+
+
+if __name__ == "__main__":
+    sys.exit(_child(sys.argv[1:]))

@@ -1,0 +1,262 @@
+"""The first JIT on two cores (fitsmc.jit_parallel): when a child compiles the blocks, what it
+may write, that a run is bitwise the same either way, and that every doubt means no child."""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+
+import numba
+import numpy as np
+import pytest
+
+from fitsmc import jit_parallel as jp
+from fitsmc.bench_scenarios import kernel_scenario
+from fitsmc.estimator import NoCompensation
+from fitsmc.loop import make_log, run_loop
+from fitsmc.control import make_bus
+from fitsmc.plant import kernel_model, make_plant_work
+from fitsmc.sensors import IdealActuator, IdealEncoder
+from fitsmc.simulation import LOOP_STEPS_ARG, loop_probe, simulate
+
+
+def _blocks(kw, n):
+    return (kw["reference"], IdealEncoder(n), kw["observer"], NoCompensation(n), kw["controller"], IdealActuator(n))
+
+
+@pytest.fixture(scope="module")
+def scenario():
+    arm, fr, kw = kernel_scenario(t_final=0.002)
+    simulate(arm, fr, **kw)         # compiled in this process: nothing is left to compile
+    return arm, fr, kw
+
+
+def _probe(arm, fr):
+    n = arm.n
+    q = np.zeros(n)
+    return loop_probe(kernel_model(arm.model), kernel_model(fr.model), make_plant_work(n, None), q, q.copy(),
+                      q.copy(), np.zeros(3), np.zeros(6, dtype=np.int64))
+
+
+# ----------------------------------------------------------------------------- the setting
+@pytest.mark.parametrize("value", ["2", "yes", "on", "-1"])
+def test_the_setting_names_itself_and_its_values(monkeypatch, value):
+    monkeypatch.setenv(jp.ENV, value)
+    with pytest.raises(ValueError, match=r"FITSMC_JIT_PARALLEL must be one of 0, 1, auto"):
+        jp.mode()
+
+
+@pytest.mark.parametrize("value,expected", [("0", "0"), ("1", "1"), ("auto", "auto"), (" AUTO ", "auto"), ("", "auto")])
+def test_the_setting_accepts(monkeypatch, value, expected):
+    monkeypatch.setenv(jp.ENV, value)
+    assert jp.mode() == expected
+
+
+def test_a_bad_setting_stops_simulate_with_its_name(monkeypatch, scenario):
+    arm, fr, kw = scenario
+    monkeypatch.setenv(jp.ENV, "maybe")
+    with pytest.raises(ValueError, match="FITSMC_JIT_PARALLEL"):
+        simulate(arm, fr, **kw)
+
+
+# ----------------------------------------------------------------------------- when a child starts
+def test_nothing_starts_when_the_blocks_are_compiled(monkeypatch, scenario):
+    arm, fr, kw = scenario
+    monkeypatch.setenv(jp.ENV, "1")
+    blocks = _blocks(kw, arm.n)
+    assert jp.to_compile(blocks) == []
+    assert jp.start(blocks, run_loop, _probe(arm, fr), LOOP_STEPS_ARG) is None
+
+
+class _Started:
+    def __init__(self, keys):
+        self.keys = list(keys)
+
+
+def _cold(monkeypatch, scenario, loop_on_disk=False):
+    """Pretend the blocks are not compiled anywhere, and the loop as ``loop_on_disk`` says."""
+    arm, fr, kw = scenario
+    blocks = _blocks(kw, arm.n)
+    comps = jp.components_of(blocks)
+    monkeypatch.setattr(jp, "to_compile", lambda b: comps)
+    monkeypatch.setattr(jp, "_on_disk", lambda f, s: loop_on_disk)
+    monkeypatch.setattr(jp, "BlockCompile", _Started)
+    monkeypatch.setattr(run_loop, "overloads", {}, raising=False)
+    return blocks, _probe(arm, fr)
+
+
+def test_forced_mode_starts_a_child_for_the_missing_blocks(monkeypatch, scenario):
+    monkeypatch.setenv(jp.ENV, "1")
+    blocks, probe = _cold(monkeypatch, scenario)
+    started = jp.start(blocks, run_loop, probe, LOOP_STEPS_ARG)
+    assert isinstance(started, _Started)
+    assert started.keys[0] == jp.PLANT_KEY
+    assert [k.split(":")[1] for k in started.keys[1:]] == [c.fn.__name__ for c in jp.components_of(blocks)]
+
+
+def test_no_child_when_the_loop_is_ready(monkeypatch, scenario):
+    """Then only blocks compile, and they cost less here than a child's start-up."""
+    monkeypatch.setenv(jp.ENV, "1")
+    blocks, probe = _cold(monkeypatch, scenario, loop_on_disk=True)
+    assert jp.start(blocks, run_loop, probe, LOOP_STEPS_ARG) is None
+
+
+@pytest.mark.parametrize("what", ["worker", "one_cpu", "busy"])
+def test_auto_needs_an_idle_second_core_outside_a_pool(monkeypatch, scenario, what):
+    monkeypatch.setenv(jp.ENV, "auto")
+    blocks, probe = _cold(monkeypatch, scenario)
+    monkeypatch.setattr(jp, "_in_worker", lambda: False)
+    monkeypatch.setattr(jp, "usable_cpus", lambda: 2)
+    monkeypatch.setattr(jp, "idle_cores", lambda window_s=jp.PROBE_S: 1.5)
+    assert isinstance(jp.start(blocks, run_loop, probe, LOOP_STEPS_ARG), _Started)
+    if what == "worker":
+        monkeypatch.setattr(jp, "_in_worker", lambda: True)
+    elif what == "one_cpu":
+        monkeypatch.setattr(jp, "usable_cpus", lambda: 1)
+    else:
+        monkeypatch.setattr(jp, "idle_cores", lambda window_s=jp.PROBE_S: 0.3)
+    assert jp.start(blocks, run_loop, probe, LOOP_STEPS_ARG) is None
+
+
+def test_off_means_off(monkeypatch, scenario):
+    monkeypatch.setenv(jp.ENV, "0")
+    blocks, probe = _cold(monkeypatch, scenario)
+    assert jp.start(blocks, run_loop, probe, LOOP_STEPS_ARG) is None
+
+
+def test_a_block_without_a_lazy_component_keeps_everything_here(monkeypatch, scenario):
+    monkeypatch.setenv(jp.ENV, "1")
+    blocks, probe = _cold(monkeypatch, scenario)
+    monkeypatch.setattr(jp, "components_of", lambda b: [None] * len(b))
+    assert jp.start(blocks, run_loop, probe, LOOP_STEPS_ARG) is None
+
+
+def test_idle_cores_is_a_core_count():
+    idle = jp.idle_cores(0.02)
+    assert 0.0 <= idle <= (os.cpu_count() or 1) + 1e-9
+
+
+def test_a_cached_block_is_found_on_disk(scenario):
+    """The index check reads numba's own index: a block this suite compiled is in it."""
+    arm, fr, kw = scenario
+    comp = jp.components_of(_blocks(kw, arm.n))[4]
+    assert jp._on_disk(comp.fn, jp._cfunc_signature(comp))
+    # another signature of the same function is not
+    from numba.core.typing import signature
+
+    assert not jp._on_disk(comp.fn, signature(numba.int64, numba.float64))
+
+
+def test_a_child_that_fails_only_costs_time():
+    child = jp.BlockCompile(["fitsmc_no_such_module:f:()"])
+    assert child.join(timeout=120) is False
+    child.cancel()      # a finished child: nothing to do, no error
+
+
+def test_a_hung_child_is_killed_at_the_timeout(monkeypatch):
+    child = jp.BlockCompile([])
+    # replace the child by one that sleeps, then join with a short timeout
+    child.proc.wait()
+    child.proc = subprocess.Popen([sys.executable, "-c", "import time; time.sleep(60)"])
+    assert child.join(timeout=0.5) is False
+    assert child.proc.poll() is not None
+
+
+# ----------------------------------------------------------------------------- the types
+def test_the_probe_types_are_the_runs_types(scenario):
+    """The loop compiled for the probe is the loop the run calls (else it would compile twice)."""
+    arm, fr, kw = scenario
+    n = arm.n
+    blocks = _blocks(kw, n)
+    comps = jp.components_of(blocks)
+    probe = _probe(arm, fr)
+    q = np.zeros(n)
+    sig_names = tuple(kw["controller"].signal_names)
+    real = (kernel_model(arm.model), kernel_model(fr.model), make_plant_work(n, None), q, q.copy(), q.copy(),
+            tuple(b.step for b in blocks),
+            tuple(np.ascontiguousarray(b.params(), dtype=np.float64) for b in blocks),
+            tuple(np.ascontiguousarray(b.initial_state(q.copy(), 0.0), dtype=np.float64) for b in blocks),
+            make_bus(n, len(sig_names)), np.zeros(5, dtype=np.int64), np.zeros(3), make_log(10, n, len(sig_names)),
+            np.zeros(6, dtype=np.int64))
+    assert jp.loop_types(probe, LOOP_STEPS_ARG, comps) == tuple(numba.typeof(a) for a in real)
+
+
+# ----------------------------------------------------------------------------- end to end
+_COLD_RUN = r"""
+import hashlib, json
+import numpy as np
+from fitsmc import jit_parallel as jp
+from fitsmc.bench_scenarios import kernel_scenario
+from fitsmc.loop import run_loop
+from fitsmc.simulation import simulate
+from fitsmc._jit import COMPONENTS
+started = []
+_start = jp.start
+def spy(*a, **k):
+    r = _start(*a, **k)
+    started.append(r is not None)
+    return r
+jp.start = spy
+arm, fr, kw = kernel_scenario(t_final=0.02)
+res = simulate(arm, fr, **kw)
+h = hashlib.sha256()
+for a in (res.time, res.q, res.qd, res.z, res.tau, res.friction, res.q_hat, res.qd_hat):
+    h.update(np.ascontiguousarray(a).tobytes())
+hits = {k.split(":")[1]: c._cf._cache_hits for k, c in COMPONENTS.items() if c._cf is not None}
+from fitsmc import plant
+for name in jp.PLANT_LATE:
+    hits[name] = sum(getattr(plant, name)._cache_hits.values())
+print(json.dumps({"hash": h.hexdigest(), "status": res.status, "started": started,
+                  "loop_signatures": len(run_loop.signatures), "hits": hits}))
+"""
+
+
+def _cold_run(tmp_path, mode):
+    cache = tmp_path / f"cache-{mode}"
+    env = dict(os.environ, NUMBA_CACHE_DIR=str(cache), **{jp.ENV: mode})
+    env.pop("NUMBA_DISABLE_JIT", None)
+    out = subprocess.run([sys.executable, "-c", _COLD_RUN], env=env, capture_output=True, text=True, timeout=600)
+    assert out.returncode == 0, out.stderr[-3000:]
+    return json.loads(out.stdout.strip().splitlines()[-1]), cache
+
+
+@pytest.mark.slow
+def test_a_cold_run_compiled_in_two_processes_is_bitwise_the_serial_one(tmp_path):
+    par, cache = _cold_run(tmp_path, "1")
+    ser, _ = _cold_run(tmp_path, "0")
+    assert par["status"] == ser["status"] == "ok"
+    assert par["hash"] == ser["hash"]
+    assert par["started"] == [True] and ser["started"] == [False]
+    # the loop compiled once, for the probe's types; every block and the plant's late kernels
+    # came from the child's cache
+    assert par["loop_signatures"] == 1
+    # (a plant kernel is a hit only when the child saved it before this process reached it: a
+    # race either way, with the same code)
+    late = set(jp.PLANT_LATE)
+    assert par["hits"] and all(v == 1 for k, v in par["hits"].items() if k not in late), par["hits"]
+    assert all(par["hits"][k] in (0, 1) for k in late)
+    assert all(v == 0 for v in ser["hits"].values()), ser["hits"]
+
+
+@pytest.mark.slow
+def test_the_child_saves_only_the_block_cfuncs(tmp_path, monkeypatch, scenario):
+    """The kernels below a block (the dynamics) are the parent's to save: two writers of one
+    numba index can pair an entry with the other's data file."""
+    arm, fr, kw = scenario
+    monkeypatch.setenv("NUMBA_CACHE_DIR", str(tmp_path))
+    ctl = jp.components_of(_blocks(kw, arm.n))[4]
+    child = jp.BlockCompile([ctl.key])
+    assert child.join() is True
+    saved = sorted(p.name.split("-")[0].split(".")[-1] for p in tmp_path.rglob("*.nbi"))
+    assert saved == ["fitsmc_step"], saved
+
+
+@pytest.mark.slow
+def test_the_child_saves_the_plant_kernels_the_loop_reaches_last(tmp_path, monkeypatch):
+    monkeypatch.setenv("NUMBA_CACHE_DIR", str(tmp_path))
+    child = jp.BlockCompile([jp.PLANT_KEY])
+    assert child.join() is True
+    saved = sorted(p.name.split("-")[0].split(".")[-1] for p in tmp_path.rglob("*.nbi"))
+    assert saved == sorted(jp.PLANT_LATE), saved
