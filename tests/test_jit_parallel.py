@@ -7,6 +7,7 @@ import json
 import os
 import subprocess
 import sys
+import time
 
 import numba
 import numpy as np
@@ -109,14 +110,14 @@ def test_auto_needs_an_idle_second_core_outside_a_pool(monkeypatch, scenario, wh
     blocks, probe = _cold(monkeypatch, scenario)
     monkeypatch.setattr(jp, "_in_worker", lambda: False)
     monkeypatch.setattr(jp, "usable_cpus", lambda: 2)
-    monkeypatch.setattr(jp, "idle_cores", lambda window_s=jp.PROBE_S: 1.5)
+    monkeypatch.setattr(jp, "spare_cores", lambda window_s=jp.PROBE_S: 1.0)
     assert isinstance(jp.start(blocks, run_loop, probe, LOOP_STEPS_ARG), _Started)
     if what == "worker":
         monkeypatch.setattr(jp, "_in_worker", lambda: True)
     elif what == "one_cpu":
         monkeypatch.setattr(jp, "usable_cpus", lambda: 1)
     else:
-        monkeypatch.setattr(jp, "idle_cores", lambda window_s=jp.PROBE_S: 0.3)
+        monkeypatch.setattr(jp, "spare_cores", lambda window_s=jp.PROBE_S: 0.3)
     assert jp.start(blocks, run_loop, probe, LOOP_STEPS_ARG) is None
 
 
@@ -133,9 +134,31 @@ def test_a_block_without_a_lazy_component_keeps_everything_here(monkeypatch, sce
     assert jp.start(blocks, run_loop, probe, LOOP_STEPS_ARG) is None
 
 
-def test_idle_cores_is_a_core_count():
-    idle = jp.idle_cores(0.02)
-    assert 0.0 <= idle <= (os.cpu_count() or 1) + 1e-9
+@pytest.mark.parametrize("own,machine,expected", [
+    (0.0, 0.0, 1.0),     # idle machine, this process asleep: one core beside it
+    (1.0, 1.0, 1.0),     # this process busy on one core, nothing else: still one spare
+    (0.0, 1.0, 0.0),     # another process busy on one core: none
+    (1.0, 2.0, 0.0),     # this process and another busy: none
+    (0.5, 0.7, 0.8),     # this process half busy, others 0.2 of a core
+])
+def test_spare_cores_counts_the_others_not_this_process(own, machine, expected):
+    # two cores, a 1 s window: /proc/stat's idle time is 2 - machine core-seconds
+    last = (0.0, (0.0, 0.0), 0.0)
+    now = (1.0, (2.0 - machine, 2.0), own)
+    assert jp._spare(last, now, 2) == pytest.approx(expected)
+
+
+def test_spare_cores_is_a_core_count_here():
+    n = os.cpu_count() or 1
+    assert -1.0 - 1e-9 <= jp.spare_cores(0.02) <= n - 1 + 1e-9
+
+
+def test_a_stale_reading_is_not_the_window(monkeypatch):
+    jp._LAST = (time.monotonic() - 3600.0,) + jp._sample()[1:]
+    slept = []
+    monkeypatch.setattr(jp.time, "sleep", lambda s: slept.append(s))
+    jp.spare_cores(0.05)
+    assert slept == [0.05]
 
 
 def test_a_cached_block_is_found_on_disk(scenario):

@@ -12,8 +12,8 @@ less wall time.
 
 When (``FITSMC_JIT_PARALLEL``): ``0`` never, ``1`` whenever something is to compile, ``auto``
 (default) only when it can pay: the JIT is on, this is not a worker process of a pool (a batch
-has its own parallelism), at least two cores are usable and one of them is idle now (measured
-over 0.1 s), some block cfunc of the run is neither compiled in this process nor in the cache,
+has its own parallelism), at least two cores are usable and one beside this process is idle now
+(:func:`spare_cores`, over the time since fitsmc was imported or a fresh 0.1 s), some block cfunc of the run is neither compiled in this process nor in the cache,
 and neither is the loop for the run's argument types.
 
 Order in the child: first the plant step's friction evaluation, factor-and-solve and residual
@@ -44,7 +44,7 @@ ENV = "FITSMC_JIT_PARALLEL"
 MODES = ("0", "1", "auto")
 #: the longest the loop waits for the child before it compiles the remaining blocks itself [s]
 JOIN_TIMEOUT_S = 300.0
-#: an idle core: at least this fraction of one core's time idle over the probe window
+#: a core for the child: at least this much of one core free beside this process
 IDLE_CORE = 0.8
 PROBE_S = 0.1
 
@@ -65,26 +65,61 @@ def usable_cpus() -> int:
 
 
 def _cpu_times():
+    """(idle, total) CPU seconds of the machine since boot, from ``/proc/stat``."""
     with open("/proc/stat", encoding="ascii") as f:
         vals = [int(x) for x in f.readline().split()[1:]]
+    hz = os.sysconf("SC_CLK_TCK")
     idle = vals[3] + (vals[4] if len(vals) > 4 else 0)   # idle + iowait
-    return idle, sum(vals)
+    return idle / hz, sum(vals) / hz
 
 
-def idle_cores(window_s: float = PROBE_S) -> float:
-    """Cores idle now: measured from ``/proc/stat`` over ``window_s`` (Linux), else from the
-    one-minute load average."""
-    n = os.cpu_count() or 1
+def _sample():
     try:
-        i0, t0 = _cpu_times()
-        time.sleep(window_s)
-        i1, t1 = _cpu_times()
-        if t1 > t0:
-            return n * (i1 - i0) / (t1 - t0)
+        return time.monotonic(), _cpu_times(), time.process_time()
     except (OSError, ValueError, IndexError):
-        pass
+        return None
+
+
+#: the last reading (first: at import), so that a run started soon after needs no wait of its
+#: own: the time since then is the measurement window
+_LAST = _sample()
+#: a reading older than this says nothing about now [s]
+STALE_S = 5.0
+
+
+def _spare(last, now, n: int):
+    """:func:`spare_cores` from two readings ``(wall, (idle, total), own CPU)`` [s], or None."""
+    (w0, (i0, t0), p0), (w1, (i1, t1), p1) = last, now
+    if not (t1 > t0 and w1 > w0):
+        return None
+    # the machine's busy time over the window, in cores, less this process's own share
+    busy = n * (1.0 - (i1 - i0) / (t1 - t0))
+    others = max(0.0, busy - (p1 - p0) / (w1 - w0))
+    return n - 1 - others
+
+
+def spare_cores(window_s: float = PROBE_S) -> float:
+    """Cores free beside this process now: the cores, minus one for this process, minus what
+    other processes used over the window (``/proc/stat``'s busy time less this process's own CPU
+    time).  The window is the time since the last reading if that is between ``window_s`` and
+    :data:`STALE_S` ago (the import of this module is one), else a fresh ``window_s``; without
+    ``/proc/stat``, the one-minute load average stands in for the others' use."""
+    global _LAST
+    n = os.cpu_count() or 1
+    last = _LAST
+    now = _sample()
+    if now is not None:
+        if last is None or not (window_s <= now[0] - last[0] <= STALE_S):
+            last = now
+            time.sleep(window_s)
+            now = _sample()
+        _LAST = now
+        if now is not None and last is not None:
+            spare = _spare(last, now, n)
+            if spare is not None:
+                return spare
     try:
-        return max(0.0, n - os.getloadavg()[0])
+        return n - 1 - os.getloadavg()[0]
     except (AttributeError, OSError):
         return 0.0
 
@@ -200,7 +235,7 @@ def start(blocks, loop, args, steps_index: int):
     sig = loop_types(args, steps_index, comps)
     if sig in loop.overloads or _on_disk(loop.py_func, sig):
         return None     # the loop is ready: the blocks compiling here cost less than a child
-    if m == "auto" and (_in_worker() or usable_cpus() < 2 or idle_cores() < IDLE_CORE):
+    if m == "auto" and (_in_worker() or usable_cpus() < 2 or spare_cores() < IDLE_CORE):
         return None
     try:
         return BlockCompile([PLANT_KEY] + [c.key for c in pending])
