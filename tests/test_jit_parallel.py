@@ -215,13 +215,6 @@ from fitsmc.bench_scenarios import kernel_scenario
 from fitsmc.loop import run_loop
 from fitsmc.simulation import simulate
 from fitsmc._jit import COMPONENTS
-started = []
-_start = jp.start
-def spy(*a, **k):
-    r = _start(*a, **k)
-    started.append(r is not None)
-    return r
-jp.start = spy
 arm, fr, kw = kernel_scenario(t_final=0.02)
 res = simulate(arm, fr, **kw)
 h = hashlib.sha256()
@@ -231,7 +224,7 @@ hits = {k.split(":")[1]: c._cf._cache_hits for k, c in COMPONENTS.items() if c._
 from fitsmc import plant
 for name in jp.PLANT_LATE:
     hits[name] = sum(getattr(plant, name)._cache_hits.values())
-print(json.dumps({"hash": h.hexdigest(), "status": res.status, "started": started,
+print(json.dumps({"hash": h.hexdigest(), "status": res.status, "started": jp.children_started,
                   "loop_signatures": len(run_loop.signatures), "hits": hits}))
 """
 
@@ -251,7 +244,7 @@ def test_a_cold_run_compiled_in_two_processes_is_bitwise_the_serial_one(tmp_path
     ser, _ = _cold_run(tmp_path, "0")
     assert par["status"] == ser["status"] == "ok"
     assert par["hash"] == ser["hash"]
-    assert par["started"] == [True] and ser["started"] == [False]
+    assert par["started"] == 1 and ser["started"] == 0
     # the loop compiled once, for the probe's types; every block and the plant's late kernels
     # came from the child's cache
     assert par["loop_signatures"] == 1

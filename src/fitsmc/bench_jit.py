@@ -25,13 +25,6 @@ t0 = time.perf_counter()
 from fitsmc import jit_parallel
 from fitsmc.bench_scenarios import kernel_scenario
 from fitsmc.simulation import simulate
-started = []
-_start = jit_parallel.start
-def _spy(*a, **k):
-    r = _start(*a, **k)
-    started.append(r is not None)
-    return r
-jit_parallel.start = _spy
 arm, fr, kw = kernel_scenario(t_final=0.01)
 t1 = time.perf_counter()
 parts = {}
@@ -52,7 +45,7 @@ parts["simulation loop (plant, friction, logging)"] = t2 - t2a
 simulate(arm, fr, **kw)
 t3 = time.perf_counter()
 print(json.dumps({"import_build_s": t1 - t0, "first_s": t2 - t1, "second_s": t3 - t2, "parts": parts,
-                  "child": bool(started and started[0])}))
+                  "child": jit_parallel.children_started > 0}))
 """
 
 

@@ -1,4 +1,4 @@
-"""What ``fitsmc info`` reports: the arm preset, the versions, numba's on-disk cache.
+"""What ``fitsmc info`` reports: the arm preset, the versions, numba's on-disk cache, the cores.
 
 Also the cheap cold-cache test behind the one-time "compiling kernels" notice: a fresh
 ``pip install`` has no numba cache, and its first run spends ~25 s compiling in silence.
@@ -20,6 +20,14 @@ OPTIONAL = (("distributed", "distributed"), ("mujoco", "mujoco"), ("pinocchio", 
             ("optuna", "optuna"), ("yourdfpy", "yourdfpy"), ("imageio", "imageio"), ("mypy", "mypy"),
             ("nbclient", "nbclient"))
 _REQUIRED = ("numpy", "numba", "scipy", "matplotlib", "pydantic", "tqdm")
+
+
+def usable_cpus() -> int:
+    """The CPU cores this process may run on (its affinity mask; ``os.cpu_count`` elsewhere)."""
+    try:
+        return len(os.sched_getaffinity(0))
+    except (AttributeError, OSError):
+        return os.cpu_count() or 1
 
 
 def _version(dist: str) -> str | None:

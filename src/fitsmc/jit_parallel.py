@@ -39,6 +39,10 @@ import time
 from pathlib import Path
 
 from . import _jit
+from .envinfo import usable_cpus
+
+#: how many compile children this process has started (read by the bench and the tests)
+children_started = 0
 
 ENV = "FITSMC_JIT_PARALLEL"
 MODES = ("0", "1", "auto")
@@ -55,13 +59,6 @@ def mode() -> str:
     if m not in MODES:
         raise ValueError(f"{ENV} must be one of 0, 1, auto (got {os.environ.get(ENV)!r})")
     return m
-
-
-def usable_cpus() -> int:
-    try:
-        return len(os.sched_getaffinity(0))
-    except (AttributeError, OSError):
-        return os.cpu_count() or 1
 
 
 def _cpu_times():
@@ -238,9 +235,16 @@ def start(blocks, loop, args, steps_index: int):
     if m == "auto" and (_in_worker() or usable_cpus() < 2 or spare_cores() < IDLE_CORE):
         return None
     try:
-        return BlockCompile([PLANT_KEY] + [c.key for c in pending])
+        child = BlockCompile([PLANT_KEY] + [c.key for c in pending])
     except OSError:
         return None
+    _count_child()
+    return child
+
+
+def _count_child() -> None:
+    global children_started
+    children_started += 1
 
 
 def compile_loop(loop, args, steps_index: int, blocks) -> None:

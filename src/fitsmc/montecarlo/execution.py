@@ -21,6 +21,7 @@ import threading
 import time
 
 from .. import config as C
+from ..envinfo import usable_cpus
 
 from .experiment import _lost_record, run_one
 from .sampling import _short
@@ -58,11 +59,7 @@ def _available_memory() -> int | None:
         return None
 
 
-def _cores() -> int:
-    try:
-        return len(os.sched_getaffinity(0))
-    except (AttributeError, OSError):
-        return os.cpu_count() or 1
+_cores = usable_cpus
 
 
 def worker_bytes(cfg: C.Config) -> int:
