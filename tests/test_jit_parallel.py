@@ -8,6 +8,7 @@ import os
 import subprocess
 import sys
 import time
+from pathlib import Path
 
 import numba
 import numpy as np
@@ -21,6 +22,8 @@ from fitsmc.control import make_bus
 from fitsmc.plant import kernel_model, make_plant_work
 from fitsmc.sensors import IdealActuator, IdealEncoder
 from fitsmc.simulation import LOOP_STEPS_ARG, loop_probe, simulate
+
+ROOT = Path(__file__).resolve().parents[1]
 
 
 def _blocks(kw, n):
@@ -60,6 +63,34 @@ def test_a_bad_setting_stops_simulate_with_its_name(monkeypatch, scenario):
     monkeypatch.setenv(jp.ENV, "maybe")
     with pytest.raises(ValueError, match="FITSMC_JIT_PARALLEL"):
         simulate(arm, fr, **kw)
+
+
+def test_a_bad_setting_stops_a_mujoco_run_too(monkeypatch, scenario):
+    """The setting is read only where a child may start (engine "fitsmc"); MuJoCo runs refuse it alike."""
+    pytest.importorskip("mujoco")
+    from fitsmc import plant_mujoco
+
+    arm, fr, kw = scenario
+
+    def reached(*a, **k):
+        raise AssertionError("the MuJoCo loop ran with a bad FITSMC_JIT_PARALLEL")
+
+    monkeypatch.setattr(plant_mujoco, "run_mujoco", reached)
+    monkeypatch.setenv(jp.ENV, "maybe")
+    with pytest.raises(ValueError, match="FITSMC_JIT_PARALLEL"):
+        simulate(arm, fr, engine="mujoco", **kw)
+
+
+def test_a_bad_setting_stops_a_monte_carlo_batch_before_its_first_run(monkeypatch, tmp_path):
+    """One error, not a batch of runs each failed by the same ValueError."""
+    from fitsmc import config as C
+    from fitsmc.montecarlo import RUNS_FILE, run_montecarlo
+
+    cfg = C.load_config(ROOT / "configs" / "realistic.toml")
+    monkeypatch.setenv(jp.ENV, "maybe")
+    with pytest.raises(ValueError, match="FITSMC_JIT_PARALLEL"):
+        run_montecarlo(cfg, 2, tmp_path / "mc", workers=1, progress=False, plots=False)
+    assert not (tmp_path / "mc" / RUNS_FILE).exists()
 
 
 # ----------------------------------------------------------------------------- when a child starts
@@ -125,6 +156,12 @@ def test_off_means_off(monkeypatch, scenario):
     monkeypatch.setenv(jp.ENV, "0")
     blocks, probe = _cold(monkeypatch, scenario)
     assert jp.start(blocks, run_loop, probe, LOOP_STEPS_ARG) is None
+
+
+def test_no_child_for_the_mujoco_engine(monkeypatch, scenario):
+    monkeypatch.setenv(jp.ENV, "1")
+    blocks, probe = _cold(monkeypatch, scenario)
+    assert jp.start(blocks, run_loop, probe, LOOP_STEPS_ARG, engine="mujoco") is None
 
 
 def test_a_block_without_a_lazy_component_keeps_everything_here(monkeypatch, scenario):

@@ -217,14 +217,15 @@ class BlockCompile:
             self.proc.wait()
 
 
-def start(blocks, loop, args, steps_index: int):
+def start(blocks, loop, args, steps_index: int, engine: str = "fitsmc"):
     """Start the block compile beside the loop's, or None when it would not pay (module docstring).
 
     ``loop`` is the loop dispatcher and ``args`` its arguments, with any placeholder at
-    ``steps_index`` (the blocks' cfuncs, which are not compiled yet).
+    ``steps_index`` (the blocks' cfuncs, which are not compiled yet).  Another ``engine`` than
+    fitsmc's runs no such loop: None, after the setting is checked (a bad one is refused alike).
     """
     m = mode()
-    if m == "0" or _jit.JIT_DISABLED or not _jit.CACHE_KERNELS or not sys.executable:
+    if m == "0" or engine != "fitsmc" or _jit.JIT_DISABLED or not _jit.CACHE_KERNELS or not sys.executable:
         return None
     comps = components_of(blocks)
     if any(c is None for c in comps):

@@ -385,10 +385,8 @@ def simulate(arm, friction, *, reference, controller, observer=None, estimator=N
     # writable copies, so that the plant shares the blocks' compiled kernels (kernel_model)
     model = kernel_model(arm.model)
     fmodel = kernel_model(friction.model)
-    parallel = None
-    if engine == "fitsmc":
-        probe = loop_probe(model, fmodel, pw, q, qd, z, fconf, status)
-        parallel = jit_parallel.start(blocks, run_loop, probe, LOOP_STEPS_ARG)
+    probe = loop_probe(model, fmodel, pw, q, qd, z, fconf, status)
+    parallel = jit_parallel.start(blocks, run_loop, probe, LOOP_STEPS_ARG, engine=engine)
     try:
         check_step(arm, friction, dt_plant, q, joint_stops)     # the plant's accuracy bound, from the model
         # hook: blocks that need the run length (a sensor's pre-drawn, seeded noise table) build

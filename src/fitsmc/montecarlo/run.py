@@ -46,6 +46,9 @@ def run_montecarlo(cfg: C.Config, runs: int, out, *, seed: int | None = None, wo
         workers = _cores()
     checks.integer("--workers", workers, 1, 1024)
     validate_batch(cfg)
+    from ..jit_parallel import mode
+
+    mode()                              # a bad FITSMC_JIT_PARALLEL is one error, not N failed runs
     if scheduler is not None:
         from .execution import check_scheduler
 
