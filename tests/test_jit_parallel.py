@@ -215,6 +215,17 @@ def test_a_child_that_fails_only_costs_time():
     child.cancel()      # a finished child: nothing to do, no error
 
 
+def test_the_child_imports_this_fitsmc_not_one_in_the_working_directory(monkeypatch, tmp_path):
+    """``python -m`` puts the working directory first on the child's path: a fitsmc (or numpy)
+    there was the one the child imported."""
+    shadow = tmp_path / "fitsmc"
+    shadow.mkdir()
+    (shadow / "__init__.py").write_text("raise SystemExit(7)\n")
+    monkeypatch.chdir(tmp_path)
+    child = jp.BlockCompile([])
+    assert child.join(timeout=120) is True
+
+
 def test_a_hung_child_is_killed_at_the_timeout(monkeypatch):
     child = jp.BlockCompile([])
     # replace the child by one that sleeps, then join with a short timeout

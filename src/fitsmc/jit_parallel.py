@@ -195,9 +195,11 @@ class BlockCompile:
     def __init__(self, keys):
         self.keys = list(keys)
         pkg_root = str(Path(_jit.__file__).resolve().parents[1])
-        env = dict(os.environ, FITSMC_JIT_CHILD="1", **{ENV: "0"})
-        # the child imports this very fitsmc (a caller may have put another one on sys.path)
-        env["PYTHONPATH"] = os.pathsep.join([pkg_root] + ([env["PYTHONPATH"]] if env.get("PYTHONPATH") else []))
+        # the child imports this very fitsmc (a caller may have put another one on sys.path), and
+        # the blocks' modules from where this process finds them: this sys.path, not the working
+        # directory that "-m" would put first (a fitsmc or numpy there would be the child's)
+        env = dict(os.environ, FITSMC_JIT_CHILD="1", PYTHONSAFEPATH="1", **{ENV: "0"})
+        env["PYTHONPATH"] = os.pathsep.join([pkg_root] + [p or os.getcwd() for p in sys.path])
         self.started = time.perf_counter()
         self.proc = subprocess.Popen([sys.executable, "-m", "fitsmc.jit_parallel", *self.keys], env=env,
                                      stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL,
