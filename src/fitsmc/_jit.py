@@ -114,6 +114,15 @@ def kernel(fn=None, *, refcount: bool = True, python: bool = False, **kw):
     return wrap(fn) if fn is not None else wrap
 
 
+def source_stamp(fn):
+    """``(mtime, size)`` of the file that defines ``fn`` (numba's cache stamp), or None."""
+    try:
+        st = os.stat(fn.__code__.co_filename)
+    except (AttributeError, OSError):
+        return None
+    return st.st_mtime, st.st_size
+
+
 class LazyComponent:
     """A block step compiled as a cached ``cfunc`` on first use (a class-attribute descriptor).
 
@@ -134,6 +143,9 @@ class LazyComponent:
         self.__doc__ = fn.__doc__
         self.__name__ = getattr(fn, "__name__", "component")
         self.key = f"{getattr(fn, '__module__', '')}:{getattr(fn, '__qualname__', self.__name__)}:{signature}"
+        #: the source file as this process read it ((mtime, size), None if unknown): the compile
+        #: child of :mod:`fitsmc.jit_parallel` compiles the file as it is when the child reads it
+        self.source_stamp = source_stamp(fn)
         COMPONENTS.setdefault(self.key, self)
 
     @property

@@ -173,9 +173,12 @@ def components_of(blocks) -> list:
 
 def to_compile(blocks) -> list:
     """The block components of a run that neither this process nor the cache has compiled and
-    that a child can import (a step defined in ``__main__`` is not the child's to find)."""
+    that a child can import (a step defined in ``__main__`` is not the child's to find), from a
+    source file unchanged since this process read it (else the child would compile the edited
+    file, not the code this process runs)."""
     return [c for c in components_of(blocks)
             if c is not None and not c.compiled and not c.key.startswith("__main__:")
+            and c.source_stamp is not None and _jit.source_stamp(c.fn) == c.source_stamp
             and not _on_disk(c.fn, _cfunc_signature(c))]
 
 
