@@ -93,6 +93,23 @@ def test_a_bad_setting_stops_a_monte_carlo_batch_before_its_first_run(monkeypatc
     assert not (tmp_path / "mc" / RUNS_FILE).exists()
 
 
+def test_a_bad_setting_stops_a_tune_study_before_its_outputs(monkeypatch, tmp_path):
+    pytest.importorskip("optuna")
+    import tomllib
+
+    from helpers import short_config_text
+
+    from fitsmc import config as C
+    from fitsmc.tune import run_tune
+
+    text = short_config_text(t_final=0.1, control_period=1e-3) + (
+        "[tune]\nweights = { itae_rad_s2 = 1.0 }\n[tune.space.ctc]\nomega = { low = 5.0, high = 60.0 }\n")
+    monkeypatch.setenv(jp.ENV, "maybe")
+    with pytest.raises(ValueError, match="FITSMC_JIT_PARALLEL"):
+        run_tune(C.parse_config(tomllib.loads(text)), "ctc", 2, tmp_path / "t", progress=False)
+    assert not (tmp_path / "t").exists()
+
+
 # ----------------------------------------------------------------------------- when a child starts
 def test_nothing_starts_when_the_blocks_are_compiled(monkeypatch, scenario):
     arm, fr, kw = scenario

@@ -130,6 +130,9 @@ def run_tune(cfg, controller: str, trials: int, out, *, storage: str | None = No
         raise TuneError(f"--seed {seed!r}: must be an integer in [0, 2^32)")
     kind, space = _space(cfg, controller)
     _check_scenarios(cfg, kind)
+    from ..jit_parallel import mode
+
+    mode()          # a bad FITSMC_JIT_PARALLEL is one error before --out, not a study of failed trials
     out = Path(out)
     url = storage or default_storage(out)
     # refuse a bad request before anything is created in --out
