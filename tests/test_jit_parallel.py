@@ -110,6 +110,19 @@ def test_a_bad_setting_stops_a_tune_study_before_its_outputs(monkeypatch, tmp_pa
     assert not (tmp_path / "t").exists()
 
 
+def test_a_bad_setting_stops_warmup_before_it_compiles(monkeypatch, capsys):
+    from fitsmc import cli_commands
+    from fitsmc.cli import main
+
+    def compiled(*a, **k):
+        raise AssertionError("warmup compiled blocks with a bad FITSMC_JIT_PARALLEL")
+
+    monkeypatch.setattr(cli_commands, "warmup_modules", compiled)
+    monkeypatch.setenv(jp.ENV, "maybe")
+    assert main(["warmup", "--quiet"]) == 2
+    assert "FITSMC_JIT_PARALLEL" in capsys.readouterr().err
+
+
 # ----------------------------------------------------------------------------- when a child starts
 def test_nothing_starts_when_the_blocks_are_compiled(monkeypatch, scenario):
     arm, fr, kw = scenario

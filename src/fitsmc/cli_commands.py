@@ -217,8 +217,10 @@ def cmd_warmup(args) -> int:
 
     from ._jit import LazyComponent
     from .bench_scenarios import kernel_scenario
+    from .jit_parallel import mode
     from .simulation import simulate
 
+    mode()          # a bad FITSMC_JIT_PARALLEL is refused now, not by the simulate() after every block compiled
     t0 = time.perf_counter()
     count = 0
     for modname in warmup_modules():
