@@ -220,6 +220,28 @@ def test_spare_cores_is_a_core_count_here():
     assert -1.0 - 1e-9 <= jp.spare_cores(0.02) <= n - 1 + 1e-9
 
 
+def test_spare_cores_are_this_processs_cores(monkeypatch):
+    """Pinned to cores 0 and 1 of four, with another job busy on core 1: no core is spare, however
+    idle cores 2 and 3 are (the machine-wide line of /proc/stat said two were)."""
+    import io
+
+    def stat(per_cpu):
+        agg = [sum(c[k] for c in per_cpu) for k in range(4)]
+        lines = [" ".join(["cpu "] + [str(v) for v in agg] + ["0"] * 6)]
+        lines += [" ".join([f"cpu{i}"] + [str(v) for v in c] + ["0"] * 6) for i, c in enumerate(per_cpu)]
+        return "\n".join(lines + ["intr 1", ""])
+
+    before = stat([(0, 0, 0, 100)] * 4)
+    after = stat([(0, 0, 0, 200), (100, 0, 0, 100), (0, 0, 0, 200), (0, 0, 0, 200)])
+    monkeypatch.setattr(jp.os, "sched_getaffinity", lambda pid: {0, 1})
+    monkeypatch.setattr(jp.os, "cpu_count", lambda: 4)
+    text = [before]
+    monkeypatch.setattr(jp, "open", lambda *a, **k: io.StringIO(text[0]), raising=False)
+    jp._LAST = (time.monotonic() - 1.0, jp._cpu_times(), time.process_time())
+    text[0] = after
+    assert jp.spare_cores(0.05) == pytest.approx(0.0, abs=0.05)
+
+
 def test_a_stale_reading_is_not_the_window(monkeypatch):
     jp._LAST = (time.monotonic() - 3600.0,) + jp._sample()[1:]
     slept = []

@@ -65,12 +65,26 @@ def usable_cpus() -> int:
 
 
 def _cpu_times():
-    """(idle, total) CPU seconds of the machine since boot, from ``/proc/stat``."""
+    """(idle, total) CPU seconds since boot of the CPUs this process may run on (the machine's
+    where that is unknown), from ``/proc/stat``: another job busy on those is busy for the child,
+    however many other cores the machine has idle."""
+    try:
+        mine = {f"cpu{i}" for i in os.sched_getaffinity(0)}
+    except (AttributeError, OSError):
+        mine = None
+    idle = total = 0
     with open("/proc/stat", encoding="ascii") as f:
-        vals = [int(x) for x in f.readline().split()[1:]]
+        for line in f:
+            name, *vals = line.split()
+            if not name.startswith("cpu"):
+                break
+            if (name != "cpu") if mine is None else (name not in mine):
+                continue
+            vals = [int(x) for x in vals[:8]]       # guest time (fields 9, 10) is in user time already
+            idle += vals[3] + (vals[4] if len(vals) > 4 else 0)   # idle + iowait
+            total += sum(vals)
     hz = os.sysconf("SC_CLK_TCK")
-    idle = vals[3] + (vals[4] if len(vals) > 4 else 0)   # idle + iowait
-    return idle / hz, sum(vals) / hz
+    return idle / hz, total / hz
 
 
 def _sample():
@@ -99,13 +113,13 @@ def _spare(last, now, n: int):
 
 
 def spare_cores(window_s: float = PROBE_S) -> float:
-    """Cores free beside this process now: the cores, minus one for this process, minus what
+    """Cores free beside this process now: its usable cores, minus one for this process, minus what
     other processes used over the window (``/proc/stat``'s busy time less this process's own CPU
     time).  The window is the time since the last reading if that is between ``window_s`` and
     :data:`STALE_S` ago (the import of this module is one), else a fresh ``window_s``; without
     ``/proc/stat``, the one-minute load average stands in for the others' use."""
     global _LAST
-    n = os.cpu_count() or 1
+    n = usable_cpus()
     last = _LAST
     now = _sample()
     if now is not None:
