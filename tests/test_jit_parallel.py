@@ -8,6 +8,7 @@ import os
 import subprocess
 import sys
 import time
+from pathlib import Path
 
 import numba
 import numpy as np
@@ -21,6 +22,8 @@ from fitsmc.control import make_bus
 from fitsmc.plant import kernel_model, make_plant_work
 from fitsmc.sensors import IdealActuator, IdealEncoder
 from fitsmc.simulation import LOOP_STEPS_ARG, loop_probe, simulate
+
+ROOT = Path(__file__).resolve().parents[1]
 
 
 def _blocks(kw, n):
@@ -60,6 +63,64 @@ def test_a_bad_setting_stops_simulate_with_its_name(monkeypatch, scenario):
     monkeypatch.setenv(jp.ENV, "maybe")
     with pytest.raises(ValueError, match="FITSMC_JIT_PARALLEL"):
         simulate(arm, fr, **kw)
+
+
+def test_a_bad_setting_stops_a_mujoco_run_too(monkeypatch, scenario):
+    """The setting is read only where a child may start (engine "fitsmc"); MuJoCo runs refuse it alike."""
+    pytest.importorskip("mujoco")
+    from fitsmc import plant_mujoco
+
+    arm, fr, kw = scenario
+
+    def reached(*a, **k):
+        raise AssertionError("the MuJoCo loop ran with a bad FITSMC_JIT_PARALLEL")
+
+    monkeypatch.setattr(plant_mujoco, "run_mujoco", reached)
+    monkeypatch.setenv(jp.ENV, "maybe")
+    with pytest.raises(ValueError, match="FITSMC_JIT_PARALLEL"):
+        simulate(arm, fr, engine="mujoco", **kw)
+
+
+def test_a_bad_setting_stops_a_monte_carlo_batch_before_its_first_run(monkeypatch, tmp_path):
+    """One error, not a batch of runs each failed by the same ValueError."""
+    from fitsmc import config as C
+    from fitsmc.montecarlo import RUNS_FILE, run_montecarlo
+
+    cfg = C.load_config(ROOT / "configs" / "realistic.toml")
+    monkeypatch.setenv(jp.ENV, "maybe")
+    with pytest.raises(ValueError, match="FITSMC_JIT_PARALLEL"):
+        run_montecarlo(cfg, 2, tmp_path / "mc", workers=1, progress=False, plots=False)
+    assert not (tmp_path / "mc" / RUNS_FILE).exists()
+
+
+def test_a_bad_setting_stops_a_tune_study_before_its_outputs(monkeypatch, tmp_path):
+    pytest.importorskip("optuna")
+    import tomllib
+
+    from helpers import short_config_text
+
+    from fitsmc import config as C
+    from fitsmc.tune import run_tune
+
+    text = short_config_text(t_final=0.1, control_period=1e-3) + (
+        "[tune]\nweights = { itae_rad_s2 = 1.0 }\n[tune.space.ctc]\nomega = { low = 5.0, high = 60.0 }\n")
+    monkeypatch.setenv(jp.ENV, "maybe")
+    with pytest.raises(ValueError, match="FITSMC_JIT_PARALLEL"):
+        run_tune(C.parse_config(tomllib.loads(text)), "ctc", 2, tmp_path / "t", progress=False)
+    assert not (tmp_path / "t").exists()
+
+
+def test_a_bad_setting_stops_warmup_before_it_compiles(monkeypatch, capsys):
+    from fitsmc import cli_commands
+    from fitsmc.cli import main
+
+    def compiled(*a, **k):
+        raise AssertionError("warmup compiled blocks with a bad FITSMC_JIT_PARALLEL")
+
+    monkeypatch.setattr(cli_commands, "warmup_modules", compiled)
+    monkeypatch.setenv(jp.ENV, "maybe")
+    assert main(["warmup", "--quiet"]) == 2
+    assert "FITSMC_JIT_PARALLEL" in capsys.readouterr().err
 
 
 # ----------------------------------------------------------------------------- when a child starts
@@ -127,6 +188,12 @@ def test_off_means_off(monkeypatch, scenario):
     assert jp.start(blocks, run_loop, probe, LOOP_STEPS_ARG) is None
 
 
+def test_no_child_for_the_mujoco_engine(monkeypatch, scenario):
+    monkeypatch.setenv(jp.ENV, "1")
+    blocks, probe = _cold(monkeypatch, scenario)
+    assert jp.start(blocks, run_loop, probe, LOOP_STEPS_ARG, engine="mujoco") is None
+
+
 def test_a_block_without_a_lazy_component_keeps_everything_here(monkeypatch, scenario):
     monkeypatch.setenv(jp.ENV, "1")
     blocks, probe = _cold(monkeypatch, scenario)
@@ -153,12 +220,66 @@ def test_spare_cores_is_a_core_count_here():
     assert -1.0 - 1e-9 <= jp.spare_cores(0.02) <= n - 1 + 1e-9
 
 
+def test_spare_cores_are_this_processs_cores(monkeypatch):
+    """Pinned to cores 0 and 1 of four, with another job busy on core 1: no core is spare, however
+    idle cores 2 and 3 are (the machine-wide line of /proc/stat said two were)."""
+    import io
+
+    def stat(per_cpu):
+        agg = [sum(c[k] for c in per_cpu) for k in range(4)]
+        lines = [" ".join(["cpu "] + [str(v) for v in agg] + ["0"] * 6)]
+        lines += [" ".join([f"cpu{i}"] + [str(v) for v in c] + ["0"] * 6) for i, c in enumerate(per_cpu)]
+        return "\n".join(lines + ["intr 1", ""])
+
+    before = stat([(0, 0, 0, 100)] * 4)
+    after = stat([(0, 0, 0, 200), (100, 0, 0, 100), (0, 0, 0, 200), (0, 0, 0, 200)])
+    monkeypatch.setattr(jp.os, "sched_getaffinity", lambda pid: {0, 1})
+    monkeypatch.setattr(jp.os, "cpu_count", lambda: 4)
+    text = [before]
+    monkeypatch.setattr(jp, "open", lambda *a, **k: io.StringIO(text[0]), raising=False)
+    jp._LAST = (time.monotonic() - 1.0, jp._cpu_times(), time.process_time())
+    text[0] = after
+    assert jp.spare_cores(0.05) == pytest.approx(0.0, abs=0.05)
+
+
 def test_a_stale_reading_is_not_the_window(monkeypatch):
     jp._LAST = (time.monotonic() - 3600.0,) + jp._sample()[1:]
     slept = []
     monkeypatch.setattr(jp.time, "sleep", lambda s: slept.append(s))
     jp.spare_cores(0.05)
     assert slept == [0.05]
+
+
+_EDITED_BLOCK = """
+from fitsmc._jit import component
+from fitsmc.blocks import ACTUATOR_SIG
+
+GAIN = {gain}
+
+
+def edited_actuator(p, st, t, tau_cmd, tau):
+    for i in range(tau.shape[0]):
+        tau[i] = GAIN * tau_cmd[i]
+    return 0
+
+
+class Block:
+    step = component(ACTUATOR_SIG)(edited_actuator)
+"""
+
+
+def test_a_block_edited_since_its_import_compiles_here(monkeypatch, tmp_path):
+    """A child imports the file as it is now: for a file edited after this process imported it,
+    the cache would then hold the edited code under this process's key (bitwise another run)."""
+    src = tmp_path / "fitsmc_edited_block.py"
+    src.write_text(_EDITED_BLOCK.format(gain="1.0"))
+    monkeypatch.syspath_prepend(str(tmp_path))
+    import fitsmc_edited_block as mod
+
+    comp = mod.Block.__dict__["step"]
+    assert jp.to_compile([mod.Block()]) == [comp]
+    src.write_text(_EDITED_BLOCK.format(gain="10.0"))
+    assert jp.to_compile([mod.Block()]) == []
 
 
 def test_a_cached_block_is_found_on_disk(scenario):
@@ -176,6 +297,17 @@ def test_a_child_that_fails_only_costs_time():
     child = jp.BlockCompile(["fitsmc_no_such_module:f:()"])
     assert child.join(timeout=120) is False
     child.cancel()      # a finished child: nothing to do, no error
+
+
+def test_the_child_imports_this_fitsmc_not_one_in_the_working_directory(monkeypatch, tmp_path):
+    """``python -m`` puts the working directory first on the child's path: a fitsmc (or numpy)
+    there was the one the child imported."""
+    shadow = tmp_path / "fitsmc"
+    shadow.mkdir()
+    (shadow / "__init__.py").write_text("raise SystemExit(7)\n")
+    monkeypatch.chdir(tmp_path)
+    child = jp.BlockCompile([])
+    assert child.join(timeout=120) is True
 
 
 def test_a_hung_child_is_killed_at_the_timeout(monkeypatch):

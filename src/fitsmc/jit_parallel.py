@@ -62,12 +62,26 @@ def mode() -> str:
 
 
 def _cpu_times():
-    """(idle, total) CPU seconds of the machine since boot, from ``/proc/stat``."""
+    """(idle, total) CPU seconds since boot of the CPUs this process may run on (the machine's
+    where that is unknown), from ``/proc/stat``: another job busy on those is busy for the child,
+    however many other cores the machine has idle."""
+    try:
+        mine = {f"cpu{i}" for i in os.sched_getaffinity(0)}
+    except (AttributeError, OSError):
+        mine = None
+    idle = total = 0
     with open("/proc/stat", encoding="ascii") as f:
-        vals = [int(x) for x in f.readline().split()[1:]]
+        for line in f:
+            name, *vals = line.split()
+            if not name.startswith("cpu"):
+                break
+            if (name != "cpu") if mine is None else (name not in mine):
+                continue
+            vals = [int(x) for x in vals[:8]]       # guest time (fields 9, 10) is in user time already
+            idle += vals[3] + (vals[4] if len(vals) > 4 else 0)   # idle + iowait
+            total += sum(vals)
     hz = os.sysconf("SC_CLK_TCK")
-    idle = vals[3] + (vals[4] if len(vals) > 4 else 0)   # idle + iowait
-    return idle / hz, sum(vals) / hz
+    return idle / hz, total / hz
 
 
 def _sample():
@@ -96,13 +110,13 @@ def _spare(last, now, n: int):
 
 
 def spare_cores(window_s: float = PROBE_S) -> float:
-    """Cores free beside this process now: the cores, minus one for this process, minus what
+    """Cores free beside this process now: its usable cores, minus one for this process, minus what
     other processes used over the window (``/proc/stat``'s busy time less this process's own CPU
     time).  The window is the time since the last reading if that is between ``window_s`` and
     :data:`STALE_S` ago (the import of this module is one), else a fresh ``window_s``; without
     ``/proc/stat``, the one-minute load average stands in for the others' use."""
     global _LAST
-    n = os.cpu_count() or 1
+    n = usable_cpus()
     last = _LAST
     now = _sample()
     if now is not None:
@@ -170,9 +184,12 @@ def components_of(blocks) -> list:
 
 def to_compile(blocks) -> list:
     """The block components of a run that neither this process nor the cache has compiled and
-    that a child can import (a step defined in ``__main__`` is not the child's to find)."""
+    that a child can import (a step defined in ``__main__`` is not the child's to find), from a
+    source file unchanged since this process read it (else the child would compile the edited
+    file, not the code this process runs)."""
     return [c for c in components_of(blocks)
             if c is not None and not c.compiled and not c.key.startswith("__main__:")
+            and c.source_stamp is not None and _jit.source_stamp(c.fn) == c.source_stamp
             and not _on_disk(c.fn, _cfunc_signature(c))]
 
 
@@ -192,9 +209,11 @@ class BlockCompile:
     def __init__(self, keys):
         self.keys = list(keys)
         pkg_root = str(Path(_jit.__file__).resolve().parents[1])
-        env = dict(os.environ, FITSMC_JIT_CHILD="1", **{ENV: "0"})
-        # the child imports this very fitsmc (a caller may have put another one on sys.path)
-        env["PYTHONPATH"] = os.pathsep.join([pkg_root] + ([env["PYTHONPATH"]] if env.get("PYTHONPATH") else []))
+        # the child imports this very fitsmc (a caller may have put another one on sys.path), and
+        # the blocks' modules from where this process finds them: this sys.path, not the working
+        # directory that "-m" would put first (a fitsmc or numpy there would be the child's)
+        env = dict(os.environ, FITSMC_JIT_CHILD="1", PYTHONSAFEPATH="1", **{ENV: "0"})
+        env["PYTHONPATH"] = os.pathsep.join([pkg_root] + [p or os.getcwd() for p in sys.path])
         self.started = time.perf_counter()
         self.proc = subprocess.Popen([sys.executable, "-m", "fitsmc.jit_parallel", *self.keys], env=env,
                                      stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL,
@@ -214,14 +233,15 @@ class BlockCompile:
             self.proc.wait()
 
 
-def start(blocks, loop, args, steps_index: int):
+def start(blocks, loop, args, steps_index: int, engine: str = "fitsmc"):
     """Start the block compile beside the loop's, or None when it would not pay (module docstring).
 
     ``loop`` is the loop dispatcher and ``args`` its arguments, with any placeholder at
-    ``steps_index`` (the blocks' cfuncs, which are not compiled yet).
+    ``steps_index`` (the blocks' cfuncs, which are not compiled yet).  Another ``engine`` than
+    fitsmc's runs no such loop: None, after the setting is checked (a bad one is refused alike).
     """
     m = mode()
-    if m == "0" or _jit.JIT_DISABLED or not _jit.CACHE_KERNELS or not sys.executable:
+    if m == "0" or engine != "fitsmc" or _jit.JIT_DISABLED or not _jit.CACHE_KERNELS or not sys.executable:
         return None
     comps = components_of(blocks)
     if any(c is None for c in comps):
