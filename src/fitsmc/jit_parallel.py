@@ -203,6 +203,19 @@ def loop_types(args, steps_index: int, components) -> tuple:
     return tuple(types.BaseTuple.from_types(fts) if i == steps_index else numba.typeof(a) for i, a in enumerate(args))
 
 
+def _extra_path() -> list:
+    """This process's ``sys.path`` without the interpreter's own folders (the standard library and
+    site-packages, which the child has anyway, and in their order: ahead of the standard library,
+    a site-packages module could shadow one of it)."""
+    own = tuple(os.path.realpath(p) + os.sep for p in {sys.prefix, sys.base_prefix, sys.exec_prefix})
+    out = []
+    for p in sys.path:
+        p = p or os.getcwd()
+        if not (os.path.realpath(p) + os.sep).startswith(own):
+            out.append(p)
+    return out
+
+
 class BlockCompile:
     """A child process compiling block cfuncs into the cache (``join`` waits for it)."""
 
@@ -213,7 +226,7 @@ class BlockCompile:
         # the blocks' modules from where this process finds them: this sys.path, not the working
         # directory that "-m" would put first (a fitsmc or numpy there would be the child's)
         env = dict(os.environ, FITSMC_JIT_CHILD="1", PYTHONSAFEPATH="1", **{ENV: "0"})
-        env["PYTHONPATH"] = os.pathsep.join([pkg_root] + [p or os.getcwd() for p in sys.path])
+        env["PYTHONPATH"] = os.pathsep.join([pkg_root] + _extra_path())
         self.started = time.perf_counter()
         self.proc = subprocess.Popen([sys.executable, "-m", "fitsmc.jit_parallel", *self.keys], env=env,
                                      stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL,
