@@ -408,3 +408,27 @@ def test_the_child_saves_the_plant_kernels_the_loop_reaches_last(tmp_path, monke
     assert child.join() is True
     saved = sorted(p.name.split("-")[0].split(".")[-1] for p in tmp_path.rglob("*.nbi"))
     assert saved == sorted(jp.PLANT_LATE), saved
+
+
+@pytest.mark.parametrize("text,expected", [("max 100000\n", None), ("150000 100000\n", 1.5), ("50000 100000", 0.5),
+                                           ("garbage", None), ("0 100000", None)])
+def test_a_container_cpu_quota_caps_the_usable_cores(tmp_path, text, expected):
+    from fitsmc.envinfo import cpu_quota, usable_cpus
+
+    f = tmp_path / "cpu.max"
+    f.write_text(text)
+    none = (str(tmp_path / "no1"), str(tmp_path / "no2"))
+    assert cpu_quota(str(f), none) == (pytest.approx(expected) if expected is not None else None)
+    n = usable_cpus(str(tmp_path / "missing"), none)
+    capped = usable_cpus(str(f), none)
+    assert capped == (n if expected is None else max(1, min(n, int(expected))))
+
+
+@pytest.mark.parametrize("quota,expected", [("-1", None), ("200000", 2.0), ("100000", 1.0)])
+def test_a_cgroup_v1_quota_is_read_too(tmp_path, quota, expected):
+    from fitsmc.envinfo import cpu_quota
+
+    (tmp_path / "q").write_text(quota + "\n")
+    (tmp_path / "p").write_text("100000\n")
+    got = cpu_quota(str(tmp_path / "no-v2"), (str(tmp_path / "q"), str(tmp_path / "p")))
+    assert got == (pytest.approx(expected) if expected is not None else None)

@@ -22,12 +22,45 @@ OPTIONAL = (("distributed", "distributed"), ("mujoco", "mujoco"), ("pinocchio", 
 _REQUIRED = ("numpy", "numba", "scipy", "matplotlib", "pydantic", "tqdm")
 
 
-def usable_cpus() -> int:
-    """The CPU cores this process may run on (its affinity mask; ``os.cpu_count`` elsewhere)."""
+#: cgroup v2's CPU quota of this process's container ("max" or "<quota> <period>" in microseconds)
+CPU_MAX = "/sys/fs/cgroup/cpu.max"
+
+
+#: cgroup v1's quota and period [us] (quota -1: unlimited)
+CFS_QUOTA = ("/sys/fs/cgroup/cpu/cpu.cfs_quota_us", "/sys/fs/cgroup/cpu/cpu.cfs_period_us")
+
+
+def cpu_quota(path: str = CPU_MAX, v1: tuple = CFS_QUOTA) -> float | None:
+    """Cores' worth of CPU time the container may use (cgroup v2 ``cpu.max``, else v1's CFS
+    quota), None if unlimited or unknown."""
     try:
-        return len(os.sched_getaffinity(0))
+        with open(path, encoding="ascii") as f:
+            quota, period = f.read().split()[:2]
+    except (OSError, ValueError):
+        try:
+            with open(v1[0], encoding="ascii") as fq, open(v1[1], encoding="ascii") as fp:
+                quota, period = fq.read().strip(), fp.read().strip()
+        except (OSError, ValueError):
+            return None
+    if quota in ("max", "-1"):
+        return None
+    try:
+        q, p = float(quota), float(period)
+    except ValueError:
+        return None
+    return q / p if q > 0 and p > 0 else None
+
+
+def usable_cpus(quota_path: str = CPU_MAX, v1: tuple = CFS_QUOTA) -> int:
+    """The CPU cores this process may run on: its affinity mask (``os.cpu_count`` where there is
+    none), capped by a container's CPU quota (1.5 cores' worth counts as 1: a second process would
+    share the last core)."""
+    try:
+        n = len(os.sched_getaffinity(0))
     except (AttributeError, OSError):
-        return os.cpu_count() or 1
+        n = os.cpu_count() or 1
+    q = cpu_quota(quota_path, v1)
+    return max(1, min(n, int(q))) if q is not None else n
 
 
 def _version(dist: str) -> str | None:
