@@ -6,15 +6,17 @@ Why (measured with numba's pipeline timings on the kernel scenario, issue 14 ite
 empty cache the first result costs ~12.5 s of one core, of which ~8 s is the loop's critical
 path (the plant chain and the loop itself, which need no block code: the loop calls the blocks
 through function pointers of a fixed signature, :mod:`fitsmc.blocks`) and ~4 s the blocks'
-cfuncs (the FIT-SMC controller with its nominal dynamics).  Compiled side by side they cost
-about 0.7 s more CPU (the child's interpreter and the dynamics that both compile) and ~3.5 s
-less wall time.
+cfuncs (the FIT-SMC controller with its nominal dynamics).  Compiled side by side (``make
+bench`` on 2 cores, idle): 9.4 s instead of 13.5 s to the first result, for 16.5 instead of
+14.3 s of CPU (the child's interpreter, the dynamics that both compile, and two compiles
+slowing each other on the two cores).
 
 When (``FITSMC_JIT_PARALLEL``): ``0`` never, ``1`` whenever something is to compile, ``auto``
 (default) only when it can pay: the JIT is on, this is not a worker process of a pool (a batch
 has its own parallelism), at least two cores are usable and one beside this process is idle now
-(:func:`spare_cores`, over the time since fitsmc was imported or a fresh 0.1 s), some block cfunc of the run is neither compiled in this process nor in the cache,
-and neither is the loop for the run's argument types.
+(:func:`spare_cores`, over the time since fitsmc was imported or a fresh 0.1 s), some block
+cfunc of the run is neither compiled in this process nor in the cache, and neither is the loop
+for the run's argument types.
 
 Order in the child: first the plant step's friction evaluation, factor-and-solve and residual
 (:data:`PLANT_LATE`, ~1 s), which the loop's compile reaches only after the forward dynamics, so
