@@ -66,7 +66,7 @@ def test_a_bad_setting_stops_simulate_with_its_name(monkeypatch, scenario):
 
 
 def test_a_bad_setting_stops_a_mujoco_run_too(monkeypatch, scenario):
-    """The setting is read only where a child may start (engine "fitsmc"); MuJoCo runs refuse it alike."""
+    """The setting is checked on either engine: a MuJoCo run refuses a bad one alike."""
     pytest.importorskip("mujoco")
     from fitsmc import plant_mujoco
 
@@ -210,8 +210,17 @@ def test_a_block_without_a_lazy_component_keeps_everything_here(monkeypatch, sce
 ])
 def test_spare_cores_counts_the_others_not_this_process(own, machine, expected):
     # two cores, a 1 s window: /proc/stat's idle time is 2 - machine core-seconds
-    last = (0.0, (0.0, 0.0), 0.0)
-    now = (1.0, (2.0 - machine, 2.0), own)
+    last = (0.0, (0.0, 0.0, 2), 0.0)
+    now = (1.0, (2.0 - machine, 2.0, 2), own)
+    assert jp._spare(last, now, 2) == pytest.approx(expected)
+
+
+@pytest.mark.parametrize("others,expected", [(0.0, 1.0), (6.0, 1.0), (7.0, 0.0)])
+def test_a_quota_below_the_cpus_read_counts_the_quota(others, expected):
+    """Eight CPUs in the affinity mask, a quota of two cores: one core beside this process while
+    the others use at most six of the eight, none when they use seven."""
+    last = (0.0, (0.0, 0.0, 8), 0.0)
+    now = (1.0, (8.0 - others, 8.0, 8), 0.0)
     assert jp._spare(last, now, 2) == pytest.approx(expected)
 
 
@@ -235,15 +244,16 @@ def test_spare_cores_are_this_processs_cores(monkeypatch):
     after = stat([(0, 0, 0, 200), (100, 0, 0, 100), (0, 0, 0, 200), (0, 0, 0, 200)])
     monkeypatch.setattr(jp.os, "sched_getaffinity", lambda pid: {0, 1})
     monkeypatch.setattr(jp.os, "cpu_count", lambda: 4)
+    monkeypatch.setattr(jp, "usable_cpus", lambda: 2)     # no container quota of the test machine
     text = [before]
     monkeypatch.setattr(jp, "open", lambda *a, **k: io.StringIO(text[0]), raising=False)
-    jp._LAST = (time.monotonic() - 1.0, jp._cpu_times(), time.process_time())
+    monkeypatch.setattr(jp, "_LAST", (time.monotonic() - 1.0, jp._cpu_times(), time.process_time()))
     text[0] = after
     assert jp.spare_cores(0.05) == pytest.approx(0.0, abs=0.05)
 
 
 def test_a_stale_reading_is_not_the_window(monkeypatch):
-    jp._LAST = (time.monotonic() - 3600.0,) + jp._sample()[1:]
+    monkeypatch.setattr(jp, "_LAST", (time.monotonic() - 3600.0,) + jp._sample()[1:])
     slept = []
     monkeypatch.setattr(jp.time, "sleep", lambda s: slept.append(s))
     jp.spare_cores(0.05)
@@ -295,7 +305,8 @@ def test_a_cached_block_is_found_on_disk(scenario):
 
 def test_a_child_that_fails_only_costs_time():
     child = jp.BlockCompile(["fitsmc_no_such_module:f:()"])
-    assert child.join(timeout=120) is False
+    # exit 1: it ran and could not compile that block (not killed at a timeout, not a crash)
+    assert child.join(timeout=120) is False and child.proc.returncode == 1
     child.cancel()      # a finished child: nothing to do, no error
 
 
@@ -310,10 +321,10 @@ def test_the_child_imports_this_fitsmc_not_one_in_the_working_directory(monkeypa
     assert child.join(timeout=120) is True
 
 
-def test_a_hung_child_is_killed_at_the_timeout(monkeypatch):
-    child = jp.BlockCompile([])
-    # replace the child by one that sleeps, then join with a short timeout
-    child.proc.wait()
+def test_a_hung_child_is_killed_at_the_timeout():
+    # a child that sleeps in place of one that compiles, then a join with a short timeout
+    child = object.__new__(jp.BlockCompile)
+    child.keys, child.started = [], time.perf_counter()
     child.proc = subprocess.Popen([sys.executable, "-c", "import time; time.sleep(60)"])
     assert child.join(timeout=0.5) is False
     assert child.proc.poll() is not None
@@ -336,6 +347,8 @@ def test_the_probe_types_are_the_runs_types(scenario):
             make_bus(n, len(sig_names)), np.zeros(5, dtype=np.int64), np.zeros(3), make_log(10, n, len(sig_names)),
             np.zeros(6, dtype=np.int64))
     assert jp.loop_types(probe, LOOP_STEPS_ARG, comps) == tuple(numba.typeof(a) for a in real)
+    # and the very types the fixture's real run compiled the loop for
+    assert jp.loop_types(probe, LOOP_STEPS_ARG, comps) in run_loop.overloads
 
 
 # ----------------------------------------------------------------------------- end to end
@@ -354,9 +367,12 @@ for a in (res.time, res.q, res.qd, res.z, res.tau, res.friction, res.q_hat, res.
     h.update(np.ascontiguousarray(a).tobytes())
 hits = {k.split(":")[1]: c._cf._cache_hits for k, c in COMPONENTS.items() if c._cf is not None}
 from fitsmc import plant
+from numba.core.caching import FunctionCache
+entries = {}
 for name in jp.PLANT_LATE:
     hits[name] = sum(getattr(plant, name)._cache_hits.values())
-print(json.dumps({"hash": h.hexdigest(), "status": res.status, "started": jp.children_started,
+    entries[name] = len(FunctionCache(getattr(plant, name).py_func)._cache_file._load_index())
+print(json.dumps({"hash": h.hexdigest(), "status": res.status, "started": jp.children_started, "entries": entries,
                   "loop_signatures": len(run_loop.signatures), "hits": hits}))
 """
 
@@ -385,6 +401,8 @@ def test_a_cold_run_compiled_in_two_processes_is_bitwise_the_serial_one(tmp_path
     late = set(jp.PLANT_LATE)
     assert par["hits"] and all(v == 1 for k, v in par["hits"].items() if k not in late), par["hits"]
     assert all(par["hits"][k] in (0, 1) for k in late)
+    # either way the parent and the child wrote one and the same entry per plant kernel
+    assert par["entries"] == {k: 1 for k in late}, par["entries"]
     assert all(v == 0 for v in ser["hits"].values()), ser["hits"]
 
 

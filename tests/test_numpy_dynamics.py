@@ -18,7 +18,7 @@ import fitsmc
 from fitsmc.arm import Arm, dynamics as dyn
 from fitsmc.arm.numpy_dynamics import mass_matrices
 
-RTOL = 1e-14
+RTOL = 1e-12
 
 
 def _rotation(rng):

@@ -90,13 +90,13 @@ def bench_jit(repeats: int, quick: bool = False) -> dict:
         # the breakdown compiles block by block in one process
         _, breakdown = _run_first_result(d, parts=True, parallel="0")
     for _ in range(max(1, min(repeats, 3))):
-        for mode, times, cpus in ((None, first, cpu), ("0", serial, serial_cpu)):
+        for mode, times, cpus in (("auto", first, cpu), ("0", serial, serial_cpu)):
             with tempfile.TemporaryDirectory(prefix="fitsmc-bench-cache-") as d:
-                wall, r = _run_first_result(d, parallel=mode)
+                _, r = _run_first_result(d, parallel=mode)
                 # compile = everything before the first result minus the work itself (second call)
                 times.append(r["import_build_s"] + r["first_s"] - r["second_s"])
                 cpus.append(r["cpu_s"])
-                if mode is None:
+                if mode == "auto":
                     child.append(r["child"])
                     for _ in range(repeats):
                         wall2, _r2 = _run_first_result(d)

@@ -52,7 +52,7 @@ def markdown_table(result: dict) -> str:
     row("kernel / hand-fused numba kernel, same run (steps/s ratio)", "kernel_vs_hand_fused",
         d["fused"]["ratio"] if d.get("fused") else None, "x", "{:.2f}")
     row("paper run after JIT [s] (RED + FFNN + FIT-SMC, 5 s)", "paper_run_s", d["paper"]["wall_s"], "s", "{:.3f}")
-    row("first JIT [s] (empty cache)", "jit_first_s", d["jit"].get("jit_first_s"), "s", "{:.2f}")
+    row("first JIT [s] (empty cache, FITSMC_JIT_PARALLEL=auto)", "jit_first_s", d["jit"].get("jit_first_s"), "s", "{:.2f}")
     row("cold start to first result [s] (cache warm)", "cold_start_s", d["jit"]["cold_start_s"], "s", "{:.2f}")
     b = d["batch"]
     rows.append(f"| batch: 64 runs, 1 vs 2 workers speed-up | {b['speedup']:.2f} | | | >= 1.7 | "
@@ -124,11 +124,11 @@ def jit_lines(j: dict) -> list[str]:
         ch = j.get("jit_first_child") or []
         out += ["", f"First JIT as a user gets it (the figure above: `FITSMC_JIT_PARALLEL` at its default, so the blocks' "
                     f"cfuncs compile in a child process beside the loop when a core is idle; the child ran in "
-                    f"{sum(bool(c) for c in ch)} of {len(ch)} runs): {j['jit_first_s']['median']:.2f} s wall, "
-                    f"{j['jit_first_cpu_s']['median']:.2f} s CPU of the process tree.  In one process "
+                    f"{sum(bool(c) for c in ch)} of {len(ch)} runs): {j['jit_first_s']['median']:.2f} s to the first result; "
+                    f"{j['jit_first_cpu_s']['median']:.2f} s CPU of the whole process tree from start to exit.  In one process "
                     f"(`FITSMC_JIT_PARALLEL=0`, also what a one-core or busy machine gets): "
                     f"{j['jit_first_serial_s']['median']:.2f} s (min {j['jit_first_serial_s']['min']:.2f}, max "
-                    f"{j['jit_first_serial_s']['max']:.2f}), {j['jit_first_serial_cpu_s']['median']:.2f} s CPU."]
+                    f"{j['jit_first_serial_s']['max']:.2f}); {j['jit_first_serial_cpu_s']['median']:.2f} s CPU from start to exit."]
     bd = j.get("compile_breakdown_s")
     if bd:
         out += ["", "Where the serial first JIT goes (empty cache, one process, seconds): "

@@ -1,4 +1,5 @@
-"""What ``fitsmc info`` reports: the arm preset, the versions, numba's on-disk cache, the cores.
+"""What ``fitsmc info`` reports: the arm preset, the versions, numba's on-disk cache; and the
+cores this process may use (:func:`usable_cpus`).
 
 Also the cheap cold-cache test behind the one-time "compiling kernels" notice: a fresh
 ``pip install`` has no numba cache, and its first run spends ~25 s compiling in silence.
@@ -7,6 +8,7 @@ Also the cheap cold-cache test behind the one-time "compiling kernels" notice: a
 from __future__ import annotations
 
 import importlib.metadata
+import math
 import os
 import platform
 import sys
@@ -51,16 +53,17 @@ def cpu_quota(path: str = CPU_MAX, v1: tuple = CFS_QUOTA) -> float | None:
     return q / p if q > 0 and p > 0 else None
 
 
-def usable_cpus(quota_path: str = CPU_MAX, v1: tuple = CFS_QUOTA) -> int:
+def usable_cpus(quota_path: str = CPU_MAX, v1: tuple = CFS_QUOTA, whole=math.floor) -> int:
     """The CPU cores this process may run on: its affinity mask (``os.cpu_count`` where there is
-    none), capped by a container's CPU quota (1.5 cores' worth counts as 1: a second process would
-    share the last core)."""
+    none), capped by a container's CPU quota rounded by ``whole`` (``math.floor`` by default: 1.5
+    cores' worth is 1 for a second process that would share the last core; a worker pool rounds
+    up, ``math.ceil``, so that 1.9 cores' worth runs 2 workers)."""
     try:
         n = len(os.sched_getaffinity(0))
     except (AttributeError, OSError):
         n = os.cpu_count() or 1
     q = cpu_quota(quota_path, v1)
-    return max(1, min(n, int(q))) if q is not None else n
+    return max(1, min(n, int(whole(q)))) if q is not None else n
 
 
 def _version(dist: str) -> str | None:

@@ -50,8 +50,11 @@ ENV = "FITSMC_JIT_PARALLEL"
 MODES = ("0", "1", "auto")
 #: the longest the loop waits for the child before it compiles the remaining blocks itself [s]
 JOIN_TIMEOUT_S = 300.0
+#: the shortest such wait [s] (the child's blocks take about 5 s of one core on this machine)
+JOIN_MIN_S = 60.0
 #: a core for the child: at least this much of one core free beside this process
 IDLE_CORE = 0.8
+#: the window of a fresh idle reading [s]
 PROBE_S = 0.1
 
 
@@ -59,19 +62,20 @@ def mode() -> str:
     """The ``FITSMC_JIT_PARALLEL`` setting; a ValueError names the variable and its values."""
     m = os.environ.get(ENV, "auto").strip().lower() or "auto"
     if m not in MODES:
-        raise ValueError(f"{ENV} must be one of 0, 1, auto (got {os.environ.get(ENV)!r})")
+        raise ValueError(f"{ENV} must be one of {', '.join(MODES)} (got {os.environ.get(ENV)!r})")
     return m
 
 
 def _cpu_times():
-    """(idle, total) CPU seconds since boot of the CPUs this process may run on (the machine's
-    where that is unknown), from ``/proc/stat``: another job busy on those is busy for the child,
-    however many other cores the machine has idle."""
+    """(idle, total, cpus) since boot of the CPUs this process may run on (the machine's where
+    that is unknown), from ``/proc/stat``: seconds, seconds, and how many CPUs they sum.  Another
+    job busy on those is busy for the child, however many other cores the machine has idle."""
     try:
         mine = {f"cpu{i}" for i in os.sched_getaffinity(0)}
     except (AttributeError, OSError):
         mine = None
     idle = total = 0
+    cpus = 0
     with open("/proc/stat", encoding="ascii") as f:
         for line in f:
             name, *vals = line.split()
@@ -82,8 +86,9 @@ def _cpu_times():
             vals = [int(x) for x in vals[:8]]       # guest time (fields 9, 10) is in user time already
             idle += vals[3] + (vals[4] if len(vals) > 4 else 0)   # idle + iowait
             total += sum(vals)
+            cpus += 1
     hz = os.sysconf("SC_CLK_TCK")
-    return idle / hz, total / hz
+    return idle / hz, total / hz, (cpus if mine is not None else (os.cpu_count() or 1))
 
 
 def _sample():
@@ -101,14 +106,17 @@ STALE_S = 5.0
 
 
 def _spare(last, now, n: int):
-    """:func:`spare_cores` from two readings ``(wall, (idle, total), own CPU)`` [s], or None."""
-    (w0, (i0, t0), p0), (w1, (i1, t1), p1) = last, now
+    """:func:`spare_cores` from two readings ``(wall, (idle, total, cpus), own CPU)`` [s] and
+    ``n`` usable cores (a quota may allow fewer than the CPUs read), or None."""
+    (w0, (i0, t0, m), p0), (w1, (i1, t1, _m), p1) = last, now
     if not (t1 > t0 and w1 > w0):
         return None
-    # the machine's busy time over the window, in cores, less this process's own share
-    busy = n * (1.0 - (i1 - i0) / (t1 - t0))
+    # the busy time of the CPUs read over the window, in cores, less this process's own share:
+    # what the others leave of those CPUs beside this process, and at most what the quota (n)
+    # allows beside it
+    busy = m * (1.0 - (i1 - i0) / (t1 - t0))
     others = max(0.0, busy - (p1 - p0) / (w1 - w0))
-    return n - 1 - others
+    return min(n - 1.0, m - 1.0 - others)
 
 
 def spare_cores(window_s: float = PROBE_S) -> float:
@@ -135,6 +143,24 @@ def spare_cores(window_s: float = PROBE_S) -> float:
         return n - 1 - os.getloadavg()[0]
     except (AttributeError, OSError):
         return 0.0
+
+
+def _package_stamps() -> dict:
+    """``(mtime, size)`` of every source file of this fitsmc: a block's cfunc compiles in the
+    kernels it calls from other files, which the child reads as they are on disk now."""
+    root = Path(_jit.__file__).resolve().parent
+    out = {}
+    for f in root.rglob("*.py"):
+        try:
+            st = f.stat()
+        except OSError:
+            continue
+        out[str(f)] = (st.st_mtime, st.st_size)
+    return out
+
+
+#: the package's source files as this process read them (at import)
+_STAMPS = _package_stamps()
 
 
 def _in_worker() -> bool:
@@ -205,15 +231,16 @@ def loop_types(args, steps_index: int, components) -> tuple:
     return tuple(types.BaseTuple.from_types(fts) if i == steps_index else numba.typeof(a) for i, a in enumerate(args))
 
 
-def _extra_path() -> list:
-    """This process's ``sys.path`` without the interpreter's own folders (the standard library and
+def _child_path() -> list:
+    """The child's ``PYTHONPATH``: the folder of this very fitsmc, then this process's
+    ``sys.path``, each without the interpreter's own folders (the standard library and
     site-packages, which the child has anyway, and in their order: ahead of the standard library,
     a site-packages module could shadow one of it)."""
     own = tuple(os.path.realpath(p) + os.sep for p in {sys.prefix, sys.base_prefix, sys.exec_prefix})
     out = []
-    for p in sys.path:
+    for p in [str(Path(_jit.__file__).resolve().parents[1])] + sys.path:
         p = p or os.getcwd()
-        if not (os.path.realpath(p) + os.sep).startswith(own):
+        if not (os.path.realpath(p) + os.sep).startswith(own) and p not in out:
             out.append(p)
     return out
 
@@ -223,19 +250,23 @@ class BlockCompile:
 
     def __init__(self, keys):
         self.keys = list(keys)
-        pkg_root = str(Path(_jit.__file__).resolve().parents[1])
         # the child imports this very fitsmc (a caller may have put another one on sys.path), and
         # the blocks' modules from where this process finds them: this sys.path, not the working
         # directory that "-m" would put first (a fitsmc or numpy there would be the child's)
         env = dict(os.environ, FITSMC_JIT_CHILD="1", PYTHONSAFEPATH="1", **{ENV: "0"})
-        env["PYTHONPATH"] = os.pathsep.join([pkg_root] + _extra_path())
+        env["PYTHONPATH"] = os.pathsep.join(_child_path())
         self.started = time.perf_counter()
         self.proc = subprocess.Popen([sys.executable, "-m", "fitsmc.jit_parallel", *self.keys], env=env,
                                      stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL,
                                      stderr=subprocess.DEVNULL)
 
-    def join(self, timeout: float = JOIN_TIMEOUT_S) -> bool:
-        """Wait for the child; True if it compiled every block it was given."""
+    def join(self, timeout: float | None = None) -> bool:
+        """Wait for the child; True if it compiled every block it was given.  The default timeout
+        is the time the child has run so far (what this process compiled meanwhile), at least
+        :data:`JOIN_MIN_S` and at most :data:`JOIN_TIMEOUT_S`: a child that needs much longer
+        than that is stuck, and this process compiles the blocks itself."""
+        if timeout is None:
+            timeout = min(JOIN_TIMEOUT_S, max(JOIN_MIN_S, time.perf_counter() - self.started))
         try:
             return self.proc.wait(timeout=timeout) == 0
         except subprocess.TimeoutExpired:
@@ -256,25 +287,36 @@ def start(blocks, loop, args, steps_index: int, engine: str = "fitsmc"):
     fitsmc's runs no such loop: None, after the setting is checked (a bad one is refused alike).
     """
     m = mode()
-    if m == "0" or engine != "fitsmc" or _jit.JIT_DISABLED or not _jit.CACHE_KERNELS or not sys.executable:
+    if m == "0" or engine != "fitsmc" or _jit.JIT_DISABLED or not _jit.CACHE_KERNELS or not _python_executable():
+        return None
+    if m == "auto" and (_in_worker() or usable_cpus() < 2):
         return None
     comps = components_of(blocks)
     if any(c is None for c in comps):
         return None
     pending = to_compile(blocks)
-    if not pending:
-        return None
+    if not pending or _package_stamps() != _STAMPS:
+        return None     # nothing to compile, or fitsmc's sources changed since this process read them
     sig = loop_types(args, steps_index, comps)
     if sig in loop.overloads or _on_disk(loop.py_func, sig):
         return None     # the loop is ready: the blocks compiling here cost less than a child
-    if m == "auto" and (_in_worker() or usable_cpus() < 2 or spare_cores() < IDLE_CORE):
+    if m == "auto" and spare_cores() < IDLE_CORE:
         return None
+    # the plant kernels only when the child's types for them are this run's (else the two
+    # processes would add different entries to one cache index)
+    plant = [PLANT_KEY] if _plant_types_match(args) else []
     try:
-        child = BlockCompile([PLANT_KEY] + [c.key for c in pending])
+        child = BlockCompile(plant + [c.key for c in pending])
     except OSError:
         return None
     _count_child()
     return child
+
+
+def _python_executable() -> bool:
+    """Whether ``sys.executable`` is a Python interpreter (an embedding program's is not, and
+    ``-m`` would start that program instead)."""
+    return os.path.basename(sys.executable or "").lower().startswith("python")
 
 
 def _count_child() -> None:
@@ -296,8 +338,8 @@ PLANT_LATE = ("_friction_eval", "_factor_solve", "_residual")
 PLANT_KEY = "plant:late"
 
 
-def _plant_late() -> None:
-    import numba
+def _plant_late_args() -> dict:
+    """Arguments with the types of the plant's: {kernel name: args} for :data:`PLANT_LATE`."""
     import numpy as np
 
     from . import plant
@@ -308,11 +350,30 @@ def _plant_late() -> None:
     pw = plant.make_plant_work(n)
     v = np.zeros(n)
     dt = 1e-4
-    sigs = {"_friction_eval": (fr, pw, v, dt), "_factor_solve": (pw, dt, v, v), "_residual": (pw, v, v, dt, v)}
-    for name in PLANT_LATE:
+    return {"_friction_eval": (fr, pw, v, dt), "_factor_solve": (pw, dt, v, v), "_residual": (pw, v, v, dt, v)}
+
+
+def _plant_types_match(args) -> bool:
+    """Whether the loop's friction model and plant scratch (``args[1]``, ``args[2]``) have the types
+    the child compiles the plant kernels for."""
+    import numba
+
+    fr, pw = _plant_late_args()["_friction_eval"][:2]
+    try:
+        return numba.typeof(args[1]) == numba.typeof(fr) and numba.typeof(args[2]) == numba.typeof(pw)
+    except (IndexError, ValueError, TypeError):
+        return False
+
+
+def _plant_late() -> None:
+    import numba
+
+    from . import plant
+
+    for name, args in _plant_late_args().items():
         d = getattr(plant, name)
         d.enable_caching()
-        d.compile(tuple(numba.typeof(a) for a in sigs[name]))
+        d.compile(tuple(numba.typeof(a) for a in args))
 
 
 def _child(keys) -> int:

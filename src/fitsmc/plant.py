@@ -248,7 +248,7 @@ def stop_step(arm, stops, q=None) -> float:
     k, c = st[2], st[3]
     if not np.any(k > 0):
         return float("inf")
-    ainv = np.max([np.diag(np.linalg.inv(M)) for M in _mass_matrices(arm, _check_poses(arm, q))], axis=0)
+    ainv = np.max(np.diagonal(np.linalg.inv(_mass_matrices(arm, _check_poses(arm, q))), axis1=1, axis2=2), axis=0)
     h = STOP_OMEGA_H / np.sqrt(float(np.max(k * ainv)))
     rate = float(np.max(c * ainv))
     if rate > 0:

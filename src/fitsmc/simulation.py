@@ -351,6 +351,7 @@ def simulate(arm, friction, *, reference, controller, observer=None, estimator=N
         joint_stops = np.asarray(joint_stops, dtype=np.float64)
         if joint_stops.shape != (4, n) or np.any(np.isnan(joint_stops)) or np.any(joint_stops[2:] < 0):
             raise ValueError(f"joint_stops must be fitsmc.arm.stops.end_stops rows (4, {n}) with k, c >= 0")
+    check_step(arm, friction, dt_plant, q, joint_stops)     # the plant's accuracy bound, from the model
     z = vec("z0", z0)
     zb = friction.z_bound()
     if np.any(np.abs(z) > zb * (1 + 1e-12)):
@@ -388,7 +389,6 @@ def simulate(arm, friction, *, reference, controller, observer=None, estimator=N
     probe = loop_probe(model, fmodel, pw, q, qd, z, fconf, status)
     parallel = jit_parallel.start(blocks, run_loop, probe, LOOP_STEPS_ARG, engine=engine)
     try:
-        check_step(arm, friction, dt_plant, q, joint_stops)     # the plant's accuracy bound, from the model
         # hook: blocks that need the run length (a sensor's pre-drawn, seeded noise table) build
         # it in Python before their parameters are read; Block.prepare is a no-op by default
         for b in blocks:

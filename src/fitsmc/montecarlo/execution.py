@@ -12,6 +12,7 @@ fresh single-worker pool; lost again it is recorded as failed with ``"worker los
 
 from __future__ import annotations
 
+import math
 import os
 import signal
 import socket
@@ -59,7 +60,9 @@ def _available_memory() -> int | None:
         return None
 
 
-_cores = usable_cpus
+def _cores() -> int:
+    """Cores for a worker pool: a container's CPU quota rounded up (1.9 cores' worth: 2 workers)."""
+    return usable_cpus(whole=math.ceil)
 
 
 def worker_bytes(cfg: C.Config) -> int:
