@@ -28,7 +28,7 @@ writers of one numba index with different entries can pair an entry with the oth
 (two writers of the same entry, as when this process reaches a plant kernel before the child
 has saved it, write the same file name with equivalent code).  The child's results
 are numba's own cache entries, checked by numba on load (source stamp, signature, CPU); a child
-that fails, is killed or is not done within :data:`JOIN_TIMEOUT_S` only means this process
+that fails, is killed or is not done in time (:meth:`BlockCompile.join`) only means this process
 compiles the rest itself, and the numbers of a run never depend on where a block was compiled.
 """
 
