@@ -158,6 +158,63 @@ def test_a_degenerate_block_input_never_yields_a_silent_ok(arm4):
     assert not res.success or np.all(res.q_ref[1:] == 1.0), (res.status, res.q_ref[:3])
 
 
+@component(CONTROLLER_SIG)
+def _bad_signal_c(p, s, t, q_meas, est, ref, tf_hat, tau, fb, sig):
+    # zero torque throughout; the logged signal row 0 of joint p[1] is p[2] (NaN, +-inf) at
+    # t in [p[0], p[3]) and 0 otherwise: a non-finite logged value that never reaches the state
+    for i in range(tau.shape[0]):
+        tau[i] = 0.0
+        fb[i] = 0.0
+        sig[0, i] = 0.0
+    if p[0] <= t < p[3]:
+        sig[0, int(p[1])] = p[2]
+    return 0
+
+
+class BadSignal(Block):
+    kind = "controller"
+    name = "bad_signal"
+    step = _bad_signal_c
+    signal_names = ("s",)
+
+    def __init__(self, n, t_bad, joint, value, t_end=np.inf):
+        self.n, self.vals = int(n), np.array([t_bad, float(joint), value, t_end])
+
+    def params(self):
+        return self.vals.copy()
+
+    def initial_state(self, q0, t0=0.0):
+        return np.zeros(1)
+
+
+@pytest.mark.parametrize("value", [np.nan, np.inf, -np.inf])
+@pytest.mark.parametrize("chunk", [np.inf, 1e-9])
+def test_a_non_finite_logged_signal_makes_the_run_suspect_even_when_it_is_gone_later(arm4, value, chunk):
+    # the loop checks every logged value as it writes it (status[ST_FINITE]) and the sanity check
+    # skips its NumPy scan only when that check passed: a bad value in one early sample, in the
+    # first of many kernel calls (chunk 1e-9 s: one update per call after the first), is found
+    dt = 1e-4
+    kw = dict(reference=Step(4, 0.0, 0.0), controller=BadSignal(4, 3.5 * dt, 1, value, t_end=4.5 * dt),
+              t_final=0.01, dt_plant=dt, chunk_wall_time=chunk)
+    res = simulate(arm4, LuGre(4), throw=False, **kw)
+    assert res.status == "suspect" and res.meta["plant_steps"] == 100
+    fails = res.meta["sanity"]
+    assert [f["check"] for f in fails] == ["non_finite"]
+    assert fails[0]["message"] == (f"non_finite: logged signal s is not finite from t = {4 * dt:.6g} s on "
+                                   f"{arm4.joint_names[1]}")
+    assert np.all(np.isfinite(res.q)) and np.all(np.isfinite(res.tau))
+
+
+def test_the_sanity_checks_of_a_run_equal_the_full_numpy_scan(arm4):
+    # the skipped scan changes no verdict: a finished run's checks against the full pass
+    from fitsmc.result import sanity_checks
+
+    kw = dict(reference=Step(4, 0.0, 0.3), controller=FITSMC(fitsmc.ed7220c(joints=4)), t_final=0.05, dt_plant=1e-4)
+    for res in (simulate(arm4, LuGre(4), **kw),
+                simulate(arm4, LuGre(4), throw=False, **{**kw, "controller": BadSignal(4, 0.0, 0, np.nan)})):
+        assert res.meta["sanity"] == sanity_checks(res, arm4)
+
+
 # ============================================================================ determinism
 BATCH_BASE = {
     "arm": {"joints": 4},

@@ -9,11 +9,14 @@ into a :class:`Log`.  A state that turns NaN/inf or exceeds the limit stops the 
 status (:data:`ST_CODE` ...) that says at which step and joint.
 
 :func:`fitsmc.simulation.simulate` is the Python front that validates, allocates and calls
-:func:`run_loop` chunk by chunk.
+:func:`run_loop` chunk by chunk through :func:`drive_chunks` (at the end of this module, shared
+with the MuJoCo engine's loop).
 """
 
 from __future__ import annotations
 
+import math
+import time as _time
 from collections import namedtuple
 
 import numpy as np
@@ -31,9 +34,12 @@ STATUS_DIVERGED = RunStatus.DIVERGED.code
 STATUS_BLOCK_ERROR = RunStatus.BLOCK_ERROR.code
 STATUS_SINGULAR = RunStatus.SINGULAR.code
 
-#: status vector layout: [code, plant step, joint, block index, block code, samples logged]
-ST_CODE, ST_STEP, ST_JOINT, ST_BLOCK, ST_BCODE, ST_NLOG = range(6)
-STATUS_SIZE = 6
+#: status vector layout: [code, plant step, joint, block index, block code, samples logged,
+#: logged values finite]; the last is :data:`LOG_UNCHECKED` until a loop has logged, then
+#: :data:`LOG_FINITE` or, once any logged value was NaN or infinite, :data:`LOG_NONFINITE`
+ST_CODE, ST_STEP, ST_JOINT, ST_BLOCK, ST_BCODE, ST_NLOG, ST_FINITE = range(7)
+STATUS_SIZE = 7
+LOG_UNCHECKED, LOG_FINITE, LOG_NONFINITE = 0, 1, 2
 
 #: the logged series, one row per sample (K samples, n joints, k controller signals)
 #: (``tau_cmd`` is the controller's commanded torque, before the actuator's limits: ``tau`` is applied)
@@ -70,24 +76,46 @@ def _check_state(q, qd, z, limit):
 
 @kernel(inline="always", refcount=False)
 def _log_sample(k, t, q, qd, z, bus, log):
-    """Write sample ``k``: the plant state, the bus signals and the time ``t`` [s]."""
+    """Write sample ``k``: the plant state, the bus signals and the time ``t`` [s]; returns True
+    when every value written is finite (the check costs a compare per value, where the values
+    are in registers; :func:`fitsmc.result.sanity_checks` then skips its NumPy pass over the
+    log, measured at 5 ms of the paper run's 21 ms after the kernel)."""
     n = q.shape[0]
     log.time[k] = t
+    ok = abs(t) < np.inf
     for i in range(n):
-        log.q[k, i] = q[i]
-        log.qd[k, i] = qd[i]
-        log.z[k, i] = z[i]
-        log.tau[k, i] = bus.tau[i]
-        log.tau_cmd[k, i] = bus.tau_cmd[i]
-        log.friction[k, i] = bus.friction[i]
-        log.q_meas[k, i] = bus.q_meas[i]
-        log.tf_hat[k, i] = bus.tf_hat[i]
+        a = q[i]
+        b = qd[i]
+        c = z[i]
+        d = bus.tau[i]
+        e = bus.tau_cmd[i]
+        f = bus.friction[i]
+        g = bus.q_meas[i]
+        h = bus.tf_hat[i]
+        log.q[k, i] = a
+        log.qd[k, i] = b
+        log.z[k, i] = c
+        log.tau[k, i] = d
+        log.tau_cmd[k, i] = e
+        log.friction[k, i] = f
+        log.q_meas[k, i] = g
+        log.tf_hat[k, i] = h
+        # NaN fails every comparison; |x| < inf is False for NaN and +-inf alike
+        ok = ok and (abs(a) < np.inf and abs(b) < np.inf and abs(c) < np.inf and abs(d) < np.inf
+                     and abs(e) < np.inf and abs(f) < np.inf and abs(g) < np.inf and abs(h) < np.inf)
         for r in range(3):
-            log.ref[k, r, i] = bus.ref[r, i]
+            x = bus.ref[r, i]
+            log.ref[k, r, i] = x
+            ok = ok and abs(x) < np.inf
         for r in range(2):
-            log.obs[k, r, i] = bus.obs[r, i]
+            x = bus.obs[r, i]
+            log.obs[k, r, i] = x
+            ok = ok and abs(x) < np.inf
         for r in range(bus.sig.shape[0]):
-            log.sig[k, r, i] = bus.sig[r, i]
+            x = bus.sig[r, i]
+            log.sig[k, r, i] = x
+            ok = ok and abs(x) < np.inf
+    return ok
 
 
 @kernel(refcount=False, python=True)
@@ -98,7 +126,8 @@ def run_loop(arm, fric, pw, q, qd, z, steps, params, states, bus, iconf, fconf, 
     :func:`fitsmc.control.control_update` takes them); ``bus`` a :class:`fitsmc.control.Bus`
     that persists between calls; ``iconf = [n_sub, n_control_steps, log_every, start_step,
     last_chunk]``, ``fconf = [dt_plant, t0, limit]``; ``log`` a preallocated :class:`Log`;
-    ``status`` in/out (layout :data:`ST_CODE` ..., ``status[ST_NLOG]`` = samples logged so far).
+    ``status`` in/out (layout :data:`ST_CODE` ..., ``status[ST_NLOG]`` = samples logged so far,
+    ``status[ST_FINITE]`` whether every logged value so far was finite).
     Calling it chunk by chunk gives bitwise the same result as one call.
     """
     truth = bus.truth
@@ -116,6 +145,7 @@ def run_loop(arm, fric, pw, q, qd, z, steps, params, states, bus, iconf, fconf, 
     limit = fconf[2]
     n_log_max = log.time.shape[0]
     k_log = status[ST_NLOG]
+    finite = status[ST_FINITE] != LOG_NONFINITE
     code = 0
     # one call site per kernel (each site of a kernel taking model tuples costs compile time,
     # measured with numba's compile events): the final sample is the extra pass kc == n_ctl,
@@ -153,7 +183,8 @@ def run_loop(arm, fric, pw, q, qd, z, steps, params, states, bus, iconf, fconf, 
                 # reference); q_meas, estimates and torque stay those of the last control update
                 if final or j > 0:
                     ref_f(ref_p, t0 + step * dt, bus.ref)
-                _log_sample(k_log, t0 + step * dt, q, qd, z, bus, log)
+                if not _log_sample(k_log, t0 + step * dt, q, qd, z, bus, log):
+                    finite = False
                 k_log += 1
             if final:
                 break
@@ -169,4 +200,64 @@ def run_loop(arm, fric, pw, q, qd, z, steps, params, states, bus, iconf, fconf, 
             break
     status[ST_STEP] = step
     status[ST_NLOG] = k_log
+    status[ST_FINITE] = LOG_FINITE if finite else LOG_NONFINITE
     return code
+
+
+# ============================================================================ the chunked driver
+#: wall time one kernel call aims at, so that Ctrl-C is honoured between calls
+CHUNK_WALL_TIME = 0.2
+
+
+def _next_chunk(prev_k: int, prev_wall: float, target: float, remaining: int) -> int:
+    """Control updates in the next kernel call: ``target`` seconds at the last call's rate,
+    at most 8x the last call (a first call that compiled, or a fast transient, must not make
+    the next one huge), at least 1."""
+    if not math.isfinite(target):
+        return remaining
+    k = 8 * prev_k if prev_wall <= 0 else int(prev_k * target / prev_wall)
+    return max(1, min(k, 8 * prev_k, remaining))
+
+
+def drive_chunks(call, *, n_ctl: int, n_sub: int, log_every: int, status, bar=None,
+                 chunk_wall_time: float = CHUNK_WALL_TIME) -> tuple[int, int]:
+    """Run ``n_ctl`` control updates as successive kernel calls ``call(iconf) -> code`` (both
+    engines' loops take ``iconf = [n_sub, k, log_every, start_step, last_chunk]``), so that Python
+    sees a KeyboardInterrupt between two calls; the first call is one update (it may include
+    loading the compiled kernel), later ones aim at ``chunk_wall_time`` seconds (all at once when
+    it is not finite).  Returns ``(code of the last call, number of calls)``."""
+    target = chunk_wall_time if math.isfinite(chunk_wall_time) else math.inf
+    done, step0, calls, code = 0, 0, 0, 0
+    k = 1 if math.isfinite(target) else n_ctl
+    while done < n_ctl:
+        last = done + k >= n_ctl
+        iconf = np.array([n_sub, k, log_every, step0, 1 if last else 0], dtype=np.int64)
+        c0 = _time.perf_counter()
+        code = call(iconf)
+        calls += 1
+        done += k
+        if bar is not None:
+            bar.update(int(status[ST_STEP]) - step0)
+        step0 = int(status[ST_STEP])
+        if code != 0:
+            break
+        k = _next_chunk(k, _time.perf_counter() - c0, target, n_ctl - done)
+    return code, calls
+
+
+#: position of ``iconf`` among :func:`fitsmc.loop.run_loop`'s arguments
+LOOP_ICONF_ARG = 10
+
+
+def compiled_entry(dispatcher, args):
+    """The compiled function a numba ``dispatcher`` runs for ``args`` (its typing of them, once),
+    or the dispatcher itself (no such overload, or under ``NUMBA_DISABLE_JIT``).
+
+    Every chunk of a run passes the same objects but ``iconf`` (a new array of the same type),
+    so the later chunks skip the dispatcher's typing of the block tuples (measured: about 0.2 ms
+    per call, six of seven calls of a paper run)."""
+    overloads = getattr(dispatcher, "overloads", None)
+    if not overloads:
+        return dispatcher
+    cres = overloads.get(tuple(dispatcher.typeof_pyval(a) for a in args))
+    return dispatcher if cres is None else cres.entry_point

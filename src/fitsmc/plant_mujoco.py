@@ -294,7 +294,7 @@ def run_mujoco(arm, friction, q, qd, z, steps, params, states, bus, *, n_sub: in
 
 def _run(mj, arm, friction, q, qd, z, steps, params, states, bus, *, n_sub, n_ctl, log_every, dt, t0, log, status,
          bar, joint_limits, chunk_wall_time, compiled):
-    from .simulation import drive_chunks
+    from .loop import drive_chunks
 
     m = mujoco_model(arm, dt=dt, joint_limits=joint_limits)
     # a non-finite acceleration must reach the divergence check, not reset the state silently

@@ -96,12 +96,22 @@ FRICTION_FLOOR = 1.0     # N m, see SanityCheck
 
 
 def _rms_cols(x: np.ndarray) -> np.ndarray:
-    return np.sqrt(np.mean(x * x, axis=0)) if x.shape[0] else np.zeros(x.shape[1] if x.ndim == 2 else 0)
+    """RMS of each column of ``x`` (K, n); zeros without rows.  ``einsum`` sums the squares in one
+    pass without the (K, n) temporary of ``x * x`` (measured: 1.6 ms against 6.2 ms for the
+    paper run's four columns sets of 50,001 samples)."""
+    if not x.shape[0]:
+        return np.zeros(x.shape[1] if x.ndim == 2 else 0)
+    return np.sqrt(np.einsum("ij,ij->j", x, x) / x.shape[0])
 
 
-def sanity_checks(res: "SimResult", arm) -> list:
+def sanity_checks(res: "SimResult", arm, known_finite=()) -> list:
     """The failed :class:`SanityCheck` s of a finished run, as JSON-ready dicts
-    ``{"check", "joint", "value", "bound", "message"}`` (an empty list when it passes)."""
+    ``{"check", "joint", "value", "bound", "message"}`` (an empty list when it passes).
+
+    ``known_finite`` names series (keys of :attr:`SimResult.ARRAYS`, ``"signal <name>"``) that
+    need no ``non_finite`` scan: the loop checks every value it logs as it writes it
+    (``status[ST_FINITE]`` of :mod:`fitsmc.loop`), and :func:`fitsmc.simulation.simulate` names
+    the series it logged when that check passed."""
     fails = []
     names = list(res.joint_names)
 
@@ -112,6 +122,8 @@ def sanity_checks(res: "SimResult", arm) -> list:
     series = {k: getattr(res, k) for k in SimResult.ARRAYS}
     series.update({f"signal {k}": v for k, v in res.signals.items()})
     for k, v in series.items():
+        if k in known_finite:
+            continue
         bad = ~np.isfinite(np.asarray(v, dtype=float))
         if bad.any():
             idx = np.argwhere(bad)[0]
@@ -123,12 +135,16 @@ def sanity_checks(res: "SimResult", arm) -> list:
     if len(res.time) == 0:
         return fails
     lim = np.asarray(arm.limits, dtype=float)
+    # over the rows of a transposed copy: NumPy's axis-0 min of a (K, n) array with small n is
+    # ~8x slower (measured: 2.0 ms against 0.24 ms for the paper run's 50,001 x 4 log)
+    qt = np.ascontiguousarray(res.q.T)
+    q_min, q_max = qt.min(axis=1), qt.max(axis=1)
     for j in range(res.n):
         lo, hi = lim[j]
-        below, above = lo - np.min(res.q[:, j]), np.max(res.q[:, j]) - hi
+        below, above = lo - q_min[j], q_max[j] - hi
         excess = max(below, above)
         if excess > RANGE_MARGIN:
-            qx = np.min(res.q[:, j]) if below >= above else np.max(res.q[:, j])
+            qx = q_min[j] if below >= above else q_max[j]
             fail(SanityCheck.JOINT_RANGE, j, excess, RANGE_MARGIN,
                  f"{names[j]} reached q = {qx:.4g} rad, {excess:.3g} rad beyond its range [{lo:.4g}, {hi:.4g}] rad "
                  f"(allowed margin {RANGE_MARGIN:g} rad)")

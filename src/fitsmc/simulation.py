@@ -19,8 +19,9 @@ import numpy as np
 from . import jit_parallel
 from .blocks import BLOCK_ORDER
 from .control import make_bus
-from .loop import (DIVERGENCE_LIMIT, ST_BCODE, ST_BLOCK, ST_CODE, ST_JOINT, ST_NLOG, ST_STEP, STATUS_SIZE,
-                   _check_state, _log_sample, make_log, run_loop)
+from .loop import (CHUNK_WALL_TIME, DIVERGENCE_LIMIT, LOG_FINITE, LOOP_ICONF_ARG, ST_BCODE, ST_BLOCK, ST_CODE,
+                   ST_FINITE, ST_JOINT, ST_NLOG, ST_STEP, STATUS_SIZE, _check_state, _log_sample, compiled_entry,
+                   drive_chunks, make_log, run_loop)
 from .plant import check_step, kernel_model, make_plant_work
 from .result import (ESTIMATE_RATIO, FRICTION_FLOOR, RANGE_MARGIN, STATUS_BLOCK_ERROR, STATUS_DIVERGED,
                      STATUS_NAMES, STATUS_OK, STATUS_SINGULAR, VELOCITY_FLOOR, RunStatus, SanityCheck, SimResult,
@@ -208,46 +209,6 @@ def check_memory(estimate: dict, budget: float | None = None) -> None:
         f"sim.memory_budget_mb or {MEMORY_BUDGET_ENV})")
 
 
-#: wall time one kernel call aims at, so that Ctrl-C is honoured between calls
-CHUNK_WALL_TIME = 0.2
-
-
-def _next_chunk(prev_k: int, prev_wall: float, target: float, remaining: int) -> int:
-    """Control updates in the next kernel call: ``target`` seconds at the last call's rate,
-    at most 8x the last call (a first call that compiled, or a fast transient, must not make
-    the next one huge), at least 1."""
-    if not math.isfinite(target):
-        return remaining
-    k = 8 * prev_k if prev_wall <= 0 else int(prev_k * target / prev_wall)
-    return max(1, min(k, 8 * prev_k, remaining))
-
-
-def drive_chunks(call, *, n_ctl: int, n_sub: int, log_every: int, status, bar=None,
-                 chunk_wall_time: float = CHUNK_WALL_TIME) -> tuple[int, int]:
-    """Run ``n_ctl`` control updates as successive kernel calls ``call(iconf) -> code`` (both
-    engines' loops take ``iconf = [n_sub, k, log_every, start_step, last_chunk]``), so that Python
-    sees a KeyboardInterrupt between two calls; the first call is one update (it may include
-    loading the compiled kernel), later ones aim at ``chunk_wall_time`` seconds (all at once when
-    it is not finite).  Returns ``(code of the last call, number of calls)``."""
-    target = chunk_wall_time if math.isfinite(chunk_wall_time) else math.inf
-    done, step0, calls, code = 0, 0, 0, 0
-    k = 1 if math.isfinite(target) else n_ctl
-    while done < n_ctl:
-        last = done + k >= n_ctl
-        iconf = np.array([n_sub, k, log_every, step0, 1 if last else 0], dtype=np.int64)
-        c0 = _time.perf_counter()
-        code = call(iconf)
-        calls += 1
-        done += k
-        if bar is not None:
-            bar.update(int(status[ST_STEP]) - step0)
-        step0 = int(status[ST_STEP])
-        if code != 0:
-            break
-        k = _next_chunk(k, _time.perf_counter() - c0, target, n_ctl - done)
-    return code, calls
-
-
 def simulate(arm, friction, *, reference, controller, observer=None, estimator=None, sensor=None,
              actuator=None, t_final: float, dt_plant: float, control_period: float | None = None,
              log_period: float | None = None, q0=None, qd0=None, z0=None, t0: float = 0.0,
@@ -431,9 +392,19 @@ def simulate(arm, friction, *, reference, controller, observer=None, estimator=N
                    joint_limits=joint_stops is not None)
         n_calls = 1
     else:
-        _code, n_calls = drive_chunks(
-            lambda iconf: run_loop(model, fmodel, pw, q, qd, z, steps, params, states, bus, iconf, fconf, log, status),
-            n_ctl=n_ctl, n_sub=n_sub, log_every=log_every, status=status, bar=bar, chunk_wall_time=chunk_wall_time)
+        loop_args = [model, fmodel, pw, q, qd, z, steps, params, states, bus, None, fconf, log, status]
+        entry = []
+
+        def call(iconf):
+            loop_args[LOOP_ICONF_ARG] = iconf
+            if not entry:
+                code = run_loop(*loop_args)
+                entry.append(compiled_entry(run_loop, loop_args))
+                return code
+            return entry[0](*loop_args)
+
+        _code, n_calls = drive_chunks(call, n_ctl=n_ctl, n_sub=n_sub, log_every=log_every, status=status, bar=bar,
+                                      chunk_wall_time=chunk_wall_time)
     if bar is not None:
         bar.close()
     wall = _time.perf_counter() - wall0
@@ -486,7 +457,14 @@ def simulate(arm, friction, *, reference, controller, observer=None, estimator=N
     res.meta["sanity"] = []
     if code == STATUS_OK:
         # monitors on the finished log (Drake style: checks outside the components)
-        fails = sanity_checks(res, arm)
+        # the loop checked every value it logged (status[ST_FINITE]); the series computed here
+        # after it (an actuator's disturbance) are scanned
+        logged = set()
+        if int(status[ST_FINITE]) == LOG_FINITE:
+            logged = {*SimResult.ARRAYS, *(f"signal {nm}" for nm in sig_names), "signal tau_command"}
+            if getattr(actuator, "has_disturbance", False):
+                logged.discard("signal disturbance")
+        fails = sanity_checks(res, arm, known_finite=logged)
         res.meta["sanity"] = fails
         if fails:
             res.status = RunStatus.SUSPECT.label

@@ -101,14 +101,16 @@ def speed_excess(arm, qd) -> list[tuple[int, float, float, float]]:
     a joint exceeds its speed limit rather than drive on at reduced torque.  No margin: the limit
     is the drive's rating.
     """
-    v = np.abs(np.asarray(qd, dtype=np.float64))
+    v = np.asarray(qd, dtype=np.float64)
     v = v.reshape(-1, 1) if v.ndim == 1 else v
     n = v.shape[1]
     lim = getattr(arm, "velocity_limit", None)
     lim = np.broadcast_to(np.asarray(np.inf if lim is None else lim, dtype=np.float64), (n,))
     out = []
-    if v.shape[0] == 0:
+    # nothing exceeds an infinite limit (NaN is the non-finite check's): skip the pass over the log
+    if v.shape[0] == 0 or not np.any(np.isfinite(lim)):
         return out
+    v = np.abs(v)
     peak = v.max(axis=0)
     for j in range(n):
         if peak[j] > lim[j]:
