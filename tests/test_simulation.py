@@ -498,3 +498,20 @@ def test_loop_front_and_result_modules_stay_small():
     for mod in (control, deploy, loop, result, simulation):
         lines = Path(mod.__file__).read_text(encoding="utf-8").count("\n")
         assert lines <= 500, f"{mod.__name__} has {lines} lines"
+
+
+def test_the_log_is_one_allocation_of_c_contiguous_zeroed_series():
+    # one buffer gets NumPy's huge pages (above 4 MB); separate arrays took a page fault per 4 kB
+    # in the loop's first writes.  The loop is compiled for C-contiguous series, as before
+    from fitsmc.loop import Log, make_log
+
+    log = make_log(7, 3, 2)
+    shapes = {"time": (7,), "ref": (7, 3, 3), "obs": (7, 2, 3), "sig": (7, 2, 3)}
+    base = log.time.base
+    assert base is not None and base.size == sum(a.size for a in log)
+    for f, a in zip(Log._fields, log):
+        assert a.shape == shapes.get(f, (7, 3)) and a.flags.c_contiguous and a.dtype == np.float64, f
+        assert a.base is base and not a.any(), f
+    starts = sorted(a.__array_interface__["data"][0] for a in log)
+    assert len(set(starts)) == len(starts)        # no two series overlap at their start
+    assert make_log(0, 2, 0).sig.shape == (0, 1, 2)

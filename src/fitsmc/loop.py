@@ -49,14 +49,23 @@ Log = namedtuple("Log", ("time", "q", "qd", "z", "tau", "friction", "ref", "q_me
 
 def make_log(n_samples: int, n: int, n_signals: int) -> Log:
     """Zeroed :class:`Log` buffers: ``time`` (K,), ``ref`` (K, 3, n), ``obs`` (K, 2, n),
-    ``sig`` (K, max(k, 1), n), every other series (K, n)."""
+    ``sig`` (K, max(k, 1), n), every other series (K, n).
+
+    The series are C-contiguous views of one allocation.  One buffer of the paper run's size
+    (29 MB) gets transparent huge pages from NumPy (``madvise`` above 4 MB), twelve separate
+    1.6 MB arrays do not: their first writes in the loop took one page fault per 4 kB (measured:
+    14 ms against 1.1 ms to touch 29 MB on this VM, most of the paper run's logging cost)."""
     K = int(n_samples)
-
-    def z():
-        return np.zeros((K, n))
-
-    return Log(time=np.zeros(K), q=z(), qd=z(), z=z(), tau=z(), friction=z(), ref=np.zeros((K, 3, n)), q_meas=z(),
-               obs=np.zeros((K, 2, n)), tf_hat=z(), sig=np.zeros((K, max(int(n_signals), 1), n)), tau_cmd=z())
+    k = max(int(n_signals), 1)
+    shapes = {f: (K, n) for f in Log._fields}
+    shapes.update(time=(K,), ref=(K, 3, n), obs=(K, 2, n), sig=(K, k, n))
+    sizes = [int(np.prod(shapes[f])) for f in Log._fields]
+    buf = np.zeros(sum(sizes))
+    out, o = [], 0
+    for f, size in zip(Log._fields, sizes):
+        out.append(buf[o:o + size].reshape(shapes[f]))
+        o += size
+    return Log(*out)
 
 
 # the loop's small helpers are inlined at numba-IR level: one call site each, so they are typed
