@@ -16,7 +16,7 @@ import pytest
 import fitsmc
 from fitsmc import control, deploy, loop
 from fitsmc._jit import kernel
-from fitsmc.control import Bus, control_update, make_bus
+from fitsmc.control import NO_INLINE, Bus, control_update, inline_codes, make_bus
 
 try:
     from reference.control_ref import control_update_ref
@@ -101,7 +101,7 @@ def test_blocks_run_in_fig2_order_and_feedback_lags_one_update():
     fb = np.zeros(N)
     for t, q in ((0.0, np.array([0.1, 0.2, 0.3])), (1e-3, np.array([-1.0, 0.0, 2.0]))):
         bus.truth[0] = q
-        assert control_update(t, STEPS, params, states, bus) == (-1, 0)
+        assert control_update(t, STEPS, params, states, bus, NO_INLINE) == (-1, 0)
         q_meas, obs0, tf_hat, tau_cmd, tau, fb_next = _expected(t, q, fb)
         np.testing.assert_array_equal(bus.q_meas, q_meas)
         np.testing.assert_array_equal(bus.obs[0], obs0)
@@ -117,10 +117,10 @@ def test_a_failing_block_stops_the_update_and_names_itself():
     bus = make_bus(N, 1)
     params, states = _args(fail_at=1.0)
     bus.truth[0] = 1.0
-    assert control_update(0.0, STEPS, params, states, bus) == (-1, 0)
+    assert control_update(0.0, STEPS, params, states, bus, NO_INLINE) == (-1, 0)
     tau, fb = bus.tau.copy(), bus.fb.copy()
     bus.tau_cmd[:] = -7.0
-    assert control_update(2.0, STEPS, params, states, bus) == (3, 5)   # estimator, its code
+    assert control_update(2.0, STEPS, params, states, bus, NO_INLINE) == (3, 5)   # estimator, its code
     np.testing.assert_array_equal(bus.tau_cmd, -7.0)                  # the controller did not run
     np.testing.assert_array_equal(bus.tau, tau)                       # nor the actuator
     np.testing.assert_array_equal(bus.fb, fb)                         # feedback not advanced
@@ -145,18 +145,24 @@ def test_jitted_update_equals_plain_python_twin_on_the_paper_blocks():
     q0 = rng.uniform(-0.5, 0.5, 4)
     truths = [rng.uniform(-1.0, 1.0, (5, 4)) for _ in range(20)]
     runs = []
-    for fn, steps in ((control_update, cfuncs), (control_update_ref, kernels)):
+    # the jitted update with the built-in ideal blocks inline (as the loop runs them) and with
+    # every block through its pointer, then the twin
+    inline = inline_codes(blocks)
+    assert inline.tolist() == [0, 1, 0, 0, 0, 1]
+    for fn, steps, codes in ((control_update, cfuncs, inline), (control_update, cfuncs, NO_INLINE),
+                             (lambda t, st, p, s, bus, _c: control_update_ref(t, st, p, s, bus), kernels, None)):
         params = tuple(np.ascontiguousarray(b.params(), dtype=float) for b in blocks)
         states = tuple(np.ascontiguousarray(b.initial_state(q0.copy(), 0.0), dtype=float) for b in blocks)
         bus = make_bus(4, len(blocks[4].signal_names))
         out = []
         for k, truth in enumerate(truths):
             bus.truth[:] = truth
-            assert tuple(fn(k * 1e-3, steps, params, states, bus)) == (-1, 0)
+            assert tuple(fn(k * 1e-3, steps, params, states, bus, codes)) == (-1, 0)
             out.append(np.concatenate([np.ravel(a) for a in bus] + list(states)))
         runs.append(np.array(out))
     assert np.all(np.isfinite(runs[0]))
     np.testing.assert_array_equal(runs[0], runs[1])
+    np.testing.assert_array_equal(runs[0], runs[2])
 
 
 def test_the_loop_and_the_deployment_step_call_the_one_update():
@@ -179,3 +185,46 @@ def test_bus_fields_name_their_writer():
                            "friction")
     bus = make_bus(5, 0)
     assert bus.obs.shape == (2, 5) and bus.sig.shape == (1, 5) and bus.truth.shape == (5, 5)
+
+
+def test_inline_codes_name_the_built_in_steps_only():
+    # a block is run inline only when its class's step was declared from that very kernel: a
+    # subclass inherits it, a subclass with a step of its own is called through its pointer
+    from fitsmc._jit import component
+    from fitsmc.blocks import SENSOR_SIG
+    from fitsmc.controller import FITSMC
+    from fitsmc.estimator import IdealCompensation, NoCompensation
+    from fitsmc.observer import RED, TrueState
+    from fitsmc.reference import Quintic, Step
+    from fitsmc.sensors import Encoder, IdealActuator, IdealEncoder, ideal_encoder
+
+    class Inherits(IdealEncoder):
+        pass
+
+    def own(p, st, t, truth, q_meas):
+        return ideal_encoder(p, st, t, truth, q_meas)
+
+    class OwnStep(IdealEncoder):
+        step = component(SENSOR_SIG)(own)
+
+    class SameKernel(IdealEncoder):     # a component of the very kernel is that kernel
+        step = component(SENSOR_SIG)(ideal_encoder.py_func)
+
+    arm = fitsmc.ed7220c(joints=2)
+    ctl = FITSMC(arm)
+    assert inline_codes([Step(2, 0, 1), IdealEncoder(2), TrueState(2), NoCompensation(2), ctl,
+                         IdealActuator(2)]).tolist() == [1, 1, 1, 1, 0, 1]
+    assert inline_codes([Step(2, 0, 1), Inherits(2), TrueState(2), IdealCompensation(2), ctl,
+                         IdealActuator(2)]).tolist() == [1, 1, 1, 2, 0, 1]
+    assert inline_codes([Quintic(2, 0, 1, duration=1.0), OwnStep(2), RED(2), NoCompensation(2), ctl,
+                         IdealActuator(2)]).tolist() == [0, 0, 0, 1, 0, 1]
+    assert inline_codes([Step(2, 0, 1), Encoder(2, counts_per_rev=4096), RED(2), NoCompensation(2), ctl,
+                         IdealActuator(2)])[1] == 0
+    assert inline_codes([Step(2, 0, 1), SameKernel(2), RED(2), NoCompensation(2), ctl, IdealActuator(2)])[1] == 1
+    # every inline kernel is the declared step of a registered block of its kind
+    from fitsmc.blocks import registrations
+
+    for kind, kerns in control.INLINE.items():
+        for kern in kerns:
+            assert any(getattr(inspect.getattr_static(r.cls, "step"), "fn", None) is kern.py_func
+                       for r in registrations(kind)), (kind, kern)

@@ -23,7 +23,11 @@ import pytest
 
 import fitsmc
 from fitsmc._jit import component
-from fitsmc.blocks import CONTROLLER_SIG, Block
+from fitsmc.blocks import ACTUATOR_SIG, CONTROLLER_SIG, ESTIMATOR_SIG, OBSERVER_SIG, REFERENCE_SIG, SENSOR_SIG, Block
+from fitsmc.estimator.compensation import none_step as _none_k
+from fitsmc.observer import true_state_step as _true_k
+from fitsmc.reference import step_reference as _step_k
+from fitsmc.sensors import IdealActuator, IdealEncoder, ideal_actuator as _act_k, ideal_encoder as _enc_k
 from fitsmc.build import build
 from fitsmc.config import config_to_dict, parse_config
 from fitsmc.controller import ComputedTorque
@@ -515,3 +519,56 @@ def test_the_log_is_one_allocation_of_c_contiguous_zeroed_series():
     starts = sorted(a.__array_interface__["data"][0] for a in log)
     assert len(set(starts)) == len(starts)        # no two series overlap at their start
     assert make_log(0, 2, 0).sig.shape == (0, 1, 2)
+
+
+# the built-in ideal blocks' kernels behind steps of their own: called through their pointers
+
+
+@component(REFERENCE_SIG)
+def _step_own(p, t, out):
+    return _step_k(p, t, out)
+
+
+@component(SENSOR_SIG)
+def _enc_own(p, st, t, truth, q_meas):
+    return _enc_k(p, st, t, truth, q_meas)
+
+
+@component(OBSERVER_SIG)
+def _true_own(p, st, t, q_meas, truth, est):
+    return _true_k(p, st, t, q_meas, truth, est)
+
+
+@component(ESTIMATOR_SIG)
+def _none_own(p, st, t, q_meas, est, fb, truth, tf_hat):
+    return _none_k(p, st, t, q_meas, est, fb, truth, tf_hat)
+
+
+@component(ACTUATOR_SIG)
+def _act_own(p, st, t, tau_cmd, tau):
+    return _act_k(p, st, t, tau_cmd, tau)
+
+
+def test_the_ideal_blocks_inline_give_the_numbers_of_their_steps_through_pointers():
+    # the loop runs the built-in ideal blocks' kernels inline (fitsmc.control.INLINE); the same
+    # kernels behind steps of their own go through the function pointers: the same run, bitwise
+    from fitsmc.control import inline_codes
+
+    own = [type(f"Own{c.__name__}", (c,), {"step": s}) for c, s in
+           ((Step, _step_own), (IdealEncoder, _enc_own), (TrueState, _true_own), (NoCompensation, _none_own),
+            (IdealActuator, _act_own))]
+    arm = fitsmc.ed7220c(joints=4)
+    ctl = fitsmc.controller.FITSMC(arm, feedback="none")
+    q_f = [0.4, -0.3, 0.2, 0.5]
+    builtin = dict(reference=Step(4, 0.0, q_f), sensor=IdealEncoder(4), observer=TrueState(4),
+                   estimator=NoCompensation(4), actuator=IdealActuator(4))
+    mine = dict(reference=own[0](4, 0.0, q_f), sensor=own[1](4), observer=own[2](4), estimator=own[3](4),
+                actuator=own[4](4))
+    order = ("reference", "sensor", "observer", "estimator", "actuator")
+    assert inline_codes([builtin[k] for k in order[:4]] + [ctl, builtin["actuator"]]).tolist() == [1, 1, 1, 1, 0, 1]
+    assert not inline_codes([mine[k] for k in order[:4]] + [ctl, mine["actuator"]]).any()
+    runs = [simulate(arm, fitsmc.friction.LuGre(4), controller=ctl, t_final=0.05, dt_plant=1e-4, **b)
+            for b in (builtin, mine)]
+    for key in SimResult.ARRAYS:
+        np.testing.assert_array_equal(getattr(runs[0], key), getattr(runs[1], key), err_msg=key)
+    assert runs[0].status == runs[1].status == "ok"

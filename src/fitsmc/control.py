@@ -35,7 +35,11 @@ from collections import namedtuple
 import numpy as np
 
 from ._jit import kernel
-from .blocks import N_TRUTH
+from .blocks import BLOCK_ORDER, N_TRUTH
+from .estimator.compensation import ideal_step, none_step
+from .observer import true_state_step
+from .reference import step_reference
+from .sensors import ideal_actuator, ideal_encoder
 
 #: the signals between the blocks; see the module docstring
 Bus = namedtuple("Bus", ("ref", "truth", "q_meas", "obs", "tf_hat", "tau_cmd", "fb_new", "sig", "tau", "fb",
@@ -51,10 +55,38 @@ def make_bus(n: int, n_signals: int) -> Bus:
                tau=np.zeros(n), fb=np.zeros(n), friction=np.zeros(n))
 
 
+#: the built-in blocks whose step :func:`control_update` runs inline, by kind: ``INLINE[kind][c - 1]``
+#: is the kernel of inline code ``c`` (0 = call the block's step through its pointer).  They are
+#: the steps of the ideal blocks every default run has (their kernels are a loop of copies), so
+#: the call through a function pointer with its five or more array arguments was most of their
+#: cost: measured 3.3 ms of the kernel scenario's 126 ms for five such calls per update.  The
+#: numbers are the same: the same kernel runs, compiled into the loop instead of beside it.
+INLINE = {"reference": (step_reference,), "sensor": (ideal_encoder,), "observer": (true_state_step,),
+          "estimator": (none_step, ideal_step), "actuator": (ideal_actuator,)}
+#: no block inline (the deployment step and the MuJoCo loop call every step)
+NO_INLINE = np.zeros(len(BLOCK_ORDER), dtype=np.int64)
+
+
+def inline_codes(blocks) -> np.ndarray:
+    """The inline code of each of ``blocks`` (in :data:`~fitsmc.blocks.BLOCK_ORDER`): the position
+    in :data:`INLINE` (from 1) of the kernel its class's ``step`` was declared from, else 0.  A
+    subclass or user block with a step of its own gets 0 and is called through its pointer."""
+    import inspect
+
+    out = np.zeros(len(BLOCK_ORDER), dtype=np.int64)
+    for k, (kind, b) in enumerate(zip(BLOCK_ORDER, blocks)):
+        comp = inspect.getattr_static(b, "step", None)
+        fn = getattr(comp, "fn", None)           # a LazyComponent's Python function
+        for c, kern in enumerate(INLINE.get(kind, ()), start=1):
+            if fn is not None and fn is getattr(kern, "py_func", kern):
+                out[k] = c
+    return out
+
+
 # inlined into its callers at numba IR level: as a call it passes ~25 array structs by value
 # (measured: the loop 6 % slower, the deployment step 0.3 us slower)
 @kernel(inline="always", refcount=False)
-def control_update(t, steps, params, states, bus):
+def control_update(t, steps, params, states, bus, inline):
     """Run reference, sensor, observer, estimator, controller and actuator once at time ``t`` [s].
 
     Parameters
@@ -67,6 +99,8 @@ def control_update(t, steps, params, states, bus):
     bus : Bus
         ``bus.truth`` must hold the current sample; every other field is written here
         (``bus.fb`` is the previous update's ``fb_new``).
+    inline : (6,) int64
+        :func:`inline_codes` of the blocks (:data:`NO_INLINE`: call every step).
 
     Returns
     -------
@@ -78,22 +112,39 @@ def control_update(t, steps, params, states, bus):
     ref_f, sen_f, obs_f, est_f, ctl_f, act_f = steps
     ref_p, sen_p, obs_p, est_p, ctl_p, act_p = params
     _ref_s, sen_s, obs_s, est_s, ctl_s, act_s = states
-    c = ref_f(ref_p, t, bus.ref)
+    if inline[0] == 1:
+        c = step_reference(ref_p, t, bus.ref)
+    else:
+        c = ref_f(ref_p, t, bus.ref)
     if c != 0:
         return 0, c
-    c = sen_f(sen_p, sen_s, t, bus.truth, bus.q_meas)
+    if inline[1] == 1:
+        c = ideal_encoder(sen_p, sen_s, t, bus.truth, bus.q_meas)
+    else:
+        c = sen_f(sen_p, sen_s, t, bus.truth, bus.q_meas)
     if c != 0:
         return 1, c
-    c = obs_f(obs_p, obs_s, t, bus.q_meas, bus.truth, bus.obs)
+    if inline[2] == 1:
+        c = true_state_step(obs_p, obs_s, t, bus.q_meas, bus.truth, bus.obs)
+    else:
+        c = obs_f(obs_p, obs_s, t, bus.q_meas, bus.truth, bus.obs)
     if c != 0:
         return 2, c
-    c = est_f(est_p, est_s, t, bus.q_meas, bus.obs, bus.fb, bus.truth, bus.tf_hat)
+    if inline[3] == 1:
+        c = none_step(est_p, est_s, t, bus.q_meas, bus.obs, bus.fb, bus.truth, bus.tf_hat)
+    elif inline[3] == 2:
+        c = ideal_step(est_p, est_s, t, bus.q_meas, bus.obs, bus.fb, bus.truth, bus.tf_hat)
+    else:
+        c = est_f(est_p, est_s, t, bus.q_meas, bus.obs, bus.fb, bus.truth, bus.tf_hat)
     if c != 0:
         return 3, c
     c = ctl_f(ctl_p, ctl_s, t, bus.q_meas, bus.obs, bus.ref, bus.tf_hat, bus.tau_cmd, bus.fb_new, bus.sig)
     if c != 0:
         return 4, c
-    c = act_f(act_p, act_s, t, bus.tau_cmd, bus.tau)
+    if inline[5] == 1:
+        c = ideal_actuator(act_p, act_s, t, bus.tau_cmd, bus.tau)
+    else:
+        c = act_f(act_p, act_s, t, bus.tau_cmd, bus.tau)
     if c != 0:
         return 5, c
     # the estimator adapts on this update's controller feedback at the next update (explicit

@@ -20,7 +20,7 @@ import numpy as np
 
 from ._jit import JIT_DISABLED
 from .blocks import BLOCK_ORDER, N_TRUTH, TRUTH_Q
-from .control import Bus, control_update
+from .control import NO_INLINE, Bus, control_update
 from .sensors import ideal_actuator, ideal_encoder
 
 _STEP_CACHE: dict = {}
@@ -81,7 +81,8 @@ def _make_step(steps):
         truth = bus.truth
         for i in range(n):
             truth[TRUTH_Q, i] = q_meas[i]
-        blk, c = control_update(t, steps, params, states, bus)
+        # the steps are njit kernels here, compiled into this step: none is called through a pointer
+        blk, c = control_update(t, steps, params, states, bus, NO_INLINE)
         if blk >= 0:
             return BLOCK_CODE_BASE * c + blk + 1
         return 0

@@ -40,6 +40,8 @@ STATUS_SINGULAR = RunStatus.SINGULAR.code
 ST_CODE, ST_STEP, ST_JOINT, ST_BLOCK, ST_BCODE, ST_NLOG, ST_FINITE = range(7)
 STATUS_SIZE = 7
 LOG_UNCHECKED, LOG_FINITE, LOG_NONFINITE = 0, 1, 2
+#: where the blocks' inline codes start in :func:`run_loop`'s ``iconf``
+ICONF_INLINE = 5
 
 #: the logged series, one row per sample (K samples, n joints, k controller signals)
 #: (``tau_cmd`` is the controller's commanded torque, before the actuator's limits: ``tau`` is applied)
@@ -134,7 +136,8 @@ def run_loop(arm, fric, pw, q, qd, z, steps, params, states, bus, iconf, fconf, 
     ``steps``/``params``/``states`` are 6-tuples in :data:`fitsmc.blocks.BLOCK_ORDER` (as
     :func:`fitsmc.control.control_update` takes them); ``bus`` a :class:`fitsmc.control.Bus`
     that persists between calls; ``iconf = [n_sub, n_control_steps, log_every, start_step,
-    last_chunk]``, ``fconf = [dt_plant, t0, limit]``; ``log`` a preallocated :class:`Log`;
+    last_chunk, inline codes of the six blocks]`` (:data:`ICONF_INLINE`,
+    :func:`fitsmc.control.inline_codes`), ``fconf = [dt_plant, t0, limit]``; ``log`` a preallocated :class:`Log`;
     ``status`` in/out (layout :data:`ST_CODE` ..., ``status[ST_NLOG]`` = samples logged so far,
     ``status[ST_FINITE]`` whether every logged value so far was finite).
     Calling it chunk by chunk gives bitwise the same result as one call.
@@ -152,6 +155,7 @@ def run_loop(arm, fric, pw, q, qd, z, steps, params, states, bus, iconf, fconf, 
     dt = fconf[0]
     t0 = fconf[1]
     limit = fconf[2]
+    inline = iconf[ICONF_INLINE:]
     n_log_max = log.time.shape[0]
     k_log = status[ST_NLOG]
     finite = status[ST_FINITE] != LOG_NONFINITE
@@ -173,7 +177,7 @@ def run_loop(arm, fric, pw, q, qd, z, steps, params, states, bus, iconf, fconf, 
                 # the friction signal starts as the plant's friction at t0
                 for i in range(n):
                     tf[i] = truth[4, i]
-            blk, bc = control_update(t, steps, params, states, bus)
+            blk, bc = control_update(t, steps, params, states, bus, inline)
             if blk >= 0:
                 status[ST_CODE] = STATUS_BLOCK_ERROR
                 status[ST_STEP] = step
@@ -229,9 +233,10 @@ def _next_chunk(prev_k: int, prev_wall: float, target: float, remaining: int) ->
 
 
 def drive_chunks(call, *, n_ctl: int, n_sub: int, log_every: int, status, bar=None,
-                 chunk_wall_time: float = CHUNK_WALL_TIME) -> tuple[int, int]:
+                 chunk_wall_time: float = CHUNK_WALL_TIME, extra=()) -> tuple[int, int]:
     """Run ``n_ctl`` control updates as successive kernel calls ``call(iconf) -> code`` (both
-    engines' loops take ``iconf = [n_sub, k, log_every, start_step, last_chunk]``), so that Python
+    engines' loops take ``iconf = [n_sub, k, log_every, start_step, last_chunk, *extra]``; the
+    loop's ``extra`` are the blocks' inline codes), so that Python
     sees a KeyboardInterrupt between two calls; the first call is one update (it may include
     loading the compiled kernel), later ones aim at ``chunk_wall_time`` seconds (all at once when
     it is not finite).  Returns ``(code of the last call, number of calls)``."""
@@ -240,7 +245,7 @@ def drive_chunks(call, *, n_ctl: int, n_sub: int, log_every: int, status, bar=No
     k = 1 if math.isfinite(target) else n_ctl
     while done < n_ctl:
         last = done + k >= n_ctl
-        iconf = np.array([n_sub, k, log_every, step0, 1 if last else 0], dtype=np.int64)
+        iconf = np.array([n_sub, k, log_every, step0, 1 if last else 0, *extra], dtype=np.int64)
         c0 = _time.perf_counter()
         code = call(iconf)
         calls += 1

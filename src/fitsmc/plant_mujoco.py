@@ -53,7 +53,7 @@ import time as _time
 import numpy as np
 
 from ._jit import JIT_DISABLED, kernel
-from .control import control_update
+from .control import NO_INLINE, control_update
 from .friction import lugre_held
 from .loop import (DIVERGENCE_LIMIT, ST_BCODE, ST_BLOCK, ST_CODE, ST_JOINT, ST_NLOG, ST_STEP, STATUS_BLOCK_ERROR,
                    STATUS_DIVERGED, _check_state, _log_sample)
@@ -131,7 +131,8 @@ def mj_begin(fric, q, qd, z, steps, params, states, bus, t, update, dt, work, qf
     n = q.shape[0]
     if update:
         plant_truth(fric, q, qd, z, bus.truth)
-        blk, bc = control_update(t, steps, params, states, bus)
+        # every step through its pointer: MuJoCo's step dominates this loop
+        blk, bc = control_update(t, steps, params, states, bus, NO_INLINE)
         if blk >= 0:
             status[ST_CODE] = STATUS_BLOCK_ERROR
             status[ST_BLOCK] = blk

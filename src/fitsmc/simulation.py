@@ -18,7 +18,7 @@ import numpy as np
 
 from . import jit_parallel
 from .blocks import BLOCK_ORDER
-from .control import make_bus
+from .control import inline_codes, make_bus
 from .loop import (CHUNK_WALL_TIME, DIVERGENCE_LIMIT, LOG_FINITE, LOOP_ICONF_ARG, ST_BCODE, ST_BLOCK, ST_CODE,
                    ST_FINITE, ST_JOINT, ST_NLOG, ST_STEP, STATUS_SIZE, _check_state, _log_sample, compiled_entry,
                    drive_chunks, make_log, run_loop)
@@ -47,7 +47,7 @@ def loop_probe(model, fmodel, pw, q, qd, z, fconf, status) -> tuple:
     n = q.shape[0]
     k = len(BLOCK_ORDER)
     return (model, fmodel, pw, q, qd, z, None, (np.zeros(1),) * k, (np.zeros(1),) * k, make_bus(n, 1),
-            np.zeros(5, dtype=np.int64), fconf, make_log(1, n, 1), status)
+            np.zeros(5 + k, dtype=np.int64), fconf, make_log(1, n, 1), status)
 
 
 # ============================================================================ Python front
@@ -404,7 +404,7 @@ def simulate(arm, friction, *, reference, controller, observer=None, estimator=N
             return entry[0](*loop_args)
 
         _code, n_calls = drive_chunks(call, n_ctl=n_ctl, n_sub=n_sub, log_every=log_every, status=status, bar=bar,
-                                      chunk_wall_time=chunk_wall_time)
+                                      chunk_wall_time=chunk_wall_time, extra=inline_codes(blocks))
     if bar is not None:
         bar.close()
     wall = _time.perf_counter() - wall0
