@@ -257,21 +257,3 @@ def drive_chunks(call, *, n_ctl: int, n_sub: int, log_every: int, status, bar=No
             break
         k = _next_chunk(k, _time.perf_counter() - c0, target, n_ctl - done)
     return code, calls
-
-
-#: position of ``iconf`` among :func:`fitsmc.loop.run_loop`'s arguments
-LOOP_ICONF_ARG = 10
-
-
-def compiled_entry(dispatcher, args):
-    """The compiled function a numba ``dispatcher`` runs for ``args`` (its typing of them, once),
-    or the dispatcher itself (no such overload, or under ``NUMBA_DISABLE_JIT``).
-
-    Every chunk of a run passes the same objects but ``iconf`` (a new array of the same type),
-    so the later chunks skip the dispatcher's typing of the block tuples (measured: about 0.2 ms
-    per call, six of seven calls of a paper run)."""
-    overloads = getattr(dispatcher, "overloads", None)
-    if not overloads:
-        return dispatcher
-    cres = overloads.get(tuple(dispatcher.typeof_pyval(a) for a in args))
-    return dispatcher if cres is None else cres.entry_point

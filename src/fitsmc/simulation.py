@@ -19,9 +19,8 @@ import numpy as np
 from . import jit_parallel
 from .blocks import BLOCK_ORDER
 from .control import inline_codes, make_bus
-from .loop import (CHUNK_WALL_TIME, DIVERGENCE_LIMIT, LOG_FINITE, LOOP_ICONF_ARG, ST_BCODE, ST_BLOCK, ST_CODE,
-                   ST_FINITE, ST_JOINT, ST_NLOG, ST_STEP, STATUS_SIZE, _check_state, _log_sample, compiled_entry,
-                   drive_chunks, make_log, run_loop)
+from .loop import (CHUNK_WALL_TIME, DIVERGENCE_LIMIT, LOG_FINITE, ST_BCODE, ST_BLOCK, ST_CODE, ST_FINITE, ST_JOINT,
+                   ST_NLOG, ST_STEP, STATUS_SIZE, _check_state, _log_sample, drive_chunks, make_log, run_loop)
 from .plant import check_step, kernel_model, make_plant_work
 from .result import (ESTIMATE_RATIO, FRICTION_FLOOR, RANGE_MARGIN, STATUS_BLOCK_ERROR, STATUS_DIVERGED,
                      STATUS_NAMES, STATUS_OK, STATUS_SINGULAR, VELOCITY_FLOOR, RunStatus, SanityCheck, SimResult,
@@ -392,16 +391,8 @@ def simulate(arm, friction, *, reference, controller, observer=None, estimator=N
                    joint_limits=joint_stops is not None)
         n_calls = 1
     else:
-        loop_args = [model, fmodel, pw, q, qd, z, steps, params, states, bus, None, fconf, log, status]
-        entry = []
-
         def call(iconf):
-            loop_args[LOOP_ICONF_ARG] = iconf
-            if not entry:
-                code = run_loop(*loop_args)
-                entry.append(compiled_entry(run_loop, loop_args))
-                return code
-            return entry[0](*loop_args)
+            return run_loop(model, fmodel, pw, q, qd, z, steps, params, states, bus, iconf, fconf, log, status)
 
         _code, n_calls = drive_chunks(call, n_ctl=n_ctl, n_sub=n_sub, log_every=log_every, status=status, bar=bar,
                                       chunk_wall_time=chunk_wall_time, extra=inline_codes(blocks))
