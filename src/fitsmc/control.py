@@ -67,6 +67,21 @@ INLINE = {"reference": (step_reference,), "sensor": (ideal_encoder,), "observer"
 NO_INLINE = np.zeros(len(BLOCK_ORDER), dtype=np.int64)
 
 
+def _ir_inline(k):
+    # the same Python function, inlined at numba-IR level: typed inside the loop, not compiled as
+    # a unit of its own beside it (six such units cost 1-4 s of the first JIT on the critical
+    # path, where their cfuncs compile in the compile child)
+    return kernel(inline="always", refcount=False)(getattr(k, "py_func", k))
+
+
+_step_reference = _ir_inline(step_reference)
+_ideal_encoder = _ir_inline(ideal_encoder)
+_true_state = _ir_inline(true_state_step)
+_none = _ir_inline(none_step)
+_ideal = _ir_inline(ideal_step)
+_ideal_actuator = _ir_inline(ideal_actuator)
+
+
 def inline_codes(blocks) -> np.ndarray:
     """The inline code of each of ``blocks`` (in :data:`~fitsmc.blocks.BLOCK_ORDER`): the position
     in :data:`INLINE` (from 1) of the kernel its class's ``step`` was declared from, else 0.  A
@@ -113,27 +128,27 @@ def control_update(t, steps, params, states, bus, inline):
     ref_p, sen_p, obs_p, est_p, ctl_p, act_p = params
     _ref_s, sen_s, obs_s, est_s, ctl_s, act_s = states
     if inline[0] == 1:
-        c = step_reference(ref_p, t, bus.ref)
+        c = _step_reference(ref_p, t, bus.ref)
     else:
         c = ref_f(ref_p, t, bus.ref)
     if c != 0:
         return 0, c
     if inline[1] == 1:
-        c = ideal_encoder(sen_p, sen_s, t, bus.truth, bus.q_meas)
+        c = _ideal_encoder(sen_p, sen_s, t, bus.truth, bus.q_meas)
     else:
         c = sen_f(sen_p, sen_s, t, bus.truth, bus.q_meas)
     if c != 0:
         return 1, c
     if inline[2] == 1:
-        c = true_state_step(obs_p, obs_s, t, bus.q_meas, bus.truth, bus.obs)
+        c = _true_state(obs_p, obs_s, t, bus.q_meas, bus.truth, bus.obs)
     else:
         c = obs_f(obs_p, obs_s, t, bus.q_meas, bus.truth, bus.obs)
     if c != 0:
         return 2, c
     if inline[3] == 1:
-        c = none_step(est_p, est_s, t, bus.q_meas, bus.obs, bus.fb, bus.truth, bus.tf_hat)
+        c = _none(est_p, est_s, t, bus.q_meas, bus.obs, bus.fb, bus.truth, bus.tf_hat)
     elif inline[3] == 2:
-        c = ideal_step(est_p, est_s, t, bus.q_meas, bus.obs, bus.fb, bus.truth, bus.tf_hat)
+        c = _ideal(est_p, est_s, t, bus.q_meas, bus.obs, bus.fb, bus.truth, bus.tf_hat)
     else:
         c = est_f(est_p, est_s, t, bus.q_meas, bus.obs, bus.fb, bus.truth, bus.tf_hat)
     if c != 0:
@@ -142,7 +157,7 @@ def control_update(t, steps, params, states, bus, inline):
     if c != 0:
         return 4, c
     if inline[5] == 1:
-        c = ideal_actuator(act_p, act_s, t, bus.tau_cmd, bus.tau)
+        c = _ideal_actuator(act_p, act_s, t, bus.tau_cmd, bus.tau)
     else:
         c = act_f(act_p, act_s, t, bus.tau_cmd, bus.tau)
     if c != 0:
