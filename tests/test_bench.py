@@ -22,3 +22,26 @@ def test_bench_quick_json(tmp_path):
     assert data["kernel_steps_per_s"] > 0 and data["step_latency_us"] > 0
     assert data["details"]["batch"]["serial_equals_parallel"]
     assert md.read_text().startswith("# Benchmarks")
+
+
+@pytest.mark.skipif(__import__("shutil").which("objdump") is None, reason="needs binutils' objdump")
+def test_perf_profile_annotates_dumped_machine_code_with_sample_counts(tmp_path):
+    # benchmarks/perf_profile.py --annotate: the samples of each instruction of a dumped function
+    import importlib.util
+    from pathlib import Path
+
+    spec = importlib.util.spec_from_file_location(
+        "perf_profile", Path(__file__).resolve().parents[1] / "benchmarks" / "perf_profile.py")
+    pp = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(pp)
+    base = 0x7F0000001000
+    (tmp_path / f"{base:x}.bin").write_bytes(bytes([0x90, 0x90, 0xC3]))      # nop; nop; ret
+    (tmp_path / "index.txt").write_text(f"{base:x} 3 run_loop:demo\n")
+    ips = tmp_path / "ips.txt"
+    ips.write_text(f"{base + 1:x}\n{base + 1:x}\n{base + 2:x}\n{base + 99:x}\n")
+    lines = pp.annotate(str(ips), str(tmp_path), "run_loop").splitlines()
+    assert lines[0] == "# run_loop:demo: 3 samples"
+    body = [ln.split() for ln in lines if ln.strip().endswith(("nop", "ret"))]
+    assert [(int(b[0]), b[-1]) for b in body] == [(0, "nop"), (2, "nop"), (1, "ret")]
+    with pytest.raises(SystemExit, match="no dumped function"):
+        pp.annotate(str(ips), str(tmp_path), "fused")
