@@ -572,3 +572,42 @@ def test_the_ideal_blocks_inline_give_the_numbers_of_their_steps_through_pointer
     for key in SimResult.ARRAYS:
         np.testing.assert_array_equal(getattr(runs[0], key), getattr(runs[1], key), err_msg=key)
     assert runs[0].status == runs[1].status == "ok"
+
+
+def _loop_args(status, iconf):
+    # run_loop's arguments for one control update of a 2-joint arm with the default blocks
+    from fitsmc.control import make_bus
+    from fitsmc.loop import DIVERGENCE_LIMIT, make_log
+    from fitsmc.plant import kernel_model, make_plant_work
+
+    arm = fitsmc.ed7220c(joints=2)
+    fr = LuGre(2)
+    blocks = (Step(2, 0.0, 0.1), IdealEncoder(2), TrueState(2), NoCompensation(2), ComputedTorque(arm),
+              IdealActuator(2))
+    q = np.zeros(2)
+    k = len(blocks[4].signal_names)
+    return (kernel_model(arm.model), kernel_model(fr.model), make_plant_work(2, None), q, q.copy(), q.copy(),
+            tuple(b.step for b in blocks), tuple(np.ascontiguousarray(b.params(), dtype=np.float64) for b in blocks),
+            tuple(np.ascontiguousarray(b.initial_state(q.copy(), 0.0), dtype=np.float64) for b in blocks),
+            make_bus(2, k), iconf, np.array([1e-4, 0.0, DIVERGENCE_LIMIT]), make_log(4, 2, k), status)
+
+
+def test_the_loop_refuses_status_and_iconf_vectors_of_the_old_layout():
+    # run_loop (exported by fitsmc.simulation) writes status[ST_FINITE] and reads the six inline
+    # codes at iconf[ICONF_INLINE:]; numba checks no bounds, so vectors of the layouts before
+    # them (6 and 5 entries) were written and read past their ends.  Views of longer buffers
+    # here, so that an unchecked loop writes into the sentinel instead of the heap
+    from fitsmc.loop import ICONF_INLINE, ICONF_SIZE, STATUS_SIZE, run_loop
+
+    good_iconf = np.array([1, 1, 1, 0, 1, 0, 0, 0, 0, 0, 0], dtype=np.int64)
+    assert good_iconf.size == ICONF_SIZE == ICONF_INLINE + len(fitsmc.blocks.BLOCK_ORDER)
+    assert run_loop(*_loop_args(np.zeros(STATUS_SIZE, dtype=np.int64), good_iconf)) == 0
+    buf = np.full(STATUS_SIZE + 1, -7, dtype=np.int64)
+    buf[:STATUS_SIZE - 1] = 0
+    with pytest.raises(ValueError, match=rf"^run_loop: status must have STATUS_SIZE = {STATUS_SIZE} entries"):
+        run_loop(*_loop_args(buf[:STATUS_SIZE - 1], good_iconf))
+    assert buf[STATUS_SIZE - 1] == -7
+    ibuf = np.zeros(ICONF_SIZE, dtype=np.int64)
+    ibuf[:5] = [1, 1, 1, 0, 1]
+    with pytest.raises(ValueError, match=rf"^run_loop: iconf must have ICONF_INLINE \+ len\(BLOCK_ORDER\) = {ICONF_SIZE} entries"):
+        run_loop(*_loop_args(np.zeros(STATUS_SIZE, dtype=np.int64), ibuf[:ICONF_INLINE]))

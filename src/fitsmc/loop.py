@@ -22,6 +22,7 @@ from collections import namedtuple
 import numpy as np
 
 from ._jit import kernel
+from .blocks import BLOCK_ORDER
 from .control import control_update
 from .plant import plant_commit, plant_solve, plant_truth
 from .result import RunStatus
@@ -40,8 +41,14 @@ STATUS_SINGULAR = RunStatus.SINGULAR.code
 ST_CODE, ST_STEP, ST_JOINT, ST_BLOCK, ST_BCODE, ST_NLOG, ST_FINITE = range(7)
 STATUS_SIZE = 7
 LOG_UNCHECKED, LOG_FINITE, LOG_NONFINITE = 0, 1, 2
-#: where the blocks' inline codes start in :func:`run_loop`'s ``iconf``
+#: where the blocks' inline codes start in :func:`run_loop`'s ``iconf`` (one code per block after it)
 ICONF_INLINE = 5
+ICONF_SIZE = ICONF_INLINE + len(BLOCK_ORDER)
+# numba checks no bounds: vectors of the layouts before ST_FINITE and the inline codes (6 and 5
+# entries) would be written and read past their ends, so run_loop refuses them
+_SHORT_STATUS = f"run_loop: status must have STATUS_SIZE = {STATUS_SIZE} entries (layout ST_CODE ... ST_FINITE)"
+_SHORT_ICONF = (f"run_loop: iconf must have ICONF_INLINE + len(BLOCK_ORDER) = {ICONF_SIZE} entries "
+                "([n_sub, n_control_steps, log_every, start_step, last_chunk] and the blocks' inline codes)")
 
 #: the logged series, one row per sample (K samples, n joints, k controller signals)
 #: (``tau_cmd`` is the controller's commanded torque, before the actuator's limits: ``tau`` is applied)
@@ -142,6 +149,10 @@ def run_loop(arm, fric, pw, q, qd, z, steps, params, states, bus, iconf, fconf, 
     ``status[ST_FINITE]`` whether every logged value so far was finite).
     Calling it chunk by chunk gives bitwise the same result as one call.
     """
+    if status.shape[0] < STATUS_SIZE:
+        raise ValueError(_SHORT_STATUS)
+    if iconf.shape[0] < ICONF_SIZE:
+        raise ValueError(_SHORT_ICONF)
     truth = bus.truth
     tau = bus.tau
     tf = bus.friction
