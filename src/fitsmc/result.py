@@ -172,7 +172,7 @@ def sanity_checks(res: "SimResult", arm, known_finite=()) -> list:
                  f"{ESTIMATE_RATIO * f_sig[j]:.4g}, floor {FRICTION_FLOOR:g}) N m")
     return fails
 
-# status vector layout: [code, plant step, joint, block index, block code, samples logged]
+# the loop's status vector layout: fitsmc.loop.ST_CODE ... ST_FINITE (STATUS_SIZE entries)
 
 
 @dataclass
