@@ -19,8 +19,8 @@ import numpy as np
 from . import jit_parallel
 from .blocks import BLOCK_ORDER
 from .control import inline_codes, make_bus
-from .loop import (CHUNK_WALL_TIME, DIVERGENCE_LIMIT, LOG_FINITE, ST_BCODE, ST_BLOCK, ST_CODE, ST_FINITE, ST_JOINT,
-                   ST_NLOG, ST_STEP, STATUS_SIZE, _check_state, _log_sample, drive_chunks, make_log, run_loop)
+from .loop import (CHUNK_WALL_TIME, DIVERGENCE_LIMIT, ICONF_SIZE, LOG_FINITE, ST_BCODE, ST_BLOCK, ST_CODE, ST_FINITE,
+                   ST_JOINT, ST_NLOG, ST_STEP, STATUS_SIZE, _check_state, _log_sample, drive_chunks, make_log, run_loop)
 from .plant import check_step, kernel_model, make_plant_work
 from .result import (ESTIMATE_RATIO, FRICTION_FLOOR, RANGE_MARGIN, STATUS_BLOCK_ERROR, STATUS_DIVERGED,
                      STATUS_NAMES, STATUS_OK, STATUS_SINGULAR, VELOCITY_FLOOR, RunStatus, SanityCheck, SimResult,
@@ -46,7 +46,7 @@ def loop_probe(model, fmodel, pw, q, qd, z, fconf, status) -> tuple:
     n = q.shape[0]
     k = len(BLOCK_ORDER)
     return (model, fmodel, pw, q, qd, z, None, (np.zeros(1),) * k, (np.zeros(1),) * k, make_bus(n, 1),
-            np.zeros(5 + k, dtype=np.int64), fconf, make_log(1, n, 1), status)
+            np.zeros(ICONF_SIZE, dtype=np.int64), fconf, make_log(1, n, 1), status)
 
 
 # ============================================================================ Python front
