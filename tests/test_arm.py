@@ -315,7 +315,10 @@ def test_cholesky_solve_vs_numpy(n):
         assert dyn.cholesky_solve(A, b, L, x) == 0
         x_ref = ref.solve_spd(A, b)
         assert rel_err(x, x_ref) <= 1e-10 * np.linalg.cond(A)
-        np.testing.assert_allclose(np.tril(L), np.linalg.cholesky(A), rtol=0, atol=1e-12 * np.abs(A).max())
+        # the factor's diagonal is stored as reciprocals (one division per column)
+        Lc = np.linalg.cholesky(A)
+        np.testing.assert_allclose(np.tril(L, -1), np.tril(Lc, -1), rtol=0, atol=1e-12 * np.abs(A).max())
+        np.testing.assert_allclose(np.diag(L) * np.diag(Lc), 1.0, rtol=1e-12)
     # indefinite, singular and NaN matrices are reported, not solved
     for A in (np.diag(np.r_[np.ones(n - 1), -1.0]), np.zeros((n, n))):
         assert ref.solve_spd(A, np.ones(n)) is None

@@ -365,9 +365,10 @@ def fused_run(link, world, fric, gains, q_final, x0, dt, n_steps, log_every, log
                     mi = link[i, L_MASS]
                     mnew = mc + mi
                     if mnew > 0.0:
-                        t0_ = (mc * cc0 + mi * c[i, 0]) / mnew
-                        t1_ = (mc * cc1 + mi * c[i, 1]) / mnew
-                        t2_ = (mc * cc2 + mi * c[i, 2]) / mnew
+                        imn = 1.0 / mnew
+                        t0_ = (mc * cc0 + mi * c[i, 0]) * imn
+                        t1_ = (mc * cc1 + mi * c[i, 1]) * imn
+                        t2_ = (mc * cc2 + mi * c[i, 2]) * imn
                     else:
                         t0_ = c[i, 0]
                         t1_ = c[i, 1]
@@ -493,25 +494,25 @@ def fused_run(link, world, fric, gains, q_final, x0, dt, n_steps, log_every, log
                     if not (s > 0.0):
                         sing = True
                         break
-                    d = np.sqrt(s)
+                    d = 1.0 / np.sqrt(s)
                     L[j, j] = d
                     for i in range(j + 1, n):
                         s = M[i, j]
                         for k in range(j):
                             s -= L[i, k] * L[j, k]
-                        L[i, j] = s / d
+                        L[i, j] = s * d
                 if sing:
                     break
                 for i in range(n):
                     s = hb[i]
                     for k in range(i):
                         s -= L[i, k] * kv[k]
-                    kv[i] = s / L[i, i]
+                    kv[i] = s * L[i, i]
                 for i in range(n - 1, -1, -1):
                     s = kv[i]
                     for k in range(i + 1, n):
                         s -= L[k, i] * kv[k]
-                    kv[i] = s / L[i, i]
+                    kv[i] = s * L[i, i]
                 if first:
                     # keep M(q0), its factor, tau - C qd0 - G and the free acceleration
                     for i in range(n):
@@ -538,7 +539,8 @@ def fused_run(link, world, fric, gains, q_final, x0, dt, n_steps, log_every, log
                         ex_ = np.exp(-xk)
                         dg = fric[i, F_TS] - fric[i, F_TC]
                         g = fric[i, F_TC] + dg * ex_
-                        al = s0 * av / g
+                        ig = 1.0 / g
+                        al = s0 * av * ig
                         x = al * dt
                         if x < 1e-2:
                             phi1 = 1.0 - x * (1.0 / 2 - x * (1.0 / 6 - x * (1.0 / 24 - x * (1.0 / 120 - x / 720.0))))
@@ -547,17 +549,18 @@ def fused_run(link, world, fric, gains, q_final, x0, dt, n_steps, log_every, log
                             d2 = -1.0 / 6 + x * (1.0 / 12 - x * (1.0 / 40 - x * (1.0 / 180 - x * (1.0 / 1008 - x / 6720.0))))
                         else:
                             em = -np.expm1(-x)
-                            phi1 = em / x
-                            phi2 = (x - em) / (x * x)
-                            d1 = (1.0 - em - phi1) / x
-                            d2 = (phi1 - 2.0 * phi2) / x
+                            ix = 1.0 / x
+                            phi1 = em * ix
+                            phi2 = (x - em) * ix * ix
+                            d1 = (1.0 - em - phi1) * ix
+                            d2 = (phi1 - 2.0 * phi2) * ix
                         rr = vi - al * z0_
                         zn[i] = z0_ + rr * dt * phi1
                         tf[i] = s0 * (z0_ + rr * dt * phi2) + s1 * (rr * phi1) + fric[i, F_S2] * vi
                         if vi == 0.0:
                             da = 0.0
                         else:
-                            da = s0 * (1.0 / g + dg * kx * xk * ex_ / (g * g))
+                            da = s0 * ig * (1.0 + dg * kx * xk * ex_ * ig)
                             if vi < 0.0:
                                 da = -da
                         S = s0 * dt * phi2 + s1 * phi1
@@ -577,25 +580,25 @@ def fused_run(link, world, fric, gains, q_final, x0, dt, n_steps, log_every, log
                         if not (s > 0.0):
                             sing = True
                             break
-                        d = np.sqrt(s)
+                        d = 1.0 / np.sqrt(s)
                         LA[j, j] = d
                         for i in range(j + 1, n):
                             s = M[i, j]
                             for k in range(j):
                                 s -= LA[i, k] * LA[j, k]
-                            LA[i, j] = s / d
+                            LA[i, j] = s * d
                     if sing:
                         break
                     for i in range(n):
                         s = rhs[i]
                         for k in range(i):
                             s -= LA[i, k] * res[k]
-                        res[i] = s / LA[i, i]
+                        res[i] = s * LA[i, i]
                     for i in range(n - 1, -1, -1):
                         s = res[i]
                         for k in range(i + 1, n):
                             s -= LA[k, i] * res[k]
-                        res[i] = s / LA[i, i]
+                        res[i] = s * LA[i, i]
                     for i in range(n):
                         v[i] += res[i]
                         tp[i] = tf[i] + dtdv[i] * res[i]
@@ -605,12 +608,12 @@ def fused_run(link, world, fric, gains, q_final, x0, dt, n_steps, log_every, log
                         s = tp[i]
                         for k in range(i):
                             s -= L[i, k] * kv[k]
-                        kv[i] = s / L[i, i]
+                        kv[i] = s * L[i, i]
                     for i in range(n - 1, -1, -1):
                         s = kv[i]
                         for k in range(i + 1, n):
                             s -= L[k, i] * kv[k]
-                        kv[i] = s / L[i, i]
+                        kv[i] = s * L[i, i]
                     for i in range(n):
                         kv[i] = afree[i] - kv[i]
                         qs[i] = q[i]
@@ -641,12 +644,12 @@ def fused_run(link, world, fric, gains, q_final, x0, dt, n_steps, log_every, log
                 s = tmp[i]
                 for k in range(i):
                     s -= LA[i, k] * res[k]
-                res[i] = s / LA[i, i]
+                res[i] = s * LA[i, i]
             for i in range(n - 1, -1, -1):
                 s = res[i]
                 for k in range(i + 1, n):
                     s -= LA[k, i] * res[k]
-                res[i] = s / LA[i, i]
+                res[i] = s * LA[i, i]
             for i in range(n):
                 v[i] += res[i]
             for it in range(7):
@@ -667,7 +670,8 @@ def fused_run(link, world, fric, gains, q_final, x0, dt, n_steps, log_every, log
                     ex_ = np.exp(-xk)
                     dg = fric[i, F_TS] - fric[i, F_TC]
                     g = fric[i, F_TC] + dg * ex_
-                    al = s0 * av / g
+                    ig = 1.0 / g
+                    al = s0 * av * ig
                     x = al * dt
                     if x < 1e-2:
                         phi1 = 1.0 - x * (1.0 / 2 - x * (1.0 / 6 - x * (1.0 / 24 - x * (1.0 / 120 - x / 720.0))))
@@ -676,17 +680,18 @@ def fused_run(link, world, fric, gains, q_final, x0, dt, n_steps, log_every, log
                         d2 = -1.0 / 6 + x * (1.0 / 12 - x * (1.0 / 40 - x * (1.0 / 180 - x * (1.0 / 1008 - x / 6720.0))))
                     else:
                         em = -np.expm1(-x)
-                        phi1 = em / x
-                        phi2 = (x - em) / (x * x)
-                        d1 = (1.0 - em - phi1) / x
-                        d2 = (phi1 - 2.0 * phi2) / x
+                        ix = 1.0 / x
+                        phi1 = em * ix
+                        phi2 = (x - em) * ix * ix
+                        d1 = (1.0 - em - phi1) * ix
+                        d2 = (phi1 - 2.0 * phi2) * ix
                     rr = vi - al * z0_
                     zn[i] = z0_ + rr * dt * phi1
                     tf[i] = s0 * (z0_ + rr * dt * phi2) + s1 * (rr * phi1) + fric[i, F_S2] * vi
                     if vi == 0.0:
                         da = 0.0
                     else:
-                        da = s0 * (1.0 / g + dg * kx * xk * ex_ / (g * g))
+                        da = s0 * ig * (1.0 + dg * kx * xk * ex_ * ig)
                         if vi < 0.0:
                             da = -da
                     S = s0 * dt * phi2 + s1 * phi1
@@ -702,12 +707,12 @@ def fused_run(link, world, fric, gains, q_final, x0, dt, n_steps, log_every, log
                     s = tmp[i]
                     for k in range(i):
                         s -= LA[i, k] * res[k]
-                    res[i] = s / LA[i, i]
+                    res[i] = s * LA[i, i]
                 for i in range(n - 1, -1, -1):
                     s = res[i]
                     for k in range(i + 1, n):
                         s -= LA[k, i] * res[k]
-                    res[i] = s / LA[i, i]
+                    res[i] = s * LA[i, i]
                 done = True
                 for i in range(n):
                     if not (abs(res[i]) <= 1e-8 * abs(v[i]) + 1e-9):
@@ -726,25 +731,25 @@ def fused_run(link, world, fric, gains, q_final, x0, dt, n_steps, log_every, log
                     if not (s > 0.0):
                         sing = True
                         break
-                    d = np.sqrt(s)
+                    d = 1.0 / np.sqrt(s)
                     LA[j, j] = d
                     for i in range(j + 1, n):
                         s = M[i, j]
                         for k in range(j):
                             s -= LA[i, k] * LA[j, k]
-                        LA[i, j] = s / d
+                        LA[i, j] = s * d
                 if sing:
                     break
                 for i in range(n):
                     s = tmp[i]
                     for k in range(i):
                         s -= LA[i, k] * res[k]
-                    res[i] = s / LA[i, i]
+                    res[i] = s * LA[i, i]
                 for i in range(n - 1, -1, -1):
                     s = res[i]
                     for k in range(i + 1, n):
                         s -= LA[k, i] * res[k]
-                    res[i] = s / LA[i, i]
+                    res[i] = s * LA[i, i]
                 for i in range(n):
                     v[i] += res[i]
             if sing:

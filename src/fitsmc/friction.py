@@ -252,8 +252,9 @@ def _phi12(x):
         phi2 = 0.5 - x * (1.0 / 6 - x * (1.0 / 24 - x * (1.0 / 120 - x * (1.0 / 720 - x / 5040.0))))
     else:
         em = -np.expm1(-x)          # 1 - e^-x, accurate for small x
-        phi1 = em / x
-        phi2 = (x - em) / (x * x)
+        ix = 1.0 / x
+        phi1 = em * ix
+        phi2 = (x - em) * ix * ix
     return phi1, phi2
 
 
@@ -292,10 +293,11 @@ def _phi12_d(x):
         d2 = -1.0 / 6 + x * (1.0 / 12 - x * (1.0 / 40 - x * (1.0 / 180 - x * (1.0 / 1008 - x / 6720.0))))
     else:
         em = -np.expm1(-x)          # 1 - e^-x
-        phi1 = em / x
-        phi2 = (x - em) / (x * x)
-        d1 = (1.0 - em - phi1) / x
-        d2 = (phi1 - 2.0 * phi2) / x
+        ix = 1.0 / x
+        phi1 = em * ix
+        phi2 = (x - em) * ix * ix
+        d1 = (1.0 - em - phi1) * ix
+        d2 = (phi1 - 2.0 * phi2) * ix
     return phi1, phi2, d1, d2
 
 
@@ -332,7 +334,8 @@ def lugre_held(m, i, v, z0, dt):
     e = np.exp(-xk)
     dg = m.tau_static[i] - m.tau_coulomb[i]
     g = m.tau_coulomb[i] + dg * e
-    a = s0 * av / g
+    ig = 1.0 / g
+    a = s0 * av * ig
     x = a * dt
     phi1, phi2, d1, d2 = _phi12_d(x)
     r = v - a * z0
@@ -341,7 +344,7 @@ def lugre_held(m, i, v, z0, dt):
     if v == 0.0:
         da = 0.0
     else:
-        da = s0 * (1.0 / g + dg * k * xk * e / (g * g))
+        da = s0 * ig * (1.0 + dg * k * xk * e * ig)
         if v < 0.0:
             da = -da
     S = s0 * dt * phi2 + s1 * phi1

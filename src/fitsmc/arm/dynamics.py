@@ -131,12 +131,14 @@ def crba(model, work, M, include_actuator=True):
     for r in range(3):
         cc[r] = 0.0
     for i in range(n - 1, -1, -1):
-        # merge link i into the composite body (parallel-axis theorem about the new COM)
+        # merge link i into the composite body (parallel-axis theorem about the new COM; one
+        # division, by the reciprocal of the merged mass)
         mi = model.mass[i]
         mn = mc + mi
         if mn > 0.0:
+            imn = 1.0 / mn
             for r in range(3):
-                tmp[r] = (mc * cc[r] + mi * work.c[i, r]) / mn
+                tmp[r] = (mc * cc[r] + mi * work.c[i, r]) * imn
         else:
             for r in range(3):
                 tmp[r] = work.c[i, r]
@@ -330,6 +332,12 @@ def rnea(model, work, qd, qdd, gravity_scale, tau, include_actuator=True):
 def cholesky_solve(A, b, L, x):
     """Solve ``A x = b`` for symmetric positive definite ``A`` (n small); returns 0 or 1 if not SPD.
 
+    ``L`` receives the Cholesky factor ``A = L L^T`` with its diagonal stored as reciprocals,
+    ``L[j, j] = 1 / l_jj``: every division of the factorisation and of the two substitutions
+    becomes a multiplication, one division per column remains (LAPACK's ``dpotf2`` likewise
+    scales each column by ``1 / l_jj``).  The plant does 5 factorisations and about 9
+    substitutions per step, 102 divisions before, 20 now (issue 14).
+
     Hand-written because numba's ``np.linalg.solve`` allocates and goes through LAPACK on every
     call: measured on this machine for n = 4, 0.55 us per call versus 0.06 us here, a cost paid
     four times per RK4 step.
@@ -341,33 +349,33 @@ def cholesky_solve(A, b, L, x):
             s -= L[j, k] * L[j, k]
         if not (s > 0.0):
             return 1
-        d = np.sqrt(s)
+        d = 1.0 / np.sqrt(s)
         L[j, j] = d
         for i in range(j + 1, n):
             s = A[i, j]
             for k in range(j):
                 s -= L[i, k] * L[j, k]
-            L[i, j] = s / d
+            L[i, j] = s * d
     cholesky_substitute(L, b, x)
     return 0
 
 
 @kernel(forceinline=True, refcount=False)
 def cholesky_substitute(L, b, x):
-    """Solve ``L L^T x = b`` with a Cholesky factor ``L`` (lower triangle used): forward then
-    backward substitution (the second half of :func:`cholesky_solve`, reused by the plant's
-    Newton corrector with a factor it keeps)."""
+    """Solve ``L L^T x = b`` with a Cholesky factor ``L`` of :func:`cholesky_solve` (lower
+    triangle used, reciprocal diagonal): forward then backward substitution (the second half of
+    :func:`cholesky_solve`, reused by the plant's Newton corrector with a factor it keeps)."""
     n = b.shape[0]
     for i in range(n):
         s = b[i]
         for k in range(i):
             s -= L[i, k] * x[k]
-        x[i] = s / L[i, i]
+        x[i] = s * L[i, i]
     for i in range(n - 1, -1, -1):
         s = x[i]
         for k in range(i + 1, n):
             s -= L[k, i] * x[k]
-        x[i] = s / L[i, i]
+        x[i] = s * L[i, i]
 
 
 @kernel(refcount=False, forceinline=True)

@@ -52,7 +52,7 @@ def mass_matrices(model: ArmModel, q, include_actuator: bool = True) -> np.ndarr
         mn = mc + mi
         ci = c[:, i]
         with np.errstate(invalid="ignore", divide="ignore"):
-            merged = (mc[:, None] * cc + mi * ci) / mn[:, None]
+            merged = (mc[:, None] * cc + mi * ci) * (1.0 / mn)[:, None]
         tmp = np.where((mn > 0.0)[:, None], merged, ci)
         dx, dy, dz = (cc - tmp).T
         ex, ey, ez = (ci - tmp).T
