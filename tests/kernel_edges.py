@@ -582,6 +582,15 @@ def nn_forward_edges():
     return out
 
 
+@case("forward.tansig")
+def tansig_edges():
+    # around the floor where exp is skipped, the overflow point of exp(-2n), 0, subnormals, huge
+    fl = nnm.packed.TANSIG_FLOOR
+    xs = [0.0, -0.0, SUB, -SUB, TINY, -TINY, 1e-8, -1e-8, 1.0, -1.0, fl, -fl, np.nextafter(-fl, 0.0),
+          np.nextafter(-fl, -np.inf), -354.0, -355.0, 355.0, HUGE, -HUGE, np.finfo(float).max, -np.finfo(float).max]
+    return [nnm.forward.tansig(x) for x in xs]
+
+
 @case("forward.nn_forward_packed", nonfinite="NaN inputs propagate (the clamp keeps +-inf finite)")
 def nn_forward_nonfinite():
     p = _nets(1)[0].pack()

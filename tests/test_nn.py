@@ -358,3 +358,24 @@ def test_load_refuses_pickles_and_bad_files(model, tmp_path):
         FrictionNN.load(_copy_with(good, tmp_path / "j.npz", meta=np.array("{not json")))
     with pytest.raises(FileNotFoundError):
         FrictionNN.load(tmp_path / "missing.npz")
+
+
+def test_tansig_is_matlabs_formula_and_tanh_to_a_few_ulp():
+    """Eq. 23's activation is MATLAB's tansig, 2 / (1 + exp(-2 n)) - 1, in the kernel and in the
+    NumPy statement that training and FrictionNN use; both are tanh to 4e-16 (absolute)."""
+    from fitsmc.estimator.nn import forward, packed
+
+    big = np.finfo(float).max
+    x = np.concatenate([np.linspace(-30.0, 30.0, 20001),
+                        [0.0, -0.0, 5e-324, -5e-324, 1e-300, -1e-300, -354.0, -355.0, 355.0, 1e10, -1e10, big, -big]])
+    k = np.array([forward.tansig(v) for v in x])
+    safe = x >= -packed.TANSIG_FLOOR
+    # where exp cannot overflow, the kernel is MATLAB's expression, bit for bit
+    np.testing.assert_array_equal(k[safe], [2.0 / (1.0 + math.exp(-2.0 * float(v))) - 1.0 for v in x[safe]])
+    assert np.all(k[~safe] == -1.0)
+    # below the floor the expression rounds to -1 anyway: the shortcut changes no number
+    assert all(2.0 / (1.0 + math.exp(-2.0 * v)) - 1.0 == -1.0 for v in np.linspace(-350.0, -packed.TANSIG_FLOOR, 3001))
+    assert np.abs(k - np.tanh(x)).max() <= 4e-16
+    assert np.abs(packed.tansig(x) - np.tanh(x)).max() <= 4e-16
+    assert np.all(np.abs(k) <= 1.0)
+    assert math.isnan(forward.tansig(math.nan)) and np.isnan(packed.tansig(np.nan))

@@ -3,7 +3,7 @@
 Per joint, a 3-10-1 feed-forward net estimates the LuGre friction torque ``T_F`` from the
 inputs ``X = [z, zdot, v]`` (bristle state [rad], its rate [rad/s], joint velocity [rad/s]):
 
-    P     = tanh(W1 xs + b1)                 hidden layer, Eq. 23 (tan-sigmoid)
+    P     = tansig(W1 xs + b1)               hidden layer, Eq. 23 (tan-sigmoid, MATLAB's formula)
     T_F^  = Q . P + c                        output layer, Eq. 23 (pure linear), physical units
 
 Paper symbols -> names: Q^1_N, d^1_N -> ``coefs_hidden_``, ``intercepts_hidden_``;

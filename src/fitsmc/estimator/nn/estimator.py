@@ -15,7 +15,7 @@ import numpy as np
 
 from ... import checks
 from . import files as _files
-from .packed import N_INPUTS, packed_layout, scale_inputs as _scale_inputs, validate_packed
+from .packed import N_INPUTS, packed_layout, scale_inputs as _scale_inputs, tansig, validate_packed
 from .training import _minmax, _n_params, _split_theta, _train_lm, lm_residuals
 
 __all__ = ["FrictionNN", "NotFittedError"]
@@ -29,7 +29,7 @@ class NotFittedError(ValueError, AttributeError):
 
 
 class FrictionNN:
-    """3-H-1 tanh/linear net for the LuGre friction torque (scikit-learn estimator contract).
+    """3-H-1 tansig/linear net for the LuGre friction torque (scikit-learn estimator contract).
 
     Parameters
     ----------
@@ -239,11 +239,11 @@ class FrictionNN:
 
     # ------------------------------------------------------------------ inference
     def hidden(self, X):
-        """Hidden-layer outputs P (k, H) (Eq. 23): tanh of the scaled input."""
+        """Hidden-layer outputs P (k, H) (Eq. 23): tansig of the scaled input."""
         self._check_fitted()
         X = self._check_X(X)
         Xs = _scale_inputs(X, self.x_min_, self.x_max_)
-        return np.tanh(Xs @ self.coefs_hidden_.T + self.intercepts_hidden_)
+        return tansig(Xs @ self.coefs_hidden_.T + self.intercepts_hidden_)
 
     def physical_output_layer(self):
         """``(Q, c)``: output weights (H,) and bias in physical units [N m].

@@ -10,9 +10,22 @@ from __future__ import annotations
 import math
 
 from ..._jit import kernel
-from .packed import INPUT_CLAMP
+from .packed import INPUT_CLAMP, TANSIG_FLOOR
 
-__all__ = ["nn_hidden_packed", "nn_forward_with_weights", "nn_forward_packed"]
+__all__ = ["tansig", "nn_hidden_packed", "nn_forward_with_weights", "nn_forward_packed"]
+
+
+@kernel(forceinline=True, refcount=False)
+def tansig(n):
+    """Eq. 23's tan-sigmoid, MATLAB's formula ``2 / (1 + exp(-2 n)) - 1`` (the NumPy statement and
+    its source: :func:`fitsmc.estimator.nn.packed.tansig`).
+
+    Below ``n = -TANSIG_FLOOR`` the formula rounds to exactly -1 (``2 e^{2n} < 2^-53``), which is
+    returned without calling ``exp``: that call would overflow past ``n = -354`` (inf in numba,
+    ``OverflowError`` in Python without the JIT).  NaN stays NaN."""
+    if n < -TANSIG_FLOOR:
+        return -1.0
+    return 2.0 / (1.0 + math.exp(-2.0 * n)) - 1.0
 
 
 @kernel(refcount=False)
@@ -40,7 +53,7 @@ def nn_hidden_packed(p, x, P_out):
         for j in range(H):
             P_out[j] += p[ow + j * n + i] * xs
     for j in range(H):
-        P_out[j] = math.tanh(P_out[j])
+        P_out[j] = tansig(P_out[j])
 
 
 @kernel(refcount=False)

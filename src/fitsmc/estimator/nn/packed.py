@@ -10,8 +10,9 @@ forward pass never needs the output scaling.  59 entries for the 3-10-1 net.
 
 Input saturation: the kernels and the NumPy forward pass clamp each *scaled* input to
 ``+-INPUT_CLAMP`` before the hidden layer, so any finite or infinite input gives a finite,
-saturated output (tanh); NaN inputs still propagate (the simulation detects divergence by NaN).
-:func:`scale_inputs` is the one NumPy statement of the scaling the kernels repeat per sample.
+saturated output (tansig); NaN inputs still propagate (the simulation detects divergence by NaN).
+:func:`scale_inputs` and :func:`tansig` are the one NumPy statement of the scaling and of the
+hidden layer's activation that the kernels repeat per sample.
 """
 
 from __future__ import annotations
@@ -19,10 +20,12 @@ from __future__ import annotations
 import numpy as np
 
 __all__ = ["N_INPUTS", "INPUT_CLAMP", "packed_size", "packed_layout", "validate_packed",
-           "packed_output_layer", "scale_inputs"]
+           "packed_output_layer", "scale_inputs", "tansig"]
 
 N_INPUTS = 3                 # X = [z, zdot, v]
 INPUT_CLAMP = 1e100          # scaled inputs are clamped to +-INPUT_CLAMP (see module docstring)
+#: below n = -TANSIG_FLOOR, tansig(n) = 2 / (1 + e^-2n) - 1 rounds to exactly -1 (2 e^2n < 2^-53)
+TANSIG_FLOOR = 20.0
 _HEADER = 2                  # [H, n_in]
 
 
@@ -84,3 +87,24 @@ def scale_inputs(X, x_min, x_max):
     """mapminmax to [-1, 1] with the clamp of the module docstring (same formula as the kernel)."""
     Xs = (X - x_min) * (2.0 / (x_max - x_min)) - 1.0
     return np.clip(Xs, -INPUT_CLAMP, INPUT_CLAMP)
+
+
+def tansig(n):
+    """The hidden layer's tan-sigmoid of Eq. 23 as MATLAB's ``tansig`` computes it (the paper's
+    network is MATLAB's, research notes Sec. 1e): ``a = 2 / (1 + exp(-2 n)) - 1``.
+
+    MathWorks documents that formula as tansig's algorithm, "mathematically equivalent to
+    tanh(N)", and faster than tanh "with very small numerical differences"
+    (https://www.mathworks.com/help/deeplearning/ref/tansig.html).  Measured here: within
+    3.4e-16 of ``np.tanh`` (absolute) on [-20, 20], and the kernel form
+    (:func:`fitsmc.estimator.nn.forward.tansig`) 2.1x (a dependent chain) to 3.7x (independent
+    calls) faster than libm's ``tanh`` in numba.  The paper run calls it 40 times per control
+    update; with it the run took 0.170 s against 0.180 s (issue 14).  The training,
+    :meth:`FrictionNN.hidden` and the online kernels all use this formula.  ``n`` far
+    below :data:`TANSIG_FLOOR` gives exactly -1, as the formula rounds there (``exp`` would
+    overflow past -354).
+    """
+    n = np.asarray(n, dtype=np.float64)
+    with np.errstate(over="ignore"):
+        a = 2.0 / (1.0 + np.exp(-2.0 * n)) - 1.0
+    return np.where(n < -TANSIG_FLOOR, -1.0, a)

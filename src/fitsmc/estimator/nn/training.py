@@ -12,7 +12,7 @@ notes Sec. 1e):
 * Nguyen-Widrow initialisation (the idea of MATLAB's ``initnw``): each hidden row of ``W1`` is a
   random direction (uniform in [-1, 1]^3, normalised) of length ``beta = 0.7 H^(1/n_in)``; the
   hidden biases are spread evenly over ``[-beta, beta]`` (sign matched to the row's first
-  weight) so the tanh "active regions" tile the scaled input cube; the linear output layer is
+  weight) so the tansig "active regions" tile the scaled input cube; the linear output layer is
   uniform in [-1, 1] (as MATLAB's ``rands`` for a ``purelin`` layer).  ``init="normal"`` is the
   documented alternative: ``W1 ~ N(0, 1/n_in)``, ``b1 ~ N(0, 1)``, ``w2 ~ N(0, 1/H)``, ``b2 = 0``.
 * Levenberg-Marquardt (MATLAB's ``trainlm``) as MINPACK's ``lmder`` through
@@ -42,7 +42,7 @@ import math
 import numpy as np
 from scipy.optimize import least_squares
 
-from .packed import N_INPUTS
+from .packed import N_INPUTS, tansig
 
 __all__ = ["lm_residuals", "lm_jacobian"]
 
@@ -65,7 +65,7 @@ def lm_residuals(theta, Xs, ys, hidden_units):
     the mapminmax-scaled inputs and target.
     """
     W1, b1, w2, b2 = _split_theta(theta, hidden_units, Xs.shape[1])
-    P = np.tanh(Xs @ W1.T + b1)
+    P = tansig(Xs @ W1.T + b1)
     return P @ w2 + b2 - ys
 
 
@@ -78,7 +78,7 @@ def lm_jacobian(theta, Xs, hidden_units):
     k, n = Xs.shape
     H = hidden_units
     W1, b1, w2, _ = _split_theta(theta, H, n)
-    P = np.tanh(Xs @ W1.T + b1)
+    P = tansig(Xs @ W1.T + b1)
     D = (1.0 - P * P) * w2
     J = np.empty((k, _n_params(H, n)))
     J[:, : H * n] = (D[:, :, None] * Xs[:, None, :]).reshape(k, H * n)
