@@ -486,7 +486,7 @@ def fused_run(link, world, fric, gains, q_final, x0, dt, n_steps, log_every, log
                     f2 += F2
                     # applied torque minus the held friction (pass -1: none) minus the bias
                     hb[i] = (tau[i] - tp[i] + 0.0) - (R[i, 0, 2] * n0 + R[i, 1, 2] * n1 + R[i, 2, 2] * n2)
-                # Cholesky M = L L^T and the acceleration L^-T L^-1 hb
+                # Cholesky M = L L^T (diagonal kept as 1 / l_jj) and the acceleration L^-T L^-1 hb
                 for j in range(n):
                     s = M[j, j]
                     for k in range(j):

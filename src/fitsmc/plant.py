@@ -50,7 +50,7 @@ class PlantWork(NamedTuple):
 
     arm: dyn.ArmWork
     buf: np.ndarray    # (16, n) friction solves, RK4 stages, the new state
-    mat: np.ndarray    # (3, n, n) M(q0), M(q0) + h diag(dT/dv) and its Cholesky factor
+    mat: np.ndarray    # (3, n, n) M(q0), M(q0) + h diag(dT/dv) and its Cholesky factor (reciprocal diagonal)
     stop: np.ndarray   # (4, n) end stops: lower, upper [rad or m], stiffness, damping (0 = none)
 
 
