@@ -200,6 +200,28 @@ def arm_dynamics_zero_masses():
     return out
 
 
+@case("dynamics.cholesky_solve", "dynamics.cholesky_substitute")
+def cholesky_tiny_and_huge_pivots():
+    # the factor keeps 1 / l_jj: pivots of 1e-300 and 1e300 (1 / sqrt within range), a coupled
+    # pair with a tiny pivot, a pivot of 2^-50 left by cancellation, and a refactorisation into a
+    # factor left by a failed one
+    out = []
+    for A in (np.diag([TINY, 1.0, 1e300, 1.0]), np.array([[TINY, 1e-150], [1e-150, 2.0]]),
+              np.array([[1.0, 0.5], [0.5, 0.25 + 2.0 ** -50]])):
+        n = A.shape[0]
+        L = np.full((n, n), np.nan)
+        x = np.zeros(n)
+        st = dyn.cholesky_solve(A, np.ones(n), L, x)
+        y = np.zeros(n)
+        dyn.cholesky_substitute(L, np.ones(n), y)
+        out += flat(st, x, y, np.tril(L))
+    L = np.zeros((2, 2))
+    x = np.zeros(2)
+    out.append(dyn.cholesky_solve(np.array([[1.0, 2.0], [2.0, 1.0]]), np.ones(2), L, x))   # fails: 1
+    out.append(dyn.cholesky_solve(np.array([[4.0, 2.0], [2.0, 5.0]]), np.ones(2), L, x))   # reuses L: 0
+    return out + flat(x, np.tril(L))
+
+
 @case("dynamics.forward_dynamics", "dynamics.rnea", "coriolis.coriolis_matrix", "dynamics.energy")
 def arm_dynamics_huge_velocity():
     # |qd| = 1e10: |C qd| ~ 1e20 and T ~ 1e20 J, still finite

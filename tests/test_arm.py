@@ -319,6 +319,14 @@ def test_cholesky_solve_vs_numpy(n):
         Lc = np.linalg.cholesky(A)
         np.testing.assert_allclose(np.tril(L, -1), np.tril(Lc, -1), rtol=0, atol=1e-12 * np.abs(A).max())
         np.testing.assert_allclose(np.diag(L) * np.diag(Lc), 1.0, rtol=1e-12)
+    # extreme but positive pivots: the reciprocal diagonal stays finite (1 / sqrt(s) lies in
+    # [5.6e-155, 4.5e161] for every positive finite s), the solve matches NumPy's
+    for d in (1e-300, 1e300):
+        A = np.eye(n)
+        A[0, 0] = d
+        assert dyn.cholesky_solve(A, np.ones(n), L, x) == 0
+        np.testing.assert_allclose(x, np.linalg.solve(A, np.ones(n)), rtol=1e-15)
+        assert np.all(np.isfinite(np.diag(L))) and np.diag(L)[0] == pytest.approx(d ** -0.5, rel=1e-15)
     # indefinite, singular and NaN matrices are reported, not solved
     for A in (np.diag(np.r_[np.ones(n - 1), -1.0]), np.zeros((n, n))):
         assert ref.solve_spd(A, np.ones(n)) is None

@@ -331,6 +331,7 @@ def test_passive_set_no_warning():
         (dict(sigma1=-0.1), "sigma1"),
         (dict(sigma2=-0.1), "sigma2"),
         (dict(tau_coulomb=0.0), "tau_coulomb"),
+        (dict(tau_coulomb=1e-310, tau_static=1e-310), "tau_coulomb"),  # subnormal: 1 / g overflows
         (dict(omega_stribeck=0.0), "omega_stribeck"),
         (dict(exponent=0.0), "exponent"),
         (dict(tau_static=5.0), "tau_static"),
@@ -390,3 +391,17 @@ def test_bristle_rate_is_eq6_and_every_copy_calls_it():
     hits = [(p.relative_to(src).as_posix(), n) for p in sorted(src.rglob("*.py"))
             for n, line in enumerate(p.read_text().splitlines(), 1) if eq6.search(line) and not line.lstrip().startswith("#")]
     assert [h[0] for h in hits] == ["friction.py"], hits
+
+
+def test_held_friction_at_tiny_coulomb_levels():
+    """lugre_held multiplies by 1 / g (g >= tau_coulomb): at the smallest accepted tau_coulomb
+    (the smallest normal float) the state and torque stay finite at rest, and at 1e-200 N m the
+    slope too (the division by g * g it replaced underflowed to 0 / 0 there)."""
+    from fitsmc.friction import lugre_held
+
+    tiny = float(np.finfo(np.float64).tiny)
+    zn, t, d = lugre_held(LuGre(1, tau_coulomb=tiny, tau_static=tiny).model, 0, 0.0, 0.0, 1e-4)
+    assert (zn, t) == (0.0, 0.0) and d == pytest.approx(2750.0 * 1e-4 / 2 + 45.2 + 1.819, rel=1e-14)
+    for v in (0.0, 1e-3, -2.0):
+        out = lugre_held(LuGre(1, tau_coulomb=1e-200, tau_static=1e-200).model, 0, v, 0.0, 1e-4)
+        assert all(math.isfinite(o) for o in out), (v, out)

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import math
+import warnings
 
 import numpy as np
 import pytest
@@ -362,7 +363,8 @@ def test_load_refuses_pickles_and_bad_files(model, tmp_path):
 
 def test_tansig_is_matlabs_formula_and_tanh_to_a_few_ulp():
     """Eq. 23's activation is MATLAB's tansig, 2 / (1 + exp(-2 n)) - 1, in the kernel and in the
-    NumPy statement that training and FrictionNN use; both are tanh to 4e-16 (absolute)."""
+    NumPy statement that training and FrictionNN use; both are tanh to 4e-16 absolute (not
+    relative: near 0 the formula rounds n away, tansig(1e-17) = 0)."""
     from fitsmc.estimator.nn import forward, packed
 
     big = np.finfo(float).max
@@ -379,3 +381,12 @@ def test_tansig_is_matlabs_formula_and_tanh_to_a_few_ulp():
     assert np.abs(packed.tansig(x) - np.tanh(x)).max() <= 4e-16
     assert np.all(np.abs(k) <= 1.0)
     assert math.isnan(forward.tansig(math.nan)) and np.isnan(packed.tansig(np.nan))
+    # NumPy's form: float64 of the input's shape, a scalar for a scalar (as np.tanh), no warning
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        for v in (0.5, 3, -400.0, np.float64(-1e300), np.inf, -np.inf):
+            a = packed.tansig(v)
+            assert isinstance(a, np.float64) and a == pytest.approx(np.tanh(v), abs=4e-16)
+        a = packed.tansig(np.array([[1.0, -50.0, np.inf]]))
+        assert a.shape == (1, 3) and a.dtype == np.float64
+        np.testing.assert_allclose(a, [[np.tanh(1.0), -1.0, 1.0]], rtol=0, atol=4e-16)

@@ -78,7 +78,10 @@ class LuGre:
     sigma0, sigma1, sigma2 : float or (n,) array
         Bristle stiffness [N m/rad], bristle damping [N m s/rad], viscous coefficient [N m s/rad].
     tau_coulomb, tau_static : float or (n,) array
-        Coulomb and static (stiction) torque [N m]; ``tau_static >= tau_coulomb > 0``.
+        Coulomb and static (stiction) torque [N m]; ``tau_static >= tau_coulomb > 0``, and
+        ``tau_coulomb`` at least the smallest normal float (2.2e-308): the held friction
+        (:func:`lugre_held`) multiplies by ``1 / g`` with ``g >= tau_coulomb``, which overflows
+        for a subnormal ``g``.
     omega_stribeck : float or (n,) array
         Stribeck velocity [rad/s] > 0.
     exponent : float or (n,) array
@@ -103,7 +106,9 @@ class LuGre:
         n = int(self.n)
         rules = {
             "sigma0": (0.0, False), "sigma1": (0.0, True), "sigma2": (0.0, True),
-            "tau_coulomb": (0.0, False), "tau_static": (0.0, False), "omega_stribeck": (0.0, False),
+            # 1 / g (g >= tau_coulomb) must be finite in lugre_held: at least the smallest normal float
+            "tau_coulomb": (float(np.finfo(np.float64).tiny), True), "tau_static": (0.0, False),
+            "omega_stribeck": (0.0, False),
             "exponent": (0.0, False),
         }
         for key, (lo, closed) in rules.items():

@@ -335,8 +335,11 @@ def cholesky_solve(A, b, L, x):
     ``L`` receives the Cholesky factor ``A = L L^T`` with its diagonal stored as reciprocals,
     ``L[j, j] = 1 / l_jj``: every division of the factorisation and of the two substitutions
     becomes a multiplication, one division per column remains (LAPACK's ``dpotf2`` likewise
-    scales each column by ``1 / l_jj``).  The plant does 5 factorisations and about 9
-    substitutions per step, 102 divisions before, 20 now (issue 14).
+    scales each column by ``1 / l_jj``).  A plant step without a Newton iteration does 5
+    factorisations and 8 substitutions (4 of each in the RK4 stages' forward dynamics, one of
+    each for the friction predictor, one substitution for stage 1 and two for the corrector);
+    for n = 4 that was 94 divisions and is 20 now, and each Newton iteration adds one
+    factorisation and two substitutions, 22 divisions before and 4 now (issue 14).
 
     Hand-written because numba's ``np.linalg.solve`` allocates and goes through LAPACK on every
     call: measured on this machine for n = 4, 0.55 us per call versus 0.06 us here, a cost paid

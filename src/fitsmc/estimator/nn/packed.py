@@ -94,17 +94,22 @@ def tansig(n):
     network is MATLAB's, research notes Sec. 1e): ``a = 2 / (1 + exp(-2 n)) - 1``.
 
     MathWorks documents that formula as tansig's algorithm, "mathematically equivalent to
-    tanh(N)", and faster than tanh "with very small numerical differences"
-    (https://www.mathworks.com/help/deeplearning/ref/tansig.html).  Measured here: within
-    3.4e-16 of ``np.tanh`` (absolute) on [-20, 20], and the kernel form
-    (:func:`fitsmc.estimator.nn.forward.tansig`) 2.1x (a dependent chain) to 3.7x (independent
-    calls) faster than libm's ``tanh`` in numba.  The paper run calls it 40 times per control
-    update; with it the run took 0.170 s against 0.180 s (issue 14).  The training,
-    :meth:`FrictionNN.hidden` and the online kernels all use this formula.  ``n`` far
-    below :data:`TANSIG_FLOOR` gives exactly -1, as the formula rounds there (``exp`` would
-    overflow past -354).
+    tanh(N)" (https://www.mathworks.com/help/deeplearning/ref/tansig.html), and until R2021a
+    added that it is faster than tanh "with very small numerical differences"
+    (https://www.mathworks.com/help/releases/R2021a/deeplearning/ref/tansig.html).  Measured here: within
+    3.4e-16 of ``np.tanh`` (absolute, 1.5 ulp of 1) on [-20, 20] and beyond; not to a few ulp
+    relative near 0, where ``1 + exp(-2 n)`` absorbs ``n`` (exactly 0 for ``|n| < 8e-17``, and
+    +0.0 for -0.0), and the kernel form (:func:`fitsmc.estimator.nn.forward.tansig`) 2.1x (a
+    dependent chain) to 3.7x (independent calls) faster than libm's ``tanh`` in numba.  The
+    paper run calls it 40 times per control update; with it the run took 0.170 s against
+    0.180 s (issue 14).  The training, :meth:`FrictionNN.hidden` and the online kernels all use
+    this formula, though not bit for bit: NumPy's ``exp`` and libm's differ by an ulp on a few
+    per cent of arguments, so this function and the kernel's differ by up to 4.4e-16 on about
+    0.4 % of them (``np.tanh`` and ``math.tanh`` did on a quarter).  ``n`` far below
+    :data:`TANSIG_FLOOR` gives exactly -1, as the formula rounds there (``exp`` would overflow
+    past -354).  Float64 out, of ``n``'s shape; a scalar for a scalar, as ``np.tanh`` gives.
     """
     n = np.asarray(n, dtype=np.float64)
     with np.errstate(over="ignore"):
         a = 2.0 / (1.0 + np.exp(-2.0 * n)) - 1.0
-    return np.where(n < -TANSIG_FLOOR, -1.0, a)
+    return np.where(n < -TANSIG_FLOOR, -1.0, a)[()]
