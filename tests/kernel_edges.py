@@ -11,8 +11,8 @@ Run as a script it prints ``{case: {"error": str | None, "out": [...]}}`` as JSO
 can run the same table under ``NUMBA_DISABLE_JIT=1`` in a subprocess (JIT state is process
 wide) and compare:
 
-* under the JIT, numba's njit error model is Python's: a float division by zero raises
-  ``ZeroDivisionError`` there too;
+* under the JIT (``error_model="numpy"``, :mod:`fitsmc._jit`), a float division by zero gives
+  inf or NaN, which the case's finiteness check then catches;
 * without the JIT, Python floats raise ``ZeroDivisionError``, ``OverflowError`` or a math domain
   ``ValueError`` where numba returns inf or NaN.
 

@@ -6,9 +6,10 @@ repeated sample times, zero masses, a subnormal boundary layer).  It runs here i
 numba, and once per test process in a subprocess with ``NUMBA_DISABLE_JIT=1`` (JIT state is
 process wide).  Each case must
 
-* raise nothing (``ZeroDivisionError`` in particular: numba's njit error model is Python's, so a
-  float division by zero raises under the JIT too), and report no exception swallowed inside a
-  ``cfunc`` block (numba prints those as "Exception ignored" and the loop carries on);
+* raise nothing (``ZeroDivisionError`` in particular, which a float division by zero raises
+  without the JIT; under it, ``error_model="numpy"`` gives inf or NaN instead, caught by the next
+  point), and report no exception swallowed inside a ``cfunc`` block (numba prints those as
+  "Exception ignored" and the loop carries on);
 * return finite numbers, unless the case documents why NaN/inf are correct (``nonfinite``);
 * give the same numbers with and without the JIT to 1e-12 relative (NaN where NaN).
 
