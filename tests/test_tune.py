@@ -303,13 +303,6 @@ def test_importances_with_too_few_trials(tmp_path):
 
 
 # ---------------------------------------------------------------------------- SIGKILL and resume
-def _running_has_params(out) -> bool:
-    try:
-        return any(t.params for t in _study(out).get_trials(deepcopy=False) if t.state.name == "RUNNING")
-    except Exception:
-        return False
-
-
 def _counts(out):
     import optuna
 
@@ -323,10 +316,36 @@ def _counts(out):
     return c
 
 
+def _poll(out) -> tuple[dict, bool]:
+    """(trial counts by state, whether a RUNNING trial has parameters) read straight from the
+    study's SQLite file in one read-only query pair, about 1 ms.  ``optuna.load_study`` twice per
+    poll took 50-100 ms, longer than a whole trial once the kernels got faster: a fresh-clone CI
+    run saw all 10 trials finish between polls.  Reads optuna's RDB tables ``trials`` and
+    ``trial_params``; a locked or not yet created database is "nothing seen yet"."""
+    import sqlite3
+
+    db = out / "study.db"
+    if not db.exists():
+        return {}, False
+    try:
+        con = sqlite3.connect(f"file:{db}?mode=ro", uri=True, timeout=0.05)
+        try:
+            counts = dict(con.execute("SELECT state, COUNT(*) FROM trials GROUP BY state").fetchall())
+            (with_params,) = con.execute(
+                "SELECT COUNT(*) FROM trial_params p JOIN trials t ON p.trial_id = t.trial_id "
+                "WHERE t.state = 'RUNNING'").fetchone()
+        finally:
+            con.close()
+    except sqlite3.Error:
+        return {}, False
+    return {str(k): int(v) for k, v in counts.items()}, with_params > 0
+
+
 @pytest.mark.slow
 def test_resume_after_sigkill_no_trial_lost_or_repeated(tmp_path):
-    # trials long enough (~4x the poll's own cost) that the poll sees a running trial on a fast,
-    # idle machine too (at t_final = 0.3 s a fresh-clone CI run finished all 8 between two polls)
+    # trials long enough that the poll (_poll, ~1 ms) sees a running trial on a fast, idle machine
+    # too: a trial is ~30 ms at t_final = 1.2 s (at 0.3 s, with optuna's 50-100 ms poll, a
+    # fresh-clone CI run finished all 8 between two polls; at 1.2 s, all 10 after the diet of 22b0aa0)
     p = _write(tmp_path, _cfg_text(t_final=1.2))
     out = tmp_path / "o"
     env = {**os.environ, "MPLBACKEND": "Agg", "PYTHONPATH": str(ROOT / "src")}
@@ -336,14 +355,14 @@ def test_resume_after_sigkill_no_trial_lost_or_repeated(tmp_path):
     deadline = time.time() + 300
     try:
         while time.time() < deadline:
-            c = _counts(out)
+            c, has_params = _poll(out)
             # kill a trial that has its parameters (between ask() and the suggestions a RUNNING
             # trial has none: nothing to retry, and the next trial is sampled afresh by design)
-            if c.get("COMPLETE", 0) >= 2 and c.get("RUNNING", 0) == 1 and _running_has_params(out):
+            if c.get("COMPLETE", 0) >= 2 and c.get("RUNNING", 0) == 1 and has_params:
                 break
             if proc.poll() is not None:
                 pytest.fail(f"tune ended before it could be killed: {c}")
-            time.sleep(0.02)
+            time.sleep(0.002)
         else:
             pytest.fail("no RUNNING trial seen")
         proc.send_signal(signal.SIGKILL)
@@ -371,10 +390,11 @@ def test_resume_after_sigkill_no_trial_lost_or_repeated(tmp_path):
         failed = next(t for t in trials if t.state.name == "FAIL")
         assert failed.number == killed[0].number and "interrupted" in failed.user_attrs["fail_reason"]
         retry = [t for t in trials if t.user_attrs.get("retry_of") == failed.number]
-        if killed[0].params:
+        if set(killed[0].params) == {"omega", "zeta"}:
             assert len(retry) == 1 and retry[0].params == failed.params       # retried, not lost
         else:
-            assert retry == []                                             # nothing was sampled
+            # killed before (all) its suggestions: nothing to retry, its place is sampled afresh
+            assert retry == [] and "sampled afresh" in failed.user_attrs["fail_reason"]
     # the same sequence of finished trials as an uninterrupted study with the same seed
     cfg = C.load_config(p)
     run_tune(cfg, "ctc", n, tmp_path / "clean", seed=1, progress=False)
@@ -395,6 +415,26 @@ def test_resume_after_a_kill_before_the_suggestions(tmp_path):
     run_tune(cfg, "ctc", 4, tmp_path / "clean", seed=2, progress=False)
     assert _finished_params(_study(out)) == _finished_params(_study(tmp_path / "clean"))
     assert s["trial_states"]["FAIL"] == 1
+
+
+def test_resume_after_a_kill_between_the_suggestions(tmp_path):
+    """A process killed after the first of a trial's suggestions leaves a RUNNING trial with part
+    of its parameters: FAIL on resume and not enqueued (fixing omega would make the sampler draw
+    zeta from a shifted stream, a trial no uninterrupted study has), so the study still equals an
+    uninterrupted one."""
+    cfg = C.parse_config(tomllib.loads(_cfg_text()))
+    out = tmp_path / "o"
+    run_tune(cfg, "ctc", 3, out, seed=3, progress=False)
+    killed = _study(out).ask()              # the killed process got as far as omega
+    killed.suggest_float("omega", 5.0, 60.0, log=True)
+    run_tune(cfg, "ctc", 5, out, seed=3, progress=False, resume=True)
+    trials = _study(out).get_trials()
+    failed = [t for t in trials if t.state.name == "FAIL"]
+    assert [t.number for t in failed] == [killed.number] and list(failed[0].params) == ["omega"]
+    assert "sampled afresh" in failed[0].user_attrs["fail_reason"]
+    assert not any(t.user_attrs.get("retry_of") is not None for t in trials)
+    run_tune(cfg, "ctc", 5, tmp_path / "clean", seed=3, progress=False)
+    assert _finished_params(_study(out)) == _finished_params(_study(tmp_path / "clean"))
 
 
 # ---------------------------------------------------------------------------- TOML writer

@@ -17,7 +17,7 @@ from ..config import tune as TC
 from ..io import write_text_atomic
 from .objective import _check_scenarios, _score, evaluate_scenarios
 from .outputs import write_outputs
-from .space import TuneError, _space, _suggest, _untuned, start_params, trial_config
+from .space import TuneError, _param_names, _space, _suggest, _untuned, start_params, trial_config
 from .storage import (_check_storage, _config_digest, _finished, _recover, _storage, default_storage,
                       study_name)
 from .toml import dumps
@@ -175,7 +175,7 @@ def run_tune(cfg, controller: str, trials: int, out, *, storage: str | None = No
                 what = "the config (its validated content)" if key == "config_sha256" else f"--seed ({have} in the study)"
                 raise TuneError(f"--resume: {what} differs from the study's; resume with the same config and seed "
                                 "or start a new study in another --out")
-        _recover(study)
+        _recover(study, [name for name, _, _ in _param_names(space, cfg.arm.joints)])
     done = len(_finished(study))
     waiting = len([t for t in study.get_trials(deepcopy=False) if t.state == optuna.trial.TrialState.WAITING])
     todo = max(trials - done, 0)

@@ -78,18 +78,29 @@ def _finished(study) -> list:
     return [t for t in study.get_trials(deepcopy=False) if t.state in (S.COMPLETE, S.PRUNED)]
 
 
-def _recover(study) -> list:
-    """Trials left RUNNING by a killed process: FAIL, with their parameters enqueued again."""
+def _recover(study, names=None) -> list:
+    """Trials left RUNNING by a killed process: FAIL, with their parameters enqueued again.
+
+    Only a complete set is enqueued (every parameter of ``names``, the space's Optuna names; None
+    takes any non-empty set).  A trial killed between two of its suggestions is not: enqueuing
+    its first gains would fix them while the sampler drew the rest from a shifted random stream,
+    a trial no uninterrupted study samples.  Its slot is sampled afresh instead, which by the
+    determinism of :mod:`fitsmc.tune` (the sampler seeded by the trials finished so far) gives
+    the trial the uninterrupted study has there."""
     import optuna
 
     S = optuna.trial.TrialState
     storage = study._storage
     retried = []
     for t in study.get_trials(deepcopy=False, states=(S.RUNNING,)):
-        storage.set_trial_user_attr(t._trial_id, "fail_reason", "interrupted: the process running it stopped "
-                                    "(killed); its parameters were enqueued again")
+        complete = bool(t.params) and (names is None or set(names) <= set(t.params))
+        why = ("its parameters were enqueued again" if complete else
+               "it was killed before all its parameters were suggested; its place is sampled afresh"
+               if t.params else "it had no parameters yet; its place is sampled afresh")
+        storage.set_trial_user_attr(t._trial_id, "fail_reason", f"interrupted: the process running it stopped "
+                                    f"(killed); {why}")
         storage.set_trial_state_values(t._trial_id, S.FAIL)
-        if t.params:
+        if complete:
             study.enqueue_trial(t.params, user_attrs={"retry_of": t.number}, skip_if_exists=False)
         retried.append(t.number)
     return retried
