@@ -19,11 +19,19 @@ Integrals use the trapezoidal rule, ``scipy.integrate.trapezoid``.
 from __future__ import annotations
 
 import numpy as np
-from scipy.integrate import trapezoid
 
 from .. import checks
 
 __all__ = ["iae", "itae", "rms_error", "final_error", "peak_abs", "chattering_index"]
+
+
+def _trapezoid(y, x, axis=0):
+    """``scipy.integrate.trapezoid``, imported at the first integral: ``scipy.integrate`` took
+    0.2-0.3 s of ``import fitsmc`` (``python -X importtime``), which every process paid before its
+    first result, the first JIT's and the cold start's included (issue 14)."""
+    from scipy.integrate import trapezoid
+
+    return trapezoid(y, x, axis=axis)
 
 
 def _time_and_signal(t, x, name: str) -> tuple[np.ndarray, np.ndarray, bool]:
@@ -53,7 +61,7 @@ def iae(t, e):
         2-D ``e``.  Trapezoidal rule (``scipy.integrate.trapezoid``).
     """
     t, e, one_d = _time_and_signal(t, e, "e")
-    return _per_channel(trapezoid(np.abs(e), t, axis=0), one_d)
+    return _per_channel(_trapezoid(np.abs(e), t, axis=0), one_d)
 
 
 def itae(t, e):
@@ -76,7 +84,7 @@ def itae(t, e):
     t, e, one_d = _time_and_signal(t, e, "e")
     w = t - t[0]
     weighted = np.abs(e) * (w if one_d else w[:, None])
-    return _per_channel(trapezoid(weighted, t, axis=0), one_d)
+    return _per_channel(_trapezoid(weighted, t, axis=0), one_d)
 
 
 def rms_error(e, t=None):
@@ -101,7 +109,7 @@ def rms_error(e, t=None):
         e = checks.samples("e", e, None)
         return _per_channel(np.sqrt(np.mean(e**2, axis=0)), e.ndim == 1)
     t, e, one_d = _time_and_signal(t, e, "e")
-    return _per_channel(np.sqrt(trapezoid(e**2, t, axis=0) / (t[-1] - t[0])), one_d)
+    return _per_channel(np.sqrt(_trapezoid(e**2, t, axis=0) / (t[-1] - t[0])), one_d)
 
 
 def final_error(e):

@@ -40,7 +40,6 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from scipy.optimize import least_squares
 
 from .packed import N_INPUTS, tansig
 
@@ -136,6 +135,10 @@ def _train_lm(theta0, Xt, yt, Xv, yv, H, max_iter, tol, max_fail):
                     raise _EarlyStop
         st["J"] = lm_jacobian(theta, Xt, H)
         return st["J"]
+
+    # imported here: scipy.optimize is only needed when a network is trained, not by every
+    # ``import fitsmc`` (see fitsmc.metrics.tracking._trapezoid)
+    from scipy.optimize import least_squares
 
     try:
         res = least_squares(fun, theta0, jac=jac, method="lm", ftol=tol, xtol=tol, gtol=tol,
