@@ -24,7 +24,8 @@ with ``user_attrs["prune_reason"]``.
 
 Storage: ``sqlite:///<out>/study.db`` unless ``--storage URL`` (any SQLAlchemy URL Optuna takes).
 ``--resume`` continues a study: trials left ``RUNNING`` by a killed process are marked ``FAIL``
-(``user_attrs["fail_reason"]``) and their parameters enqueued again, so the study ends with exactly
+(``user_attrs["fail_reason"]``) and their parameters enqueued again (a complete set only: a trial
+killed between two suggestions is sampled afresh, see :func:`~fitsmc.tune.storage._recover`), so the study ends with exactly
 ``--trials`` finished (complete + pruned) trials whose numbers are unique.
 
 Determinism: the k-th finished trial is sampled by ``TPESampler(seed=hash(seed, k))`` from the k
