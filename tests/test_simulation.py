@@ -611,3 +611,13 @@ def test_the_loop_refuses_status_and_iconf_vectors_of_the_old_layout():
     ibuf[:5] = [1, 1, 1, 0, 1]
     with pytest.raises(ValueError, match=rf"^run_loop: iconf must have ICONF_INLINE \+ len\(BLOCK_ORDER\) = {ICONF_SIZE} entries"):
         run_loop(*_loop_args(np.zeros(STATUS_SIZE, dtype=np.int64), ibuf[:ICONF_INLINE]))
+
+
+def test_import_to_first_simulate_loads_no_scipy_integrate_or_optimize():
+    """scipy.integrate and scipy.optimize are imported where they are used (the metrics'
+    integrals, the network's training): as module-level imports they were 0.2-0.3 s of every
+    process's time to a first result (issue 14)."""
+    code = ("import sys, fitsmc, fitsmc.simulation, fitsmc.build, fitsmc.cli; "
+            "print([m for m in ('scipy.integrate', 'scipy.optimize') if m in sys.modules])")
+    out = subprocess.run([PYTHON, "-c", code], capture_output=True, text=True, timeout=120, check=True)
+    assert out.stdout.strip() == "[]", out.stdout
