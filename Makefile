@@ -14,7 +14,7 @@ PIN    := $(if $(CONSTRAINTS),-c $(CONSTRAINTS))
 help:
 	@echo "make reproduce  - set up and run the paper experiment (writes $(OUT))"
 	@echo "make test       - set up with test extras and run the whole suite"
-	@echo "make bench      - set up and run the benchmark"
+	@echo "make bench      - set up with test extras (the peers: Pinocchio, MuJoCo) and run the benchmark"
 	@echo "make typecheck  - mypy on the public API ([tool.mypy] in pyproject.toml)"
 	@echo "make constraints - re-pin constraints.txt from the current venv"
 
@@ -53,7 +53,9 @@ constraints: $(VENV)/.installed-test
 	{ sed -n '/^#/p' constraints.txt; $(BIN)/python -m pip list --format=freeze --exclude-editable \
 	  | grep -v -i -E '^(fitsmc|pip|setuptools|wheel)=='; } > constraints.txt.new && mv constraints.txt.new constraints.txt
 
-bench: $(VENV)/.installed
+# the peers of `bench --peers` (Pinocchio, MuJoCo) come with the test extras: on .installed alone a
+# fresh machine's bench listed both as skipped
+bench: $(VENV)/.installed-test
 	$(BIN)/fitsmc bench --peers --montecarlo --markdown docs/benchmarks.md
 
 # numba's cache only tracks each kernel's own file: after editing a kernel that others inline,

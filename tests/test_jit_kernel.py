@@ -100,3 +100,67 @@ def test_ir_inlined_kernels_are_plain_dispatchers_callable_from_python():
     assert not isinstance(_inlined, Kernel)
     x = np.array([1.5])
     assert _inlined(x) == 2.5 and _uses_inlined(x) == 5.0
+
+
+_TWIN_MODULE = '''
+from fitsmc._jit import kernel
+
+@kernel(refcount=False)
+def first(x):
+    return x[0] + {k}.0
+
+@kernel(refcount=False)
+def second(x):
+    return x[0] * 2.0
+'''
+
+_TWIN_CALLER = '''
+import numpy as np, twinmod
+print(twinmod.first(np.array([1.0])), twinmod.second(np.array([1.0])))
+'''
+
+
+def _twin_process(tmp_path):
+    import os
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    src = str(Path(__file__).resolve().parents[1] / "src")
+    # the twins' cache lives beside fitsmc/_jit.py (their source): a cache dir of the test's own
+    env = dict(os.environ, NUMBA_DEBUG_CACHE="1", NUMBA_CACHE_DIR=str(tmp_path / "cache"),
+               PYTHONPATH=os.pathsep.join([str(tmp_path), src]))
+    env.pop("NUMBA_DISABLE_JIT", None)
+    out = subprocess.run([sys.executable, "-c", _TWIN_CALLER], cwd=tmp_path, env=env, capture_output=True,
+                         text=True, timeout=300)
+    assert out.returncode == 0, out.stderr
+    lines = out.stdout.splitlines()
+    saved = [ln for ln in lines if "data saved" in ln and "locals.call" in ln]
+    loaded = [ln for ln in lines if "data loaded" in ln and "locals.call" in ln]
+    return lines[-1], saved, loaded
+
+
+def test_a_kernels_python_twin_is_cached_across_processes(tmp_path):
+    """A Python call of a kernel goes through a twin; numba keyed its cache entry on the closed-
+    over dispatcher's per-process uuid, so every process compiled it again and added one more
+    data file.  Now a second process loads both twins, and an edit of the kernels' file
+    compiles them afresh (the key holds the kernel's source stamp)."""
+    import os
+    import time
+
+    mod = tmp_path / "twinmod.py"
+    mod.write_text(_TWIN_MODULE.format(k=1))
+    value, saved, _ = _twin_process(tmp_path)
+    assert value == "2.0 2.0" and len(saved) == 2
+    # one index per kernel: the two twins never share an index file
+    assert len({ln.split("'")[1].rsplit(".", 2)[0] for ln in saved}) == 2
+    value, saved, loaded = _twin_process(tmp_path)
+    assert value == "2.0 2.0" and saved == [] and len(loaded) == 2
+    files = sorted(p.name for p in (tmp_path / "cache").rglob("*locals.call*.nbc"))
+    assert len(files) == 2, files
+    # an edited kernel file (another size and mtime) is a new key: the twin compiles the new code
+    mod.write_text(_TWIN_MODULE.format(k=10))
+    st = mod.stat()
+    os.utime(mod, (st.st_atime, max(st.st_mtime, time.time()) + 2))
+    value, saved, _ = _twin_process(tmp_path)
+    assert value == "11.0 2.0" and len(saved) == 2

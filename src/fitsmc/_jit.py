@@ -16,11 +16,13 @@ cfuncs).
 
 from __future__ import annotations
 
+import hashlib
 import os
 import warnings
 
 import numba
 from numba.core import config as _nbconfig
+from numba.core.caching import FunctionCache
 from numba.core.registry import CPUDispatcher
 from numba.core.errors import NumbaExperimentalFeatureWarning
 
@@ -38,6 +40,27 @@ CACHE_KERNELS: bool = os.environ.get("FITSMC_JIT_CHILD") != "1"
 #: every :class:`LazyComponent` by ``"module:qualname:signature"`` of its step function
 #: (``LazyComponent.key``), so that the compile child finds the very object its parent reads
 COMPONENTS: dict = {}
+
+
+class _TwinCache(FunctionCache):
+    """The on-disk cache of a :class:`Kernel`'s Python-callable twin, keyed on the kernel it calls.
+
+    numba keys a closure's cache entry on its cells pickled, and a dispatcher pickles with a uuid
+    drawn once per process: every process missed the twin's entry, compiled it again (measured
+    0.15-0.26 s per twin; a Monte Carlo worker's first run calls three) and appended one more
+    data file to the index (28 of them after a day of this machine's runs).  The key here is the
+    twin's bytecode and the kernel's module, name and source stamp (mtime, size), as numba
+    itself invalidates a function's entries when its file changes."""
+
+    def __init__(self, py_func, kernel_func):
+        self._kernel_func = kernel_func
+        super().__init__(py_func)
+
+    def _index_key(self, sig, codegen):
+        f = self._kernel_func
+        ident = f"{f.__module__}:{f.__qualname__}:{source_stamp(f)}".encode()
+        code = self._py_func.__code__.co_code
+        return (sig, codegen.magic_tuple(), (hashlib.sha256(code).hexdigest(), hashlib.sha256(ident).hexdigest()))
 
 
 class Kernel(CPUDispatcher):
@@ -58,9 +81,13 @@ class Kernel(CPUDispatcher):
             def call(*args):
                 return inner(*args)
 
-            # cached on disk like every kernel: numba keys a closure's entry on the closed-over
-            # dispatcher, so each kernel gets its own entry
-            pub = numba.njit(cache=CACHE_KERNELS, **opts)(call)
+            f = self.py_func
+            # one cache index file per kernel (numba names it after the qualname): the twins of
+            # different kernels never write one index, which two processes could pair wrongly
+            call.__qualname__ = f"{call.__qualname__}.{f.__module__}.{f.__qualname__}"
+            pub = numba.njit(**opts)(call)
+            if CACHE_KERNELS:
+                pub._cache = _TwinCache(call, f)
             self.__dict__["_public_dispatcher"] = pub
         return pub
 
