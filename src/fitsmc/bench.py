@@ -17,7 +17,8 @@ Scenarios (each figure the median of ``repeats`` >= 5 timed runs after a warm-up
   idle, :mod:`fitsmc.jit_parallel`) and in one process, each with the CPU time of the process
   tree; then a second process's wall time to its first result with that cache warm;
 * **batch** - 64 runs (the kernel scenario, 1 s simulated each) on 1 and on 2 worker
-  processes, a few runs per task message: the speed-up;
+  processes, a few runs per task message, the two timed in alternation: the speed-up (median
+  of the pairs' ratios);
 * **step** - latency of one :meth:`fitsmc.deploy.DeployedController.step` (observer, estimator
   and controller) for the 5-joint arm;
 * **peers** (``--peers``) - the kernel scenario stepped from Python by NumPy, Pinocchio, MuJoCo
@@ -93,7 +94,7 @@ def run_bench(*, json_out: bool = False, markdown: str | None = None, quick: boo
     _log("JIT and cold start (fresh processes)")
     details["jit"] = bench_jit(1 if quick else repeats, quick=quick)
     _log("batch on 1 and 2 workers")
-    details["batch"] = bench_batch(1 if quick else min(repeats, 3), n_runs=8 if quick else 64)
+    details["batch"] = bench_batch(1 if quick else max(repeats, 5), n_runs=8 if quick else 64)
     _log("deployment step latency")
     details["step"] = bench_step(repeats, n_calls=2000 if quick else 20000)
     ksps = details["kernel"]["steps_per_s"]["median"]

@@ -55,7 +55,9 @@ def markdown_table(result: dict) -> str:
     row("first JIT [s] (empty cache, FITSMC_JIT_PARALLEL=auto)", "jit_first_s", d["jit"].get("jit_first_s"), "s", "{:.2f}")
     row("cold start to first result [s] (cache warm)", "cold_start_s", d["jit"]["cold_start_s"], "s", "{:.2f}")
     b = d["batch"]
-    rows.append(f"| batch: 64 runs, 1 vs 2 workers speed-up | {b['speedup']:.2f} | | | >= 1.7 | "
+    pairs = b.get("speedup_pairs") or [b["speedup"]]
+    rows.append(f"| batch: 64 runs, 1 vs 2 workers speed-up (median of {len(pairs)} alternating pairs) | "
+                f"{b['speedup']:.2f} | {min(pairs):.2f} | {max(pairs):.2f} | >= 1.7 | "
                 f"{'yes' if _met('batch_speedup', b['speedup']) else 'no'} |")
     row("deployment step latency [us] (5 joints)", "step_latency_us", d["step"]["latency_us"], "us", "{:.2f}")
     m = result["machine"]

@@ -155,24 +155,35 @@ def _every_worker_warm(ex, workers: int, rounds: int = 400) -> None:
 
 
 def bench_batch(repeats: int, n_runs: int = 64) -> dict:
+    """``n_runs`` runs on 1 and on 2 workers, the two timed in alternation with both pools alive.
+
+    Timed one pool after the other, a VM phase that slows one core for a few seconds lands on
+    one side only: measured on a 2-core KVM guest, two such runs read 1.37 and 1.91 with the
+    same code.  The speed-up is the median over the alternating pairs of one-worker over
+    two-worker time, each pair measured within about 3 s."""
     import multiprocessing as mp
 
     ctx = mp.get_context("spawn")
-    out = {}
-    for workers in (1, 2):
-        # a few runs per message: one run of 1 s simulated is ~30 ms, and per-task IPC is ~1 ms
-        chunk = max(1, n_runs // (8 * workers))
-        with ProcessPoolExecutor(max_workers=workers, mp_context=ctx, initializer=_batch_worker_init) as ex:
-            _every_worker_warm(ex, workers)
-            times = []
-            for _ in range(max(1, repeats)):
+    pools = {w: ProcessPoolExecutor(max_workers=w, mp_context=ctx, initializer=_batch_worker_init) for w in (1, 2)}
+    try:
+        for w, ex in pools.items():
+            _every_worker_warm(ex, w)
+        times: dict = {1: [], 2: []}
+        vals: dict = {}
+        for _ in range(max(1, repeats)):
+            for w, ex in pools.items():
+                # a few runs per message: one run of 1 s simulated is ~30 ms, and per-task IPC is ~1 ms
+                chunk = max(1, n_runs // (8 * w))
                 t0 = time.perf_counter()
-                vals = list(ex.map(_batch_task, range(n_runs), chunksize=chunk))
-                times.append(time.perf_counter() - t0)
-        out[workers] = (_stats(times), vals)
-    same = out[1][1] == out[2][1]
-    return {"runs": n_runs, "one_worker_s": out[1][0], "two_workers_s": out[2][0],
-            "speedup": out[1][0]["median"] / out[2][0]["median"], "serial_equals_parallel": same}
+                vals[w] = list(ex.map(_batch_task, range(n_runs), chunksize=chunk))
+                times[w].append(time.perf_counter() - t0)
+    finally:
+        for ex in pools.values():
+            ex.shutdown()
+    ratios = [a / b for a, b in zip(times[1], times[2])]
+    return {"runs": n_runs, "one_worker_s": _stats(times[1]), "two_workers_s": _stats(times[2]),
+            "speedup": float(np.median(ratios)), "speedup_pairs": ratios,
+            "serial_equals_parallel": vals[1] == vals[2]}
 
 
 def bench_step(repeats: int, n_calls: int = 20000) -> dict:
