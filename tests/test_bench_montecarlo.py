@@ -50,3 +50,24 @@ def test_profile_parts_add_up():
     text = bench.montecarlo_lines({"config": "configs/realistic.toml", "controllers": ["fitsmc", "smc", "pid"],
                                    "batches": [], "profile": p})
     assert "3 controllers x 3 s at the plant step 1 ms (9,000 plant steps)" in text
+
+
+@pytest.mark.slow
+def test_network_is_cached_before_the_timed_batches(tmp_path, monkeypatch, small):
+    """On a fresh machine the workers of the first timed batch each trained the friction network
+    (8.75 s against 6.97 s for 200 runs); the bench now puts it into the cache first and says so."""
+    from fitsmc import config as C
+    from fitsmc.bench_montecarlo import _warm_network
+    from fitsmc.estimator.nn import cache as nn_cache
+    from fitsmc.paper import paper_config_path
+
+    monkeypatch.setenv(nn_cache.CACHE_ENV, str(tmp_path))
+    cfg = C.load_config(paper_config_path())
+    assert not any(tmp_path.rglob("*"))
+    assert _warm_network(cfg) > 0
+    entries = sorted(p for p in tmp_path.rglob("*") if p.is_file())
+    assert entries, "the warm-up left no network in the cache"
+    _warm_network(cfg)                                  # a load: nothing new is written
+    assert sorted(p for p in tmp_path.rglob("*") if p.is_file()) == entries
+    assert small["network_before_s"] >= 0
+    assert "put into its on-disk cache before the batches" in bench.montecarlo_lines(small)
