@@ -49,16 +49,23 @@ class _TwinCache(FunctionCache):
     drawn once per process: every process missed the twin's entry, compiled it again (measured
     0.15-0.26 s per twin; a Monte Carlo worker's first run calls three) and appended one more
     data file to the index (28 of them after a day of this machine's runs).  The key here is the
-    twin's bytecode and the kernel's module, name and source stamp (mtime, size), as numba
-    itself invalidates a function's entries when its file changes."""
+    twin's bytecode and the kernel's module, name, source stamp (mtime, size) and compile
+    options, as numba itself invalidates a function's entries when its file changes.  Like any
+    numba-cached function, the twin does not see edits of the kernels its kernel calls from other
+    files (``make clean-cache``), and two processes adding *different* signatures of one kernel's
+    twin at the same instant can pair an index entry with the other's data file (numba's index
+    is read-modify-write); each kernel has its own index, so different kernels never race."""
 
-    def __init__(self, py_func, kernel_func):
+    def __init__(self, py_func, kernel_func, options: str):
         self._kernel_func = kernel_func
+        self._options = options
         super().__init__(py_func)
 
     def _index_key(self, sig, codegen):
         f = self._kernel_func
-        ident = f"{f.__module__}:{f.__qualname__}:{source_stamp(f)}".encode()
+        # the options too: two kernels of one function compiled differently (refcount, inline)
+        # must not share an entry
+        ident = f"{f.__module__}:{f.__qualname__}:{source_stamp(f)}:{self._options}".encode()
         code = self._py_func.__code__.co_code
         return (sig, codegen.magic_tuple(), (hashlib.sha256(code).hexdigest(), hashlib.sha256(ident).hexdigest()))
 
@@ -87,7 +94,7 @@ class Kernel(CPUDispatcher):
             call.__qualname__ = f"{call.__qualname__}.{f.__module__}.{f.__qualname__}"
             pub = numba.njit(**opts)(call)
             if CACHE_KERNELS:
-                pub._cache = _TwinCache(call, f)
+                pub._cache = _TwinCache(call, f, repr(sorted(opts.items())))
             self.__dict__["_public_dispatcher"] = pub
         return pub
 
