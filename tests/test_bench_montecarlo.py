@@ -61,7 +61,10 @@ def test_network_is_cached_before_the_timed_batches(tmp_path, monkeypatch, small
     from fitsmc.estimator.nn import cache as nn_cache
     from fitsmc.paper import paper_config_path
 
+    from fitsmc.config import estimator as est_cfg
+
     monkeypatch.setenv(nn_cache.CACHE_ENV, str(tmp_path))
+    est_cfg._trained_net.cache_clear()                  # this process's memo of the nets
     cfg = C.load_config(paper_config_path())
     assert not any(tmp_path.rglob("*"))
     assert _warm_network(cfg) > 0

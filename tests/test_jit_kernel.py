@@ -34,8 +34,10 @@ def test_a_kernel_has_no_python_wrapper_and_python_calls_share_its_body():
     assert np.array_equal(out, 2.0 * (2.0 * x + 1.0) + 1.0)
     assert _axpy(3.0, x, y, out) == 3                  # a Python call
     assert np.array_equal(out, 3.0 * x + 1.0)
-    # one compiled body per signature, whether reached from a kernel or from Python
-    assert len(_axpy.signatures) == 1
+    # one compiled body per signature, whether reached from a kernel or from Python; a twin
+    # loaded from the on-disk cache carries the kernel's code, so nothing compiles then
+    both_loaded = _twice._public().stats.cache_hits and _axpy._public().stats.cache_hits
+    assert len(_axpy.signatures) == (0 if both_loaded else 1)
     with pytest.raises(TypeError, match="positional arguments only"):
         _axpy(a=1.0, x=x, y=y, out=out)
 
