@@ -585,7 +585,8 @@ def estimator_nn_edges():
     return out
 
 
-@case("forward.nn_hidden_packed", "forward.nn_forward_packed", "forward.nn_forward_with_weights")
+@case("forward.nn_hidden_packed", "forward.nn_preactivation_packed", "forward.nn_forward_packed",
+      "forward.nn_forward_with_weights")
 def nn_forward_edges():
     p = _nets(1)[0].pack()
     Q, c = nnm.packed_output_layer(p)
@@ -611,6 +612,20 @@ def tansig_edges():
     xs = [0.0, -0.0, SUB, -SUB, TINY, -TINY, 1e-8, -1e-8, 1.0, -1.0, fl, -fl, np.nextafter(-fl, 0.0),
           np.nextafter(-fl, -np.inf), -354.0, -355.0, 355.0, HUGE, -HUGE, np.finfo(float).max, -np.finfo(float).max]
     return [nnm.forward.tansig(x) for x in xs]
+
+
+@case("forward.exp_poly", "forward.tansig_layer")
+def exp_poly_edges():
+    # exp_poly's range ends, 0, subnormals, the reduction's rounding ties (+-ln2/2), the values
+    # tansig's clamp passes; then one layer over the tansig edge inputs (in place)
+    ln2 = math.log(2.0)
+    xs = [0.0, -0.0, SUB, -SUB, TINY, -TINY, 0.5 * ln2, -0.5 * ln2, 1.5 * ln2, 40.0, -40.0, 700.0, -700.0]
+    out = [nnm.forward.exp_poly(x) for x in xs]
+    fl = nnm.packed.TANSIG_FLOOR
+    a = np.array([0.0, -0.0, SUB, -SUB, TINY, 1e-8, -1.0, fl, -fl, np.nextafter(-fl, -np.inf), -355.0, 355.0,
+                  HUGE, -HUGE])
+    nnm.forward.tansig_layer(a)
+    return out + flat(a)
 
 
 @case("forward.nn_forward_packed", nonfinite="NaN inputs propagate (the clamp keeps +-inf finite)")

@@ -362,19 +362,29 @@ def test_load_refuses_pickles_and_bad_files(model, tmp_path):
 
 
 def test_tansig_is_matlabs_formula_and_tanh_to_a_few_ulp():
-    """Eq. 23's activation is MATLAB's tansig, 2 / (1 + exp(-2 n)) - 1, in the kernel and in the
-    NumPy statement that training and FrictionNN use; both are tanh to 4e-16 absolute (not
-    relative: near 0 the formula rounds n away, tansig(1e-17) = 0)."""
+    """Eq. 23's activation is MATLAB's tansig, 2 / (1 + exp(-2 n)) - 1, in the kernel (with the
+    vectorisable exp_poly) and in the NumPy statement that training and FrictionNN use; both are
+    tanh to 4e-16 absolute (not relative: near 0 the formula rounds n away, tansig(1e-17) = 0)."""
     from fitsmc.estimator.nn import forward, packed
 
     big = np.finfo(float).max
+    fl = packed.TANSIG_FLOOR
     x = np.concatenate([np.linspace(-30.0, 30.0, 20001),
-                        [0.0, -0.0, 5e-324, -5e-324, 1e-300, -1e-300, -354.0, -355.0, 355.0, 1e10, -1e10, big, -big]])
+                        [0.0, -0.0, 5e-324, -5e-324, 1e-300, -1e-300, -354.0, -355.0, 355.0, 1e10, -1e10, big, -big,
+                         fl, -fl, np.nextafter(fl, 0.0), np.nextafter(-fl, 0.0), np.inf, -np.inf]])
     k = np.array([forward.tansig(v) for v in x])
-    safe = x >= -packed.TANSIG_FLOOR
-    # where exp cannot overflow, the kernel is MATLAB's expression, bit for bit
-    np.testing.assert_array_equal(k[safe], [2.0 / (1.0 + math.exp(-2.0 * float(v))) - 1.0 for v in x[safe]])
+    safe = x >= -fl
+    # where exp cannot overflow, the kernel is MATLAB's expression to 2 ulp of 1 (exp_poly is
+    # within 1 ulp of libm's exp), and bit for bit beyond the clamp, where both round to +-1
+    matlab = np.array([2.0 / (1.0 + math.exp(-2.0 * float(v))) - 1.0 for v in x[safe]])
+    assert np.abs(k[safe] - matlab).max() <= 4.5e-16
+    assert np.mean(k[safe] == matlab) > 0.99
+    np.testing.assert_array_equal(k[x >= fl], 1.0)
     assert np.all(k[~safe] == -1.0)
+    # the layer form is the scalar one, entry by entry
+    layer = x.copy()
+    forward.tansig_layer(layer)
+    np.testing.assert_array_equal(layer, k)
     # below the floor the expression rounds to -1 anyway: the shortcut changes no number
     assert all(2.0 / (1.0 + math.exp(-2.0 * v)) - 1.0 == -1.0 for v in np.linspace(-350.0, -packed.TANSIG_FLOOR, 3001))
     assert np.abs(k - np.tanh(x)).max() <= 4e-16
@@ -390,3 +400,19 @@ def test_tansig_is_matlabs_formula_and_tanh_to_a_few_ulp():
         a = packed.tansig(np.array([[1.0, -50.0, np.inf]]))
         assert a.shape == (1, 3) and a.dtype == np.float64
         np.testing.assert_allclose(a, [[np.tanh(1.0), -1.0, 1.0]], rtol=0, atol=4e-16)
+
+
+def test_exp_poly_is_libm_exp_to_one_ulp():
+    """The kernel's vectorisable exponential (forward.exp_poly, Cody-Waite + degree-13 Taylor +
+    exponent bits) against NumPy's exp: within 1 ulp on its range [-700, 700], dense where
+    tansig uses it ([-40, 40]); exact at 0; NaN stays NaN."""
+    from fitsmc.estimator.nn import forward
+
+    rng = np.random.default_rng(7)
+    x = np.concatenate([np.linspace(-40.0, 40.0, 80001), rng.uniform(-40.0, 40.0, 20000),
+                        rng.uniform(-700.0, 700.0, 20000), [-700.0, 700.0, 1e-300, -1e-300, 0.5 * math.log(2.0)]])
+    e = np.array([forward.exp_poly(v) for v in x])
+    ref = np.exp(x)
+    assert np.max(np.abs(e - ref) / np.spacing(ref)) <= 1.0
+    assert forward.exp_poly(0.0) == 1.0 and forward.exp_poly(-0.0) == 1.0
+    assert math.isnan(forward.exp_poly(math.nan))

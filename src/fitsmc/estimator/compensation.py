@@ -137,7 +137,9 @@ def nn_block_step(p, st, t, q_meas, est, fb, truth, tf_hat):
     measured angles ``q_meas`` are not read).
 
     Layouts :data:`NN_PARAMS`, :data:`NN_STATE`.  The block's cfunc is compiled from this very
-    function (one compiled level, see :class:`fitsmc._jit.LazyComponent`).
+    function (one compiled level, see :class:`fitsmc._jit.LazyComponent`).  Every joint's
+    observer state advances before the outputs are formed, so a non-finite estimate (code 1)
+    leaves the later joints' states advanced too (the run stops there either way).
     """
     n = tf_hat.shape[0]
     mode = int(p[NN_PARAMS.inputs])
@@ -182,7 +184,16 @@ def nn_block_step(p, st, t, q_meas, est, fb, truth, tf_hat):
         x[0] = z
         x[1] = zd
         x[2] = v
-        val = _nn.nn_forward_with_weights(net, x, Q, c[i], hid)
+        _nn.nn_preactivation_packed(net, x, hid)
+    # Eq. 23's activation of every joint's hidden layer in one vectorised loop (the numbers of
+    # nn_forward_with_weights joint by joint, bit for bit; forward's module docstring)
+    _nn.tansig_layer(hidden_prev)
+    for i in range(n):
+        Q = part(Qs, i, H)
+        hid = part(hidden_prev, i, H)
+        val = c[i]
+        for j in range(H):
+            val += Q[j] * hid[j]
         tf_hat[i] = val * m.enabled[i]
         if not (abs(val) < 1e12):
             return 1

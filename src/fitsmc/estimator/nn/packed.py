@@ -103,9 +103,11 @@ def tansig(n):
     dependent chain) to 3.7x (independent calls) faster than libm's ``tanh`` in numba.  The
     paper run calls it 40 times per control update; with it the run took 0.170 s against
     0.180 s (issue 14).  The training, :meth:`FrictionNN.hidden` and the online kernels all use
-    this formula, though not bit for bit: NumPy's ``exp`` and libm's differ by an ulp on a few
-    per cent of arguments, so this function and the kernel's differ by up to 4.4e-16 on about
-    0.4 % of them (``np.tanh`` and ``math.tanh`` did on a quarter).  ``n`` far below
+    this formula, though not bit for bit: the kernel takes ``exp`` from a vectorisable polynomial
+    (:func:`fitsmc.estimator.nn.forward.exp_poly`, within 1 ulp of libm's; one loop over the 40
+    activations, the paper run 4 % faster), so this function and the kernel's differ by up to
+    4.5e-16 on a fraction of a per cent of arguments (``np.tanh`` and ``math.tanh`` did on a
+    quarter).  ``n`` far below
     :data:`TANSIG_FLOOR` gives exactly -1, as the formula rounds there (``exp`` would overflow
     past -354).  Float64 out, of ``n``'s shape; a scalar for a scalar, as ``np.tanh`` gives.
     """
