@@ -166,3 +166,64 @@ def test_a_kernels_python_twin_is_cached_across_processes(tmp_path):
     os.utime(mod, (st.st_atime, max(st.st_mtime, time.time()) + 2))
     value, saved, _ = _twin_process(tmp_path)
     assert value == "11.0 2.0" and len(saved) == 2
+
+
+def _make_adder(c):
+    @kernel(refcount=False)
+    def add(x):
+        return x[0] + c
+
+    return add
+
+
+@kernel(refcount=False)
+def _redefined(x):
+    return x[0] + 1.0
+
+
+_first_redefined = _redefined
+
+
+@kernel(refcount=False)
+def _redefined(x):  # noqa: F811 -- a second kernel of the same module and qualname
+    return x[0] * 3.0
+
+
+def test_kernels_of_one_name_never_load_each_others_twin():
+    """Kernels of one module and qualname (a factory's closures, a redefinition) are different
+    code: keyed on module, qualname and file alone, the second's twin loaded the first's."""
+    x = np.array([1.0])
+    assert (_make_adder(1.0)(x), _make_adder(2.0)(x)) == (2.0, 3.0)
+    assert (_first_redefined(x), _redefined(x)) == (2.0, 3.0)
+
+
+_EDIT_CALLER = '''
+import os, numpy as np, twinmod
+from pathlib import Path
+p = Path(twinmod.__file__)
+p.write_text(p.read_text().replace("{k}.0", "{k2}.0"))          # same size, new mtime
+st = p.stat()
+os.utime(p, (st.st_atime, st.st_mtime + 2))
+print(twinmod.first(np.array([1.0])))
+'''
+
+
+def test_a_twin_compiled_after_its_file_was_edited_is_not_filed_under_the_edit(tmp_path):
+    """A process that calls a kernel from Python after its file changed compiles the code it
+    imported: that twin must not be loaded by a process that imports the edited file."""
+    import os
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    (tmp_path / "twinmod.py").write_text(_TWIN_MODULE.format(k=1))
+    src = str(Path(__file__).resolve().parents[1] / "src")
+    env = dict(os.environ, NUMBA_CACHE_DIR=str(tmp_path / "cache"), PYTHONPATH=os.pathsep.join([str(tmp_path), src]))
+    env.pop("NUMBA_DISABLE_JIT", None)
+    outs = []
+    for script in (_EDIT_CALLER.format(k=1, k2=7), "import numpy as np, twinmod; print(twinmod.first(np.array([1.0])))"):
+        out = subprocess.run([sys.executable, "-c", script], cwd=tmp_path, env=env, capture_output=True, text=True,
+                             timeout=300)
+        assert out.returncode == 0, out.stderr
+        outs.append(out.stdout.split()[-1])
+    assert outs == ["2.0", "8.0"]

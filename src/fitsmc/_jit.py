@@ -49,25 +49,33 @@ class _TwinCache(FunctionCache):
     drawn once per process: every process missed the twin's entry, compiled it again (measured
     0.15-0.26 s per twin; a Monte Carlo worker's first run calls three) and appended one more
     data file to the index (28 of them after a day of this machine's runs).  The key here is the
-    twin's bytecode and the kernel's module, name, source stamp (mtime, size) and compile
-    options, as numba itself invalidates a function's entries when its file changes.  Like any
+    twin's bytecode, the kernel's compile options and numba's own key of the kernel (its index
+    file, source stamp as imported, bytecode and closure variables), so a twin is stale only
+    where numba would load the kernel itself stale.  Like any
     numba-cached function, the twin does not see edits of the kernels its kernel calls from other
     files (``make clean-cache``), and two processes adding *different* signatures of one kernel's
     twin at the same instant can pair an index entry with the other's data file (numba's index
     is read-modify-write); each kernel has its own index, so different kernels never race."""
 
-    def __init__(self, py_func, kernel_func, options: str):
-        self._kernel_func = kernel_func
+    def __init__(self, py_func, kernel_cache, options: str):
+        # numba's cache of the kernel itself, made when the kernel was decorated: its key holds
+        # the kernel's bytecode and closure variables, its index file the kernel's module,
+        # qualname and line, its stamp the source as imported.  Module and qualname alone let
+        # two kernels of one name (made in a loop or a factory, redefined in a file or a
+        # notebook) load each other's twin, and a stamp read at the first Python call files
+        # code imported before an edit under the edited file's stamp
+        self._kernel_cache = kernel_cache
         self._options = options
         super().__init__(py_func)
 
     def _index_key(self, sig, codegen):
-        f = self._kernel_func
+        kc = self._kernel_cache
         # the options too: two kernels of one function compiled differently (refcount, inline)
         # must not share an entry
-        ident = f"{f.__module__}:{f.__qualname__}:{source_stamp(f)}:{self._options}".encode()
+        ident = f"{kc._cache_file._index_path}:{kc._cache_file._source_stamp}:{self._options}".encode()
         code = self._py_func.__code__.co_code
-        return (sig, codegen.magic_tuple(), (hashlib.sha256(code).hexdigest(), hashlib.sha256(ident).hexdigest()))
+        return (sig, codegen.magic_tuple(), (hashlib.sha256(code).hexdigest(), hashlib.sha256(ident).hexdigest(),
+                                             kc._index_key(sig, codegen)[2]))
 
 
 class Kernel(CPUDispatcher):
@@ -93,8 +101,8 @@ class Kernel(CPUDispatcher):
             # different kernels never write one index, which two processes could pair wrongly
             call.__qualname__ = f"{call.__qualname__}.{f.__module__}.{f.__qualname__}"
             pub = numba.njit(**opts)(call)
-            if CACHE_KERNELS:
-                pub._cache = _TwinCache(call, f, repr(sorted(opts.items())))
+            if isinstance(self._cache, FunctionCache):      # cached as its kernel is
+                pub._cache = _TwinCache(call, self._cache, repr(sorted(opts.items())))
             self.__dict__["_public_dispatcher"] = pub
         return pub
 
