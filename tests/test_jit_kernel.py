@@ -227,3 +227,14 @@ def test_a_twin_compiled_after_its_file_was_edited_is_not_filed_under_the_edit(t
         assert out.returncode == 0, out.stderr
         outs.append(out.stdout.split()[-1])
     assert outs == ["2.0", "8.0"]
+
+
+def test_a_kernel_declared_uncached_is_not_cached_nor_its_twin():
+    from numba.core.caching import NullCache
+
+    def f(x):
+        return x[0]
+
+    k = kernel(cache=False)(f)
+    assert isinstance(k._cache, NullCache) and isinstance(k._public()._cache, NullCache)
+    assert k(np.array([4.0])) == 4.0

@@ -149,7 +149,7 @@ def kernel(fn=None, *, refcount: bool = True, python: bool = False, **kw):
         targetoptions = {k: v for k, v in opts.items() if k != "cache"}
         targetoptions.update(nopython=True, no_cpython_wrapper=True)
         d = Kernel(py_func=f, locals={}, targetoptions=targetoptions)
-        if CACHE_KERNELS:
+        if opts["cache"]:                   # CACHE_KERNELS unless the decorator says otherwise
             d.enable_caching()
         return d
 
