@@ -15,7 +15,7 @@ import pytest
 
 import fitsmc
 from fitsmc import control, deploy, loop
-from fitsmc._jit import kernel
+from fitsmc._jit import JIT_DISABLED, kernel
 from fitsmc.control import NO_INLINE, Bus, control_update, inline_codes, make_bus
 
 try:
@@ -228,3 +228,29 @@ def test_inline_codes_name_the_built_in_steps_only():
         for kern in kerns:
             assert any(getattr(inspect.getattr_static(r.cls, "step"), "fn", None) is kern.py_func
                        for r in registrations(kind)), (kind, kern)
+
+
+_INLINE_CALLER = '''
+import sys, numpy as np
+from fitsmc import control, sensors
+a = (np.zeros(0), np.zeros(0), 0.0, np.array([1.0, -2.0]), np.zeros(2))
+k = sensors.ideal_actuator if sys.argv[1] == "kernel" else control._ideal_actuator
+print(k(*a), a[4].tolist())
+'''
+
+
+@pytest.mark.skipif(JIT_DISABLED, reason="dispatchers exist only when compiled")
+def test_an_inlined_copy_of_a_kernel_never_loads_the_kernels_cache_entry(tmp_path):
+    """numba's cache key has no compile options: the IR-inlined copy of a block's kernel (the same
+    Python function, with a CPython wrapper) read the kernel's wrapper-less entry and a Python
+    call of it crashed the process."""
+    import os
+    import subprocess
+    import sys
+
+    env = dict(os.environ, NUMBA_CACHE_DIR=str(tmp_path))
+    env.pop("NUMBA_DISABLE_JIT", None)
+    for which in ("kernel", "inline"):
+        out = subprocess.run([sys.executable, "-c", _INLINE_CALLER, which], env=env, capture_output=True, text=True,
+                             timeout=300)
+        assert out.returncode == 0 and out.stdout.split("\n")[0] == "0 [1.0, -2.0]", (which, out.returncode, out.stderr)

@@ -70,8 +70,10 @@ NO_INLINE = np.zeros(len(BLOCK_ORDER), dtype=np.int64)
 def _ir_inline(k):
     # the same Python function, inlined at numba-IR level: typed inside the loop, not compiled as
     # a unit of its own beside it (six such units cost 1-4 s of the first JIT on the critical
-    # path, where their cfuncs compile in the compile child)
-    return kernel(inline="always", refcount=False)(getattr(k, "py_func", k))
+    # path, where their cfuncs compile in the compile child).  Not cached: numba's cache key has
+    # no compile options, so this copy would read the kernel's wrapper-less entry of the same
+    # function (a Python call of it crashed); inside the loop it is never compiled on its own
+    return kernel(inline="always", refcount=False, cache=False)(getattr(k, "py_func", k))
 
 
 _step_reference = _ir_inline(step_reference)
