@@ -117,10 +117,13 @@ def crba(model, work, M, include_actuator=True):
     n = model.mass.shape[0]
     R = work.R
     o = work.o
-    cc = work.v3[0]    # composite COM
-    f = work.v3[1]
-    rr = work.v3[2]
-    tmp = work.v3[3]
+    # the composite COM cc, the force f and the lever rr are scalars, not rows of work.v3: for
+    # all the compiler knows a scratch row aliases M, so every store to M reloaded them and the
+    # recursion's sums ran through memory (measured: forward_dynamics 259.5 -> 251.6 ns, min of
+    # 7; the hand-fused kernel keeps them in registers too; the same operations, bit for bit)
+    cc0 = 0.0
+    cc1 = 0.0
+    cc2 = 0.0
     mc = 0.0
     I00 = 0.0
     I01 = 0.0
@@ -128,8 +131,6 @@ def crba(model, work, M, include_actuator=True):
     I11 = 0.0
     I12 = 0.0
     I22 = 0.0
-    for r in range(3):
-        cc[r] = 0.0
     for i in range(n - 1, -1, -1):
         # merge link i into the composite body (parallel-axis theorem about the new COM; one
         # division, by the reciprocal of the merged mass)
@@ -137,18 +138,20 @@ def crba(model, work, M, include_actuator=True):
         mn = mc + mi
         if mn > 0.0:
             imn = 1.0 / mn
-            for r in range(3):
-                tmp[r] = (mc * cc[r] + mi * work.c[i, r]) * imn
+            t0 = (mc * cc0 + mi * work.c[i, 0]) * imn
+            t1 = (mc * cc1 + mi * work.c[i, 1]) * imn
+            t2 = (mc * cc2 + mi * work.c[i, 2]) * imn
         else:
-            for r in range(3):
-                tmp[r] = work.c[i, r]
+            t0 = work.c[i, 0]
+            t1 = work.c[i, 1]
+            t2 = work.c[i, 2]
         # old composite shifted to tmp
-        dx = cc[0] - tmp[0]
-        dy = cc[1] - tmp[1]
-        dz = cc[2] - tmp[2]
-        ex = work.c[i, 0] - tmp[0]
-        ey = work.c[i, 1] - tmp[1]
-        ez = work.c[i, 2] - tmp[2]
+        dx = cc0 - t0
+        dy = cc1 - t1
+        dz = cc2 - t2
+        ex = work.c[i, 0] - t0
+        ey = work.c[i, 1] - t1
+        ez = work.c[i, 2] - t2
         Iw = work.Iw[i]
         I00 += Iw[0, 0] + mc * (dy * dy + dz * dz) + mi * (ey * ey + ez * ez)
         I11 += Iw[1, 1] + mc * (dx * dx + dz * dz) + mi * (ex * ex + ez * ez)
@@ -157,43 +160,44 @@ def crba(model, work, M, include_actuator=True):
         I02 += Iw[0, 2] - mc * dx * dz - mi * ex * ez
         I12 += Iw[1, 2] - mc * dy * dz - mi * ey * ez
         mc = mn
-        for r in range(3):
-            cc[r] = tmp[r]
+        cc0 = t0
+        cc1 = t1
+        cc2 = t2
         # unit acceleration of joint i: revolute, force f = mc z x (cc - o_i) and moment about
         # cc = Ic z; prismatic, f = mc z and no moment
         z0 = R[i, 0, 2]
         z1 = R[i, 1, 2]
         z2 = R[i, 2, 2]
         if model.jtype[i] == 0.0:
-            rx = cc[0] - o[i, 0]
-            ry = cc[1] - o[i, 1]
-            rz = cc[2] - o[i, 2]
-            f[0] = mc * (z1 * rz - z2 * ry)
-            f[1] = mc * (z2 * rx - z0 * rz)
-            f[2] = mc * (z0 * ry - z1 * rx)
+            rx = cc0 - o[i, 0]
+            ry = cc1 - o[i, 1]
+            rz = cc2 - o[i, 2]
+            f0 = mc * (z1 * rz - z2 * ry)
+            f1 = mc * (z2 * rx - z0 * rz)
+            f2 = mc * (z0 * ry - z1 * rx)
             n0 = I00 * z0 + I01 * z1 + I02 * z2
             n1 = I01 * z0 + I11 * z1 + I12 * z2
             n2 = I02 * z0 + I12 * z1 + I22 * z2
         else:
-            f[0] = mc * z0
-            f[1] = mc * z1
-            f[2] = mc * z2
+            f0 = mc * z0
+            f1 = mc * z1
+            f2 = mc * z2
             n0 = 0.0
             n1 = 0.0
             n2 = 0.0
         for j in range(i + 1):
             if model.jtype[j] == 0.0:
                 # moment about o_j, projected on joint axis j
-                rr[0] = cc[0] - o[j, 0]
-                rr[1] = cc[1] - o[j, 1]
-                rr[2] = cc[2] - o[j, 2]
-                m0 = n0 + rr[1] * f[2] - rr[2] * f[1]
-                m1 = n1 + rr[2] * f[0] - rr[0] * f[2]
-                m2 = n2 + rr[0] * f[1] - rr[1] * f[0]
+                rr0 = cc0 - o[j, 0]
+                rr1 = cc1 - o[j, 1]
+                rr2 = cc2 - o[j, 2]
+                m0 = n0 + rr1 * f2 - rr2 * f1
+                m1 = n1 + rr2 * f0 - rr0 * f2
+                m2 = n2 + rr0 * f1 - rr1 * f0
                 val = R[j, 0, 2] * m0 + R[j, 1, 2] * m1 + R[j, 2, 2] * m2
             else:
                 # force along prismatic axis j
-                val = R[j, 0, 2] * f[0] + R[j, 1, 2] * f[1] + R[j, 2, 2] * f[2]
+                val = R[j, 0, 2] * f0 + R[j, 1, 2] * f1 + R[j, 2, 2] * f2
             M[j, i] = val
             M[i, j] = val
     if include_actuator:
@@ -218,11 +222,10 @@ def rnea(model, work, qd, qdd, gravity_scale, tau, include_actuator=True):
     o = work.o
     om = work.om
     al = work.al
-    ao = work.v3[0]    # acceleration of the current frame origin
-    f = work.v3[3]
-    nm = work.v3[4]
-    for r in range(3):
-        ao[r] = -gravity_scale * model.gravity[r]
+    # the origin acceleration ao and the transmitted force f and moment nm are scalars (see crba)
+    ao0 = -gravity_scale * model.gravity[0]
+    ao1 = -gravity_scale * model.gravity[1]
+    ao2 = -gravity_scale * model.gravity[2]
     w0 = 0.0
     w1 = 0.0
     w2 = 0.0
@@ -251,14 +254,14 @@ def rnea(model, work, qd, qdd, gravity_scale, tau, include_actuator=True):
         else:
             # the link's point at o_i slides: a += z qdd + 2 w x z qd (w, alpha unchanged)
             if qdd is None:
-                ao[0] += 2.0 * (w1 * z2 - w2 * z1) * qdi
-                ao[1] += 2.0 * (w2 * z0 - w0 * z2) * qdi
-                ao[2] += 2.0 * (w0 * z1 - w1 * z0) * qdi
+                ao0 += 2.0 * (w1 * z2 - w2 * z1) * qdi
+                ao1 += 2.0 * (w2 * z0 - w0 * z2) * qdi
+                ao2 += 2.0 * (w0 * z1 - w1 * z0) * qdi
             else:
                 qddi = qdd[i]
-                ao[0] += z0 * qddi + 2.0 * (w1 * z2 - w2 * z1) * qdi
-                ao[1] += z1 * qddi + 2.0 * (w2 * z0 - w0 * z2) * qdi
-                ao[2] += z2 * qddi + 2.0 * (w0 * z1 - w1 * z0) * qdi
+                ao0 += z0 * qddi + 2.0 * (w1 * z2 - w2 * z1) * qdi
+                ao1 += z1 * qddi + 2.0 * (w2 * z0 - w0 * z2) * qdi
+                ao2 += z2 * qddi + 2.0 * (w0 * z1 - w1 * z0) * qdi
         om[i, 0] = w0
         om[i, 1] = w1
         om[i, 2] = w2
@@ -273,9 +276,9 @@ def rnea(model, work, qd, qdd, gravity_scale, tau, include_actuator=True):
         vy = w2 * rx - w0 * rz
         vz = w0 * ry - w1 * rx
         m = model.mass[i]
-        work.F[i, 0] = m * (ao[0] + a1 * rz - a2 * ry + w1 * vz - w2 * vy)
-        work.F[i, 1] = m * (ao[1] + a2 * rx - a0 * rz + w2 * vx - w0 * vz)
-        work.F[i, 2] = m * (ao[2] + a0 * ry - a1 * rx + w0 * vy - w1 * vx)
+        work.F[i, 0] = m * (ao0 + a1 * rz - a2 * ry + w1 * vz - w2 * vy)
+        work.F[i, 1] = m * (ao1 + a2 * rx - a0 * rz + w2 * vx - w0 * vz)
+        work.F[i, 2] = m * (ao2 + a0 * ry - a1 * rx + w0 * vy - w1 * vx)
         # Euler: N = I alpha + w x (I w)
         Iw = work.Iw[i]
         Iw0 = Iw[0, 0] * w0 + Iw[0, 1] * w1 + Iw[0, 2] * w2
@@ -291,13 +294,16 @@ def rnea(model, work, qd, qdd, gravity_scale, tau, include_actuator=True):
         vx = w1 * pz - w2 * py
         vy = w2 * px - w0 * pz
         vz = w0 * py - w1 * px
-        ao[0] += a1 * pz - a2 * py + w1 * vz - w2 * vy
-        ao[1] += a2 * px - a0 * pz + w2 * vx - w0 * vz
-        ao[2] += a0 * py - a1 * px + w0 * vy - w1 * vx
+        ao0 += a1 * pz - a2 * py + w1 * vz - w2 * vy
+        ao1 += a2 * px - a0 * pz + w2 * vx - w0 * vz
+        ao2 += a0 * py - a1 * px + w0 * vy - w1 * vx
     # backward pass: force f and moment nm (about o_{i+1}) transmitted from link i+1
-    for r in range(3):
-        f[r] = 0.0
-        nm[r] = 0.0
+    f0 = 0.0
+    f1 = 0.0
+    f2 = 0.0
+    nm0 = 0.0
+    nm1 = 0.0
+    nm2 = 0.0
     for i in range(n - 1, -1, -1):
         px = o[i + 1, 0] - o[i, 0]
         py = o[i + 1, 1] - o[i, 1]
@@ -309,19 +315,19 @@ def rnea(model, work, qd, qdd, gravity_scale, tau, include_actuator=True):
         F1 = work.F[i, 1]
         F2 = work.F[i, 2]
         # moment about o_i
-        n0 = work.N[i, 0] + (ry * F2 - rz * F1) + nm[0] + (py * f[2] - pz * f[1])
-        n1 = work.N[i, 1] + (rz * F0 - rx * F2) + nm[1] + (pz * f[0] - px * f[2])
-        n2 = work.N[i, 2] + (rx * F1 - ry * F0) + nm[2] + (px * f[1] - py * f[0])
-        nm[0] = n0
-        nm[1] = n1
-        nm[2] = n2
-        f[0] += F0
-        f[1] += F1
-        f[2] += F2
+        n0 = work.N[i, 0] + (ry * F2 - rz * F1) + nm0 + (py * f2 - pz * f1)
+        n1 = work.N[i, 1] + (rz * F0 - rx * F2) + nm1 + (pz * f0 - px * f2)
+        n2 = work.N[i, 2] + (rx * F1 - ry * F0) + nm2 + (px * f1 - py * f0)
+        nm0 = n0
+        nm1 = n1
+        nm2 = n2
+        f0 += F0
+        f1 += F1
+        f2 += F2
         if model.jtype[i] == 0.0:
             t = R[i, 0, 2] * n0 + R[i, 1, 2] * n1 + R[i, 2, 2] * n2
         else:
-            t = R[i, 0, 2] * f[0] + R[i, 1, 2] * f[1] + R[i, 2, 2] * f[2]
+            t = R[i, 0, 2] * f0 + R[i, 1, 2] * f1 + R[i, 2, 2] * f2
         if include_actuator and qdd is not None:
             t += model.armature[i] * qdd[i]
         tau[i] = t
