@@ -239,7 +239,7 @@ def montecarlo_lines(mc: dict) -> str:
             f"1,000 <= 60 s on 2 cores): " + "; ".join(parts) + ".")
     if "network_before_s" in mc:
         text += (f"  The friction network was put into its on-disk cache before the batches "
-                 f"({mc['network_before_s']:.2f} s: a training once per machine, a load after that).")
+                 f"({mc['network_before_s']:.3f} s: a training once per machine, a load after that).")
     prof = mc.get("profile")
     if prof:
         rows = ["", f"Where a Monte Carlo run's CPU time goes (one warm worker, {prof['runs']} runs, "
@@ -276,9 +276,10 @@ MONTECARLO_NOTE = (
     "inertia range for `max_step` once per arm (the same plant arm in every run); records bitwise unchanged.  "
     "Where the rest goes: the kernel is about two thirds of a run at 1 ms; of the Python left per run (~20 ms), "
     "metrics, the result's sanity checks, the 3 variant configs' validation and the blocks' build are the largest parts "
-    "(1-4 ms each), in modules outside the Monte Carlo; a fresh worker spends 0.75-1.1 CPU s importing and as much on "
-    "its first run's JIT cache loads and jitted twins (3 Python-callable twins of kernels, `fitsmc._jit.Kernel`, are "
-    "compiled again in every process, ~0.15 s each), which is most of the fixed cost of a 200-run batch.  What would "
-    "cut further: those twins cached on disk, metrics and sanity checks in one jitted pass over the log, and one "
-    "validation per run for the 3 variant configs."
+    "(1-4 ms each), in modules outside the Monte Carlo; a fresh worker spends 0.4-1.1 CPU s importing and about "
+    "as much on its first run's JIT cache loads (of which numba's own registries, with the scipy.linalg import of its "
+    "BLAS check, are ~0.4 s), most of the fixed cost of a 200-run batch.  Lever taken (issue 14): the 3 "
+    "Python-callable twins of kernels a worker calls (`fitsmc._jit.Kernel`) are cached on disk; numba keyed them on a "
+    "per-process uuid, so every worker compiled them again (0.15-0.26 s each).  What would cut further: metrics and "
+    "sanity checks in one jitted pass over the log, and one validation per run for the 3 variant configs."
 )
