@@ -585,7 +585,7 @@ def estimator_nn_edges():
     return out
 
 
-@case("forward.nn_hidden_packed", "forward.nn_preactivation_packed", "forward.nn_forward_packed",
+@case("forward.nn_hidden_packed", "forward.nn_preactivation_packed", "forward.nn_output", "forward.nn_forward_packed",
       "forward.nn_forward_with_weights")
 def nn_forward_edges():
     p = _nets(1)[0].pack()

@@ -63,8 +63,7 @@ def _warm_network(cfg) -> float:
     The network is trained once per machine (:mod:`fitsmc.estimator.nn.cache`); on a fresh
     machine the first batch's two workers each trained it inside the timed 200 runs (measured:
     8.75 s wall with an empty cache, 6.97 s with it warm, the same code), which is not batch
-    throughput.  The
-    report states this time apart, and the profile below prices a cache miss per worker."""
+    throughput.  The report states this time apart, and the profile prices a cache miss per worker."""
     from .build import build
 
     # building the config builds its estimator, which trains or loads each joint's network

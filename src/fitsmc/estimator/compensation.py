@@ -189,11 +189,7 @@ def nn_block_step(p, st, t, q_meas, est, fb, truth, tf_hat):
     # nn_forward_with_weights joint by joint, bit for bit; forward's module docstring)
     _nn.tansig_layer(hidden_prev)
     for i in range(n):
-        Q = part(Qs, i, H)
-        hid = part(hidden_prev, i, H)
-        val = c[i]
-        for j in range(H):
-            val += Q[j] * hid[j]
+        val = _nn.nn_output(part(Qs, i, H), c[i], part(hidden_prev, i, H))
         tf_hat[i] = val * m.enabled[i]
         if not (abs(val) < 1e12):
             return 1

@@ -29,7 +29,7 @@ from __future__ import annotations
 
 from .estimator import FrictionNN, NotFittedError
 from .files import FORMAT_NAME, FORMAT_VERSION, MAX_FILE_BYTES
-from .forward import nn_forward_packed, nn_forward_with_weights, nn_hidden_packed, nn_preactivation_packed, tansig_layer
+from .forward import nn_forward_packed, nn_forward_with_weights, nn_hidden_packed, nn_output, nn_preactivation_packed, tansig_layer
 from .packed import (INPUT_CLAMP, N_INPUTS, packed_layout, packed_output_layer, packed_size,
                      validate_packed)
 from .training import lm_jacobian, lm_residuals
@@ -37,7 +37,7 @@ from .training_data import _integrate_bristle, lugre_training_data, train_defaul
 
 __all__ = [
     "FrictionNN", "NotFittedError", "lugre_training_data", "train_default",
-    "nn_hidden_packed", "nn_preactivation_packed", "tansig_layer", "nn_forward_packed", "nn_forward_with_weights",
+    "nn_hidden_packed", "nn_preactivation_packed", "tansig_layer", "nn_output", "nn_forward_packed", "nn_forward_with_weights",
     "packed_size", "packed_layout", "packed_output_layer", "validate_packed",
     "lm_residuals", "lm_jacobian", "N_INPUTS", "FORMAT_NAME", "FORMAT_VERSION",
 ]

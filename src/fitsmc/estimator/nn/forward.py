@@ -15,12 +15,10 @@ paper run's 4 joints x 10 neurons per control update): 220-340 ns with libm's ``
 
 from __future__ import annotations
 
-import math
-
 from ..._jit import JIT_DISABLED, kernel
 from .packed import INPUT_CLAMP, TANSIG_FLOOR
 
-__all__ = ["exp_poly", "tansig", "tansig_layer", "nn_preactivation_packed", "nn_hidden_packed",
+__all__ = ["exp_poly", "tansig", "tansig_layer", "nn_preactivation_packed", "nn_hidden_packed", "nn_output",
            "nn_forward_with_weights", "nn_forward_packed"]
 
 if JIT_DISABLED:
@@ -152,6 +150,15 @@ def nn_hidden_packed(p, x, P_out):
     tansig_layer(P_out)
 
 
+@kernel(forceinline=True, refcount=False)
+def nn_output(Q, c, P):
+    """The linear output layer of Eq. 23, ``c + P . Q`` (summed in the order of ``P``)."""
+    acc = c
+    for j in range(P.shape[0]):
+        acc += Q[j] * P[j]
+    return acc
+
+
 @kernel(refcount=False)
 def nn_forward_with_weights(p, x, Q, c, P_out):
     """Estimated friction torque ``P . Q + c`` with externally supplied (adapted) ``Q`` (H,), ``c``.
@@ -159,10 +166,7 @@ def nn_forward_with_weights(p, x, Q, c, P_out):
     The hidden layer comes from the packed vector ``p``; ``P_out`` (H,) receives P.
     """
     nn_hidden_packed(p, x, P_out)
-    acc = c
-    for j in range(P_out.shape[0]):
-        acc += Q[j] * P_out[j]
-    return acc
+    return nn_output(Q, c, P_out)
 
 
 @kernel(refcount=False)
@@ -172,7 +176,4 @@ def nn_forward_packed(p, x, P_out):
     H = int(p[0])
     n = int(p[1])
     oq = 2 + H * n + H
-    acc = p[oq + H]
-    for j in range(H):
-        acc += p[oq + j] * P_out[j]
-    return acc
+    return nn_output(p[oq:oq + H], p[oq + H], P_out)
