@@ -889,6 +889,61 @@ def view_edges():
     return out
 
 
+def _scratch_probe():
+    import numba
+
+    from fitsmc import _scratch as S
+
+    @numba.njit
+    def probe(n, pw):
+        # every array zeroed at its shape, written and read back, freed; the plant's own
+        # scratch with pw's end stops, one plant step on it
+        out = np.zeros(12)
+        a = S.zeros1(n)
+        b = S.zeros2(n, 3)
+        c = S.zeros3(2, n, 2)
+        e = S.zeros2(0, 4)
+        out[0] = a.shape[0] + b.shape[0] + b.shape[1] + c.shape[1] + e.shape[1] + e.size
+        for i in range(n):
+            out[1] += a[i] + b[i, 0] + b[i, 2] + c[1, i, 1]
+            a[i] = 1.0 + i
+            b[i, 2] = 2.0 * i
+            c[1, i, 1] = -3.0
+        for i in range(n):
+            out[2] += a[i] + b[i, 2] + c[1, i, 1]
+        out[3] = 1.0 if (S.is_null(a) or S.is_null(b) or S.is_null(c) or S.is_null(e)) else 0.0
+        S.free(a)
+        S.free(b)
+        S.free(c)
+        S.free(e)
+        lw, ok = loopm.local_plant_work(pw)
+        out[4] = 1.0 if ok else 0.0
+        out[5] = lw.buf.shape[0] * 100 + lw.buf.shape[1] + lw.mat.shape[0] * 10 + lw.arm.R.shape[0]
+        s = 0.0
+        for i in range(lw.buf.shape[0]):
+            for j in range(lw.buf.shape[1]):
+                s += lw.buf[i, j]
+        out[6] = s
+        out[7] = lw.stop[2, 0]
+        loopm.free_plant_work(lw)
+        return out
+
+    return probe
+
+
+@case("_scratch.zeros1", "_scratch.zeros2", "_scratch.zeros3", "_scratch.free", "_scratch.is_null",
+      "loop.local_plant_work", "loop.free_plant_work")
+def scratch_edges():
+    # zero-length and ordinary arrays, the plant's scratch of a model with end stops
+    stop = np.zeros((4, 3))
+    stop[2] = [10.0, 0.0, 5.0]
+    out = []
+    probe = _scratch_probe()
+    for n in (0, 1, 3):
+        out += flat(probe(n, pl.make_plant_work(3, stop)))
+    return out
+
+
 @case("bench_fused_kernel.fused_run")
 def fused_run_edges():
     # the hand-fused ceiling: no step at all (only the initial sample), a subnormal step, and a

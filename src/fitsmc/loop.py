@@ -24,7 +24,9 @@ import numpy as np
 from ._jit import kernel
 from .blocks import BLOCK_ORDER
 from .control import control_update
-from .plant import plant_commit, plant_solve, plant_truth
+from . import _scratch
+from .arm import dynamics as dyn
+from .plant import PlantWork, plant_commit, plant_solve, plant_truth
 from .result import RunStatus
 
 DIVERGENCE_LIMIT = 1e10
@@ -49,6 +51,7 @@ ICONF_SIZE = ICONF_INLINE + len(BLOCK_ORDER)
 _SHORT_STATUS = f"run_loop: status must have STATUS_SIZE = {STATUS_SIZE} entries (layout ST_CODE ... ST_FINITE)"
 _SHORT_ICONF = (f"run_loop: iconf must have ICONF_INLINE + len(BLOCK_ORDER) = {ICONF_SIZE} entries "
                 "([n_sub, n_control_steps, log_every, start_step, last_chunk] and the blocks' inline codes)")
+_NO_SCRATCH = "run_loop: out of memory for the plant step's scratch (fitsmc.plant.local_plant_work)"
 
 #: the logged series, one row per sample (K samples, n joints, k controller signals)
 #: (``tau_cmd`` is the controller's commanded torque, before the actuator's limits: ``tau`` is applied)
@@ -136,10 +139,56 @@ def _log_sample(k, t, q, qd, z, bus, log):
     return ok
 
 
+@kernel(inline="always", refcount=False)
+def local_plant_work(pw):
+    """A :class:`PlantWork` like ``pw`` (its end stops shared) whose scratch the calling kernel
+    owns: zeroed arrays from :mod:`fitsmc._scratch`, which LLVM knows overlap nothing else (the
+    plant step with the scratch passed in was 8 % slower, see that module).  Release it with
+    :func:`free_plant_work` before returning; returns ``(work, ok)``, ``ok`` False when an
+    allocation failed (every array is then released already)."""
+    n = pw.buf.shape[1]
+    arm = dyn.ArmWork(_scratch.zeros3(n + 1, 3, 3), _scratch.zeros2(n + 1, 3), _scratch.zeros2(n, 3),
+                      _scratch.zeros3(n, 3, 3), _scratch.zeros2(n, 3), _scratch.zeros2(n, 3),
+                      _scratch.zeros2(n, 3), _scratch.zeros2(n, 3), _scratch.zeros2(n, n),
+                      _scratch.zeros2(n, n), _scratch.zeros1(n), _scratch.zeros2(8, 3))
+    lw = PlantWork(arm, _scratch.zeros2(16, n), _scratch.zeros3(3, n, n), pw.stop)
+    ok = not (_scratch.is_null(arm.R) or _scratch.is_null(arm.o) or _scratch.is_null(arm.c)
+              or _scratch.is_null(arm.Iw) or _scratch.is_null(arm.om) or _scratch.is_null(arm.al)
+              or _scratch.is_null(arm.F) or _scratch.is_null(arm.N) or _scratch.is_null(arm.M)
+              or _scratch.is_null(arm.L) or _scratch.is_null(arm.h) or _scratch.is_null(arm.v3)
+              or _scratch.is_null(lw.buf) or _scratch.is_null(lw.mat))
+    if not ok:
+        free_plant_work(lw)
+    return lw, ok
+
+
+@kernel(inline="always", refcount=False)
+def free_plant_work(lw):
+    """Release the scratch of :func:`local_plant_work` (not its end stops, which it borrowed)."""
+    a = lw.arm
+    _scratch.free(a.R)
+    _scratch.free(a.o)
+    _scratch.free(a.c)
+    _scratch.free(a.Iw)
+    _scratch.free(a.om)
+    _scratch.free(a.al)
+    _scratch.free(a.F)
+    _scratch.free(a.N)
+    _scratch.free(a.M)
+    _scratch.free(a.L)
+    _scratch.free(a.h)
+    _scratch.free(a.v3)
+    _scratch.free(lw.buf)
+    _scratch.free(lw.mat)
+
+
 @kernel(refcount=False, python=True)
 def run_loop(arm, fric, pw, q, qd, z, steps, params, states, bus, iconf, fconf, log, status):
     """Run ``iconf[1]`` control periods of the closed loop in place; see the module docstring.
 
+    ``pw`` a :class:`fitsmc.plant.PlantWork` that lends its end stops (the loop steps the plant
+    on scratch of its own, :func:`local_plant_work`, allocated per call and zeroed, so nothing
+    carries over between calls but ``q, qd, z``, the states and the bus).
     ``steps``/``params``/``states`` are 6-tuples in :data:`fitsmc.blocks.BLOCK_ORDER` (as
     :func:`fitsmc.control.control_update` takes them); ``bus`` a :class:`fitsmc.control.Bus`
     that persists between calls; ``iconf = [n_sub, n_control_steps, log_every, start_step,
@@ -153,6 +202,11 @@ def run_loop(arm, fric, pw, q, qd, z, steps, params, states, bus, iconf, fconf, 
         raise ValueError(_SHORT_STATUS)
     if iconf.shape[0] < ICONF_SIZE:
         raise ValueError(_SHORT_ICONF)
+    # the plant's scratch is this call's own (local_plant_work): LLVM then knows it
+    # overlaps no argument; ``pw`` lends its end stops.  Every path below ends at its release
+    lw, ok = local_plant_work(pw)
+    if not ok:
+        raise MemoryError(_NO_SCRATCH)
     truth = bus.truth
     tau = bus.tau
     tf = bus.friction
@@ -198,7 +252,7 @@ def run_loop(arm, fric, pw, q, qd, z, steps, params, states, bus, iconf, fconf, 
                 break
         for j in range(1 if final else n_sub):
             # solve the step first, so the friction over it is known when logging
-            sing = plant_solve(arm, fric, pw, q, qd, z, tau, dt, tf)
+            sing = plant_solve(arm, fric, lw, q, qd, z, tau, dt, tf)
             if final or (step % log_every == 0 and k_log < n_log_max):
                 # the state at the start of this plant step with the torques acting over it; the
                 # reference at this very instant (between control updates the controller holds its
@@ -212,7 +266,7 @@ def run_loop(arm, fric, pw, q, qd, z, steps, params, states, bus, iconf, fconf, 
                 k_log += 1
             if final:
                 break
-            plant_commit(pw, q, qd, z)
+            plant_commit(lw, q, qd, z)
             step += 1
             bad = _check_state(q, qd, z, limit)
             if bad >= 0 or sing != 0:
@@ -225,6 +279,7 @@ def run_loop(arm, fric, pw, q, qd, z, steps, params, states, bus, iconf, fconf, 
     status[ST_STEP] = step
     status[ST_NLOG] = k_log
     status[ST_FINITE] = LOG_FINITE if finite else LOG_NONFINITE
+    free_plant_work(lw)
     return code
 
 

@@ -46,7 +46,11 @@ NEWTON_ATOL = 1e-9
 
 
 class PlantWork(NamedTuple):
-    """Scratch of one plant step (allocated once per run) and the end stops of the run."""
+    """Scratch of one plant step and the end stops of the run.
+
+    :func:`fitsmc.loop.run_loop` takes the end stops from it and allocates its own scratch per
+    call (:func:`fitsmc.loop.local_plant_work`); :func:`plant_step` and the other Python-callable kernels
+    work on these arrays."""
 
     arm: dyn.ArmWork
     buf: np.ndarray    # (16, n) friction solves, RK4 stages, the new state

@@ -1,0 +1,153 @@
+"""Zeroed float64 scratch arrays that a kernel compiled without NRT allocates for itself.
+
+Why (issue 14 item 4): the plant step's scratch (:class:`fitsmc.plant.PlantWork`) reached
+:func:`fitsmc.loop.run_loop` as arguments, and LLVM must assume that arrays passed in may
+overlap one another and the state and bus vectors: every store into a scratch row forced the
+values it had in registers from the others to be loaded again.  The hand-fused kernel allocates
+its scratch itself and did not pay that.  Measured on the plant step alone: 1,971 ns/step with
+the scratch passed in, 1,808 ns/step with it allocated inside the function (bitwise the same
+trajectory), and the instruction count of the whole gap to the hand-fused kernel was in that
+context (session 8's note).
+
+:func:`zeros1` ... :func:`zeros3` build C-contiguous arrays (the type of ``np.zeros``, so every
+kernel keeps its compiled signature) on memory from ``calloc``, whose return LLVM is told is
+``noalias``: distinct from every other pointer the function sees.  They carry no meminfo (no
+reference count, usable where NRT is off), so the caller frees each with :func:`free` before
+it returns; nothing else may keep them.  ``calloc`` failing gives an array with a NULL data
+pointer, which :func:`is_null` reports.  Numba's own ``np.zeros`` would need NRT in the loop,
+whose reference counting of the model tuples cost 2x there (``fitsmc.loop``).
+
+Under ``NUMBA_DISABLE_JIT`` they are ``np.zeros`` and :func:`free` does nothing.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ._jit import CACHE_KERNELS, JIT_DISABLED
+
+if JIT_DISABLED:
+    def zeros1(d0):
+        return np.zeros(d0)
+
+    def zeros2(d0, d1):
+        return np.zeros((d0, d1))
+
+    def zeros3(d0, d1, d2):
+        return np.zeros((d0, d1, d2))
+
+    def free(a):
+        return None
+
+    def is_null(a):
+        return False
+else:
+    import numba
+    from llvmlite import ir
+    from numba.core import cgutils, types
+    from numba.core.extending import intrinsic
+    from numba.np.arrayobj import make_array, populate_array
+
+    def _libc(builder, name, ret, args):
+        fn = cgutils.get_or_insert_function(builder.module, ir.FunctionType(ret, args), name)
+        if name == "calloc" and "noalias" not in fn.return_value.attributes:
+            # C's calloc returns storage no other live pointer reaches
+            fn.return_value.add_attribute("noalias")
+        return fn
+
+    @intrinsic
+    def _calloc_array(typingctx, shape):
+        """A zeroed C-contiguous float64 array of ``shape`` (a tuple of integers) from calloc,
+        without meminfo; NULL data when calloc fails."""
+        if not (isinstance(shape, types.BaseTuple) and len(shape) >= 1
+                and all(isinstance(s, types.Integer) for s in shape)):
+            return None
+        nd = len(shape)
+        retty = types.Array(types.float64, nd, "C")
+
+        def codegen(context, builder, sig, args):
+            intp = context.get_value_type(types.intp)
+            dims = [context.cast(builder, d, t, types.intp) for d, t in zip(cgutils.unpack_tuple(builder, args[0]),
+                                                                           sig.args[0])]
+            zero = ir.Constant(intp, 0)
+            one = ir.Constant(intp, 1)
+            itemsize = ir.Constant(intp, 8)
+            strides = [None] * nd
+            acc = itemsize
+            count = one
+            overflow = ir.Constant(ir.IntType(1), 0)
+            for k in range(nd - 1, -1, -1):
+                strides[k] = acc
+                d = builder.select(builder.icmp_signed(">", dims[k], zero), dims[k], zero)
+                dims[k] = d
+                acc = builder.mul(acc, d)
+                prod = builder.smul_with_overflow(count, d)
+                count = builder.extract_value(prod, 0)
+                overflow = builder.or_(overflow, builder.extract_value(prod, 1))
+            # calloc(0, 8) may return NULL on success: ask for one element at least; an element
+            # count past intp asks for SIZE_MAX elements, which calloc refuses (NULL)
+            count = builder.select(builder.icmp_signed(">", count, zero), count, one)
+            count = builder.select(overflow, ir.Constant(intp, -1), count)
+            calloc = _libc(builder, "calloc", cgutils.voidptr_t, [intp, intp])
+            raw = builder.call(calloc, [count, itemsize])
+            data = builder.bitcast(raw, context.get_value_type(types.float64).as_pointer())
+            out = make_array(sig.return_type)(context, builder)
+            populate_array(out, data=data, shape=dims, strides=strides, itemsize=itemsize, meminfo=None)
+            return out._getvalue()
+
+        return retty(shape), codegen
+
+    @intrinsic
+    def _free_array(typingctx, a):
+        if not isinstance(a, types.Array):
+            return None
+
+        def codegen(context, builder, sig, args):
+            ary = make_array(sig.args[0])(context, builder, args[0])
+            free_fn = _libc(builder, "free", ir.VoidType(), [cgutils.voidptr_t])
+            builder.call(free_fn, [builder.bitcast(ary.data, cgutils.voidptr_t)])
+            return context.get_dummy_value()
+
+        return types.none(a), codegen
+
+    @intrinsic
+    def _null_array(typingctx, a):
+        if not isinstance(a, types.Array):
+            return None
+
+        def codegen(context, builder, sig, args):
+            ary = make_array(sig.args[0])(context, builder, args[0])
+            # on the address as an integer: LLVM folds a pointer compare of an allocation whose
+            # other uses it can drop to "not NULL" (allocation elision), an integer it cannot
+            addr = builder.ptrtoint(ary.data, context.get_value_type(types.intp))
+            return builder.icmp_unsigned("==", addr, ir.Constant(addr.type, 0))
+
+        return types.boolean(a), codegen
+
+    @numba.njit(inline="always", cache=CACHE_KERNELS)
+    def zeros1(d0):
+        """``np.zeros(d0)`` on calloc'd memory, no meminfo (free it with :func:`free`)."""
+        return _calloc_array((d0,))
+
+    @numba.njit(inline="always", cache=CACHE_KERNELS)
+    def zeros2(d0, d1):
+        """``np.zeros((d0, d1))`` on calloc'd memory, no meminfo (free it with :func:`free`)."""
+        return _calloc_array((d0, d1))
+
+    @numba.njit(inline="always", cache=CACHE_KERNELS)
+    def zeros3(d0, d1, d2):
+        """``np.zeros((d0, d1, d2))`` on calloc'd memory, no meminfo (free it with :func:`free`)."""
+        return _calloc_array((d0, d1, d2))
+
+    @numba.njit(inline="always", cache=CACHE_KERNELS)
+    def free(a):
+        """Release an array of :func:`zeros1` ... :func:`zeros3` (free(NULL) is a no-op)."""
+        _free_array(a)
+
+    @numba.njit(inline="always", cache=CACHE_KERNELS)
+    def is_null(a):
+        """True when the allocation of ``a`` failed."""
+        return _null_array(a)
+
+
+__all__ = ["zeros1", "zeros2", "zeros3", "free", "is_null"]
