@@ -130,7 +130,7 @@ def test_jitted_update_equals_plain_python_twin_on_the_paper_blocks():
     from fitsmc.controller import FITSMC
     from fitsmc.estimator import LuGreObserver
     from fitsmc.friction import LuGre
-    from fitsmc.observer import RED
+    from fitsmc.observer import RED, TrueState
     from fitsmc.reference import Quintic
     from fitsmc.sensors import IdealActuator, IdealEncoder, ideal_actuator, ideal_encoder
 
@@ -254,3 +254,59 @@ def test_an_inlined_copy_of_a_kernel_never_loads_the_kernels_cache_entry(tmp_pat
         out = subprocess.run([sys.executable, "-c", _INLINE_CALLER, which], env=env, capture_output=True, text=True,
                              timeout=300)
         assert out.returncode == 0 and out.stdout.split("\n")[0] == "0 [1.0, -2.0]", (which, out.returncode, out.stderr)
+
+
+def _truth_spy(reads_truth):
+    """An encoder that reads q from the truth and returns 7 when the truth is not as a run with
+    (``reads_truth``: every row finite) or without a block reading the friction internals (q,
+    qd, z finite, dz/dt and T_F NaN) must give it."""
+    from fitsmc._jit import component
+    from fitsmc.blocks import SENSOR_SIG
+    from fitsmc.sensors import IdealEncoder
+
+    def spy_all(p, st, t, truth, q_meas):
+        for i in range(q_meas.shape[0]):
+            q_meas[i] = truth[0, i]
+            for r in range(truth.shape[0]):
+                if not np.isfinite(truth[r, i]):
+                    return 7
+        return 0
+
+    def spy_state(p, st, t, truth, q_meas):
+        for i in range(q_meas.shape[0]):
+            q_meas[i] = truth[0, i]
+            for r in range(3):
+                if not np.isfinite(truth[r, i]):
+                    return 7
+            for r in range(3, truth.shape[0]):
+                if not np.isnan(truth[r, i]):
+                    return 7
+        return 0
+
+    class Spy(IdealEncoder):
+        step = component(SENSOR_SIG)(spy_all if reads_truth else spy_state)
+
+    Spy.reads_truth = reads_truth
+    return Spy
+
+
+@pytest.mark.parametrize("reads_truth", [False, True])
+@pytest.mark.parametrize("observer", ["red", "true_state"])
+def test_plant_internals_are_sampled_only_for_a_run_whose_blocks_read_them(reads_truth, observer):
+    # without a block reading them (Block.truth_rows) the truth rows dz/dt and T_F are NaN at every
+    # update (not sampled); with one they are the plant's, finite, at every update (as q, qd, z
+    # always are); RED and the true-state observer (truth_rows = 2) read neither
+    from fitsmc.controller import FITSMC
+    from fitsmc.friction import LuGre
+    from fitsmc.observer import RED, TrueState
+    from fitsmc.reference import Step
+    from fitsmc.simulation import simulate
+
+    arm = fitsmc.ed7220c(joints=2)
+    spy = _truth_spy(reads_truth)(2)
+    res = simulate(arm, LuGre(2), reference=Step(2, 0.0, [0.2, -0.1]), controller=FITSMC(arm, feedback="none"),
+                   sensor=spy, observer=RED(2) if observer == "red" else TrueState(2), t_final=0.02, dt_plant=1e-4, control_period=1e-3, log_period=1e-3)
+    assert res.status == "ok", res.message
+    assert res.meta["reads_truth"] == (["sensor"] if reads_truth else []) + ([] if observer == "red" else ["observer"])
+    # (the final sample is the state after the last update, q_meas that of the last update)
+    assert np.array_equal(res.q_meas[:-1], res.q[:-1])

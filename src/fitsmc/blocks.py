@@ -19,7 +19,9 @@ Signal layouts (n = number of joints)
           sensor, the observer and the estimator receive it, and only implementations whose
           config explicitly asks for plant truth (``observer.kind = "true_state"``,
           ``estimator.kind = "ideal"``, ``estimator.inputs = "paper"``) read it; the report flags
-          every such run.  Controllers never receive it.
+          every such run.  Controllers never receive it.  Rows dz/dt and T_F (an exp and a
+          power per joint) are sampled only when a block of the run reads them
+          (:attr:`Block.truth_rows`); otherwise they are NaN.
 ``fb``    (n,): feedback from the controller to the estimator for adaptation (FIT-SMC: M^-1 s),
           from the previous control update (explicit Euler in time, as a discrete controller).
 ``sig``   (k, n): named controller signals for logging (e.g. sliding variable s).
@@ -46,6 +48,17 @@ i8 = types.int64
 #: rows of ``truth`` (read by kernels as ``truth[TRUTH_Z, i]``)
 TRUTH_Q, TRUTH_QD, TRUTH_Z, TRUTH_ZDOT, TRUTH_TF = range(5)
 N_TRUTH = 5
+
+
+def truth_rows_read(blocks) -> int:
+    """How many leading rows of ``truth`` the steps of ``blocks`` read, at most (1..N_TRUTH)."""
+    rows = 1
+    for b in blocks:
+        r = getattr(b, "truth_rows", None)
+        if r is None:
+            r = N_TRUTH if getattr(b, "reads_truth", False) else 1
+        rows = max(rows, min(int(r), N_TRUTH))
+    return rows
 #: rows of ``ref``
 REF_Q, REF_QD, REF_QDD = range(3)
 #: rows of ``obs`` (the observer's output)
@@ -74,8 +87,11 @@ class Block:
     name used in configs and reports), ``step`` (the cfunc), ``PARAMS`` and ``STATE`` (the
     :func:`~fitsmc.layout.Layout` of each array, read by the kernel) and implement
     :meth:`params` and :meth:`initial_state` with ``PARAMS.pack`` / ``STATE.pack``.
-    ``reads_truth`` says whether the implementation reads plant internals; reports list every
-    block for which it is True.
+    ``reads_truth`` says whether the implementation reads plant internals (``truth`` rows other
+    than q); reports list every block for which it is True.  ``truth_rows`` is how many leading
+    rows of ``truth`` its step reads (None: all of them when ``reads_truth``, else q alone); a
+    run samples dz/dt and T_F only when a block's ``truth_rows`` reaches them
+    (:func:`truth_rows_read`), and they are NaN otherwise.
     """
 
     kind: str = ""
@@ -84,6 +100,7 @@ class Block:
     #: the same step as a numba njit function (for composing blocks in other kernels)
     kernel = None
     reads_truth: bool = False
+    truth_rows: int | None = None
     signal_names: tuple = ()
     #: undeclared (the default): :meth:`params` and :meth:`initial_state` are not checked
     PARAMS = Layout("block params")

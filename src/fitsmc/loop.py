@@ -22,7 +22,7 @@ from collections import namedtuple
 import numpy as np
 
 from ._jit import kernel
-from .blocks import BLOCK_ORDER
+from .blocks import BLOCK_ORDER, TRUTH_Q, TRUTH_QD, TRUTH_TF, TRUTH_Z, TRUTH_ZDOT
 from .control import control_update
 from . import _scratch
 from .arm import dynamics as dyn
@@ -46,6 +46,10 @@ LOG_UNCHECKED, LOG_FINITE, LOG_NONFINITE = 0, 1, 2
 #: where the blocks' inline codes start in :func:`run_loop`'s ``iconf`` (one code per block after it)
 ICONF_INLINE = 5
 ICONF_SIZE = ICONF_INLINE + len(BLOCK_ORDER)
+#: ``fconf = [dt_plant, t0, limit, truth_rows]``: the leading rows of ``truth`` that blocks read
+#: (:func:`fitsmc.blocks.truth_rows_read`); dz/dt and T_F are sampled only when they are among
+#: them, and a 3-entry fconf samples every row
+FCONF_TRUTH = 3
 # numba checks no bounds: vectors of the layouts before ST_FINITE and the inline codes (6 and 5
 # entries) would be written and read past their ends, so run_loop refuses them
 _SHORT_STATUS = f"run_loop: status must have STATUS_SIZE = {STATUS_SIZE} entries (layout ST_CODE ... ST_FINITE)"
@@ -193,7 +197,8 @@ def run_loop(arm, fric, pw, q, qd, z, steps, params, states, bus, iconf, fconf, 
     :func:`fitsmc.control.control_update` takes them); ``bus`` a :class:`fitsmc.control.Bus`
     that persists between calls; ``iconf = [n_sub, n_control_steps, log_every, start_step,
     last_chunk, inline codes of the six blocks]`` (:data:`ICONF_INLINE`,
-    :func:`fitsmc.control.inline_codes`), ``fconf = [dt_plant, t0, limit]``; ``log`` a preallocated :class:`Log`;
+    :func:`fitsmc.control.inline_codes`), ``fconf = [dt_plant, t0, limit, truth_rows]``
+    (:data:`FCONF_TRUTH`: rows dz/dt and T_F of ``bus.truth`` are NaN unless they are read); ``log`` a preallocated :class:`Log`;
     ``status`` in/out (layout :data:`ST_CODE` ..., ``status[ST_NLOG]`` = samples logged so far,
     ``status[ST_FINITE]`` whether every logged value so far was finite).
     Calling it chunk by chunk gives bitwise the same result as one call.
@@ -220,6 +225,8 @@ def run_loop(arm, fric, pw, q, qd, z, steps, params, states, bus, iconf, fconf, 
     dt = fconf[0]
     t0 = fconf[1]
     limit = fconf[2]
+    # the friction rows of the truth only when a block reads them (fconf[3], see below)
+    full_truth = fconf.shape[0] <= FCONF_TRUTH or fconf[FCONF_TRUTH] > TRUTH_ZDOT
     inline = iconf[ICONF_INLINE:]
     n_log_max = log.time.shape[0]
     k_log = status[ST_NLOG]
@@ -237,11 +244,24 @@ def run_loop(arm, fric, pw, q, qd, z, steps, params, states, bus, iconf, fconf, 
         else:
             t = t0 + step * dt
             # sample the plant, then one control update: every block once, in Fig. 2's order
-            plant_truth(fric, q, qd, z, truth)
+            if full_truth or step == 0:
+                plant_truth(fric, q, qd, z, truth)
+            else:
+                # the state rows; dz/dt and T_F stay NaN (below)
+                for i in range(n):
+                    truth[TRUTH_Q, i] = q[i]
+                    truth[TRUTH_QD, i] = qd[i]
+                    truth[TRUTH_Z, i] = z[i]
             if step == 0:
                 # the friction signal starts as the plant's friction at t0
                 for i in range(n):
-                    tf[i] = truth[4, i]
+                    tf[i] = truth[TRUTH_TF, i]
+                if not full_truth:
+                    # no block reads them (Block.truth_rows): not sampled (an exp and a power per
+                    # joint, 2 % of the kernel scenario's instructions), and NaN
+                    for r in range(TRUTH_ZDOT, truth.shape[0]):
+                        for i in range(n):
+                            truth[r, i] = np.nan
             blk, bc = control_update(t, steps, params, states, bus, inline)
             if blk >= 0:
                 status[ST_CODE] = STATUS_BLOCK_ERROR

@@ -404,6 +404,7 @@ class TrueState(Block):
     step = _true_c
     kernel = staticmethod(true_state_step)
     reads_truth = True
+    truth_rows = 2        # q, qd
     PARAMS = Layout("observer 'true_state' params")
     STATE = Layout("observer 'true_state' state")
 

@@ -17,7 +17,7 @@ import types
 import numpy as np
 
 from . import jit_parallel
-from .blocks import BLOCK_ORDER
+from .blocks import BLOCK_ORDER, truth_rows_read
 from .control import inline_codes, make_bus
 from .loop import (CHUNK_WALL_TIME, DIVERGENCE_LIMIT, ICONF_SIZE, LOG_FINITE, ST_BCODE, ST_BLOCK, ST_CODE, ST_FINITE,
                    ST_JOINT, ST_NLOG, ST_STEP, STATUS_SIZE, _check_state, _log_sample, drive_chunks, make_log, run_loop)
@@ -340,7 +340,8 @@ def simulate(arm, friction, *, reference, controller, observer=None, estimator=N
     # on an empty cache and an idle second core, the blocks' cfuncs compile in a child process
     # from here on, while this one compiles the plant and the loop (fitsmc.jit_parallel); the
     # loop's argument types do not depend on the run's values, so placeholders give them now
-    fconf = np.array([dt_plant, float(t0), DIVERGENCE_LIMIT])
+    # the truth rows dz/dt and T_F are sampled only when a block reads them (Block.truth_rows)
+    fconf = np.array([dt_plant, float(t0), DIVERGENCE_LIMIT, float(truth_rows_read(blocks))])
     status = np.zeros(STATUS_SIZE, dtype=np.int64)
     pw = make_plant_work(n, joint_stops)
     # writable copies, so that the plant shares the blocks' compiled kernels (kernel_model)

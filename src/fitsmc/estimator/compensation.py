@@ -322,6 +322,8 @@ class NNCompensation(Block):
         self.adapt_rate = float(adapt_rate)
         self.leakage = float(leakage)
         self.reads_truth = inputs == "paper"
+        # the paper's inputs are the plant's z and dz/dt (truth rows 2 and 3)
+        self.truth_rows = TRUTH_ZDOT + 1 if self.reads_truth else 1
         self.H = int(packed[0][0])
 
     def params(self):
