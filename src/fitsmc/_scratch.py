@@ -117,8 +117,9 @@ else:
 
         def codegen(context, builder, sig, args):
             ary = make_array(sig.args[0])(context, builder, args[0])
-            # on the address as an integer: LLVM folds a pointer compare of an allocation whose
-            # other uses it can drop to "not NULL" (allocation elision), an integer it cannot
+            # LLVM may drop an allocation whose data is never used and then take this as False
+            # (allocation elision, legal in C); the loop uses its scratch, and its optimised IR
+            # keeps one compare per array (checked with inspect_llvm on an empty cache)
             addr = builder.ptrtoint(ary.data, context.get_value_type(types.intp))
             return builder.icmp_unsigned("==", addr, ir.Constant(addr.type, 0))
 
