@@ -1,4 +1,4 @@
-"""The loop-owned scratch of fitsmc._scratch and fitsmc.plant.local_plant_work (issue 14 item 4)."""
+"""The loop-owned scratch of fitsmc._scratch and fitsmc.loop.local_plant_work (issue 14 item 4)."""
 
 from __future__ import annotations
 

@@ -6,8 +6,9 @@ overlap one another and the state and bus vectors: every store into a scratch ro
 values it had in registers from the others to be loaded again.  The hand-fused kernel allocates
 its scratch itself and did not pay that.  Measured on the plant step alone: 1,971 ns/step with
 the scratch passed in, 1,808 ns/step with it allocated inside the function (bitwise the same
-trajectory), and the instruction count of the whole gap to the hand-fused kernel was in that
-context (session 8's note).
+trajectory); in :func:`fitsmc.loop.run_loop` with these arrays, 25,374 -> 24,502 instructions of
+the loop's code per plant step (callgrind, the bench's kernel scenario).  The rest of the gap to
+the hand-fused kernel is elsewhere (issue 14's notes).
 
 :func:`zeros1` ... :func:`zeros3` build C-contiguous arrays (the type of ``np.zeros``, so every
 kernel keeps its compiled signature) on memory from ``calloc``, whose return LLVM is told is

@@ -55,7 +55,7 @@ FCONF_TRUTH = 3
 _SHORT_STATUS = f"run_loop: status must have STATUS_SIZE = {STATUS_SIZE} entries (layout ST_CODE ... ST_FINITE)"
 _SHORT_ICONF = (f"run_loop: iconf must have ICONF_INLINE + len(BLOCK_ORDER) = {ICONF_SIZE} entries "
                 "([n_sub, n_control_steps, log_every, start_step, last_chunk] and the blocks' inline codes)")
-_NO_SCRATCH = "run_loop: out of memory for the plant step's scratch (fitsmc.plant.local_plant_work)"
+_NO_SCRATCH = "run_loop: out of memory for the plant step's scratch (fitsmc.loop.local_plant_work)"
 
 #: the logged series, one row per sample (K samples, n joints, k controller signals)
 #: (``tau_cmd`` is the controller's commanded torque, before the actuator's limits: ``tau`` is applied)
@@ -146,8 +146,9 @@ def _log_sample(k, t, q, qd, z, bus, log):
 @kernel(inline="always", refcount=False)
 def local_plant_work(pw):
     """A :class:`PlantWork` like ``pw`` (its end stops shared) whose scratch the calling kernel
-    owns: zeroed arrays from :mod:`fitsmc._scratch`, which LLVM knows overlap nothing else (the
-    plant step with the scratch passed in was 8 % slower, see that module).  Release it with
+    owns: zeroed arrays from :mod:`fitsmc._scratch`, which LLVM knows overlap nothing else
+    (callgrind, kernel scenario: 25,374 -> 24,502 instructions of the loop's code per plant
+    step, bit for bit the same trajectory).  Release it with
     :func:`free_plant_work` before returning; returns ``(work, ok)``, ``ok`` False when an
     allocation failed (every array is then released already)."""
     n = pw.buf.shape[1]
