@@ -931,8 +931,8 @@ def _scratch_probe():
     return probe
 
 
-@case("_scratch.zeros1", "_scratch.zeros2", "_scratch.zeros3", "_scratch.free", "_scratch.is_null",
-      "loop.local_plant_work", "loop.free_plant_work")
+# (the _scratch allocators are numba intrinsics, not kernels: exercised here through the probe)
+@case("loop.local_plant_work", "loop.free_plant_work")
 def scratch_edges():
     # zero-length and ordinary arrays, the plant's scratch of a model with end stops
     stop = np.zeros((4, 3))

@@ -35,7 +35,8 @@ arm, f, kw = kernel_scenario(t_final=0.002)
 simulate(arm, f, **kw)
 names = {"forward_kinematics": dyn.forward_kinematics, "crba": dyn.crba, "rnea": dyn.rnea,
          "cholesky_solve": dyn.cholesky_solve, "cholesky_substitute": dyn.cholesky_substitute,
-         "forward_dynamics": dyn.forward_dynamics, "stribeck": fr.stribeck, "plant_solve": pl.plant_solve}
+         "forward_dynamics": dyn.forward_dynamics, "stribeck": fr.stribeck, "_factor_solve": pl._factor_solve,
+         "_friction_eval": pl._friction_eval, "_residual": pl._residual, "plant_solve": pl.plant_solve}
 print(json.dumps({k: [str(s) for s in v.signatures] for k, v in names.items()}))
 """
 
@@ -51,6 +52,10 @@ def test_one_compiled_signature_per_dynamics_kernel(tmp_path):
     for name, s in sigs.items():
         # the plant (run_loop), the FIT-SMC controller and check_step reach each kernel with one type;
         # rnea twice on purpose: with qdd (the controllers) and qdd = None (the plant's bias, no qdd terms)
+        if name == "plant_solve":
+            # inlined into the loop at numba-IR level: never a compile unit of its own
+            assert s == [], (name, s)
+            continue
         if name == "rnea":
             assert len(s) == 2 and sum("none" in x for x in s) == 1, (name, s)
         else:

@@ -72,15 +72,18 @@ def test_the_plant_on_local_scratch_is_the_plant_on_passed_scratch_bit_for_bit_a
     pw = pl.make_plant_work(n, stop)
     a = [v.copy() for v in x0]
     tf_a = steps_passed(pw, *a, tau, 1e-4, 400)
-    overloads = len(pl.plant_solve.overloads)
+    # plant_solve is inlined at numba-IR level; its compile units below take the scratch tuple
+    units = (pl._factor_solve, pl._friction_eval, pl._residual)
+    overloads = [len(u.overloads) for u in units]
+    assert min(overloads) >= 1
     b = [v.copy() for v in x0]
     tf_b = steps_local(pl.make_plant_work(n, stop), *b, tau, 1e-4, 400)
     # the end stops were engaged (joint 0 starts near its limit moving out)
     assert a[0][0] > stop[1, 0]
     for u, v in zip(a + [tf_a], b + [tf_b]):
         assert np.array_equal(u, v)
-    # the local scratch has the argument scratch's numba types: plant_solve is not compiled again
-    assert len(pl.plant_solve.overloads) == overloads
+    # the local scratch has the argument scratch's numba types: nothing of the plant is compiled again
+    assert [len(u.overloads) for u in units] == overloads
 
 
 def test_the_loops_scratch_has_the_shapes_of_make_plant_work():

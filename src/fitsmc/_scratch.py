@@ -25,7 +25,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ._jit import CACHE_KERNELS, JIT_DISABLED
+from ._jit import JIT_DISABLED
 
 if JIT_DISABLED:
     def zeros1(d0):
@@ -43,7 +43,6 @@ if JIT_DISABLED:
     def is_null(a):
         return False
 else:
-    import numba
     from llvmlite import ir
     from numba.core import cgutils, types
     from numba.core.extending import intrinsic
@@ -56,50 +55,64 @@ else:
             fn.return_value.add_attribute("noalias")
         return fn
 
-    @intrinsic
-    def _calloc_array(typingctx, shape):
-        """A zeroed C-contiguous float64 array of ``shape`` (a tuple of integers) from calloc,
+    def _is_int(*ts):
+        return all(isinstance(t, types.Integer) for t in ts)
+
+    def _calloc_codegen(context, builder, sig, args):
+        """A zeroed C-contiguous float64 array of the integer dimensions ``args`` from calloc,
         without meminfo; NULL data when calloc fails."""
-        if not (isinstance(shape, types.BaseTuple) and len(shape) >= 1
-                and all(isinstance(s, types.Integer) for s in shape)):
+        nd = len(args)
+        intp = context.get_value_type(types.intp)
+        dims = [context.cast(builder, d, t, types.intp) for d, t in zip(args, sig.args)]
+        zero = ir.Constant(intp, 0)
+        one = ir.Constant(intp, 1)
+        itemsize = ir.Constant(intp, 8)
+        strides = [None] * nd
+        acc = itemsize
+        count = one
+        overflow = ir.Constant(ir.IntType(1), 0)
+        for k in range(nd - 1, -1, -1):
+            strides[k] = acc
+            d = builder.select(builder.icmp_signed(">", dims[k], zero), dims[k], zero)
+            dims[k] = d
+            acc = builder.mul(acc, d)
+            prod = builder.smul_with_overflow(count, d)
+            count = builder.extract_value(prod, 0)
+            overflow = builder.or_(overflow, builder.extract_value(prod, 1))
+        # calloc(0, 8) may return NULL on success: ask for one element at least; an element
+        # count past intp asks for SIZE_MAX elements, which calloc refuses (NULL)
+        count = builder.select(builder.icmp_signed(">", count, zero), count, one)
+        count = builder.select(overflow, ir.Constant(intp, -1), count)
+        calloc = _libc(builder, "calloc", cgutils.voidptr_t, [intp, intp])
+        raw = builder.call(calloc, [count, itemsize])
+        data = builder.bitcast(raw, context.get_value_type(types.float64).as_pointer())
+        out = make_array(sig.return_type)(context, builder)
+        populate_array(out, data=data, shape=dims, strides=strides, itemsize=itemsize, meminfo=None)
+        return out._getvalue()
+
+    # intrinsics, not njit functions: a call is lowered in place, where an ``inline="always"``
+    # wrapper is translated from bytecode and typed again at every call site (the loop's 14
+    # allocations, 14 checks and 28 frees cost ~1 s of its first JIT that way, measured)
+    @intrinsic
+    def zeros1(typingctx, d0):
+        if not _is_int(d0):
             return None
-        nd = len(shape)
-        retty = types.Array(types.float64, nd, "C")
-
-        def codegen(context, builder, sig, args):
-            intp = context.get_value_type(types.intp)
-            dims = [context.cast(builder, d, t, types.intp) for d, t in zip(cgutils.unpack_tuple(builder, args[0]),
-                                                                           sig.args[0])]
-            zero = ir.Constant(intp, 0)
-            one = ir.Constant(intp, 1)
-            itemsize = ir.Constant(intp, 8)
-            strides = [None] * nd
-            acc = itemsize
-            count = one
-            overflow = ir.Constant(ir.IntType(1), 0)
-            for k in range(nd - 1, -1, -1):
-                strides[k] = acc
-                d = builder.select(builder.icmp_signed(">", dims[k], zero), dims[k], zero)
-                dims[k] = d
-                acc = builder.mul(acc, d)
-                prod = builder.smul_with_overflow(count, d)
-                count = builder.extract_value(prod, 0)
-                overflow = builder.or_(overflow, builder.extract_value(prod, 1))
-            # calloc(0, 8) may return NULL on success: ask for one element at least; an element
-            # count past intp asks for SIZE_MAX elements, which calloc refuses (NULL)
-            count = builder.select(builder.icmp_signed(">", count, zero), count, one)
-            count = builder.select(overflow, ir.Constant(intp, -1), count)
-            calloc = _libc(builder, "calloc", cgutils.voidptr_t, [intp, intp])
-            raw = builder.call(calloc, [count, itemsize])
-            data = builder.bitcast(raw, context.get_value_type(types.float64).as_pointer())
-            out = make_array(sig.return_type)(context, builder)
-            populate_array(out, data=data, shape=dims, strides=strides, itemsize=itemsize, meminfo=None)
-            return out._getvalue()
-
-        return retty(shape), codegen
+        return types.Array(types.float64, 1, "C")(d0), _calloc_codegen
 
     @intrinsic
-    def _free_array(typingctx, a):
+    def zeros2(typingctx, d0, d1):
+        if not _is_int(d0, d1):
+            return None
+        return types.Array(types.float64, 2, "C")(d0, d1), _calloc_codegen
+
+    @intrinsic
+    def zeros3(typingctx, d0, d1, d2):
+        if not _is_int(d0, d1, d2):
+            return None
+        return types.Array(types.float64, 3, "C")(d0, d1, d2), _calloc_codegen
+
+    @intrinsic
+    def free(typingctx, a):
         if not isinstance(a, types.Array):
             return None
 
@@ -112,7 +125,7 @@ else:
         return types.none(a), codegen
 
     @intrinsic
-    def _null_array(typingctx, a):
+    def is_null(typingctx, a):
         if not isinstance(a, types.Array):
             return None
 
@@ -125,31 +138,6 @@ else:
             return builder.icmp_unsigned("==", addr, ir.Constant(addr.type, 0))
 
         return types.boolean(a), codegen
-
-    @numba.njit(inline="always", cache=CACHE_KERNELS)
-    def zeros1(d0):
-        """``np.zeros(d0)`` on calloc'd memory, no meminfo (free it with :func:`free`)."""
-        return _calloc_array((d0,))
-
-    @numba.njit(inline="always", cache=CACHE_KERNELS)
-    def zeros2(d0, d1):
-        """``np.zeros((d0, d1))`` on calloc'd memory, no meminfo (free it with :func:`free`)."""
-        return _calloc_array((d0, d1))
-
-    @numba.njit(inline="always", cache=CACHE_KERNELS)
-    def zeros3(d0, d1, d2):
-        """``np.zeros((d0, d1, d2))`` on calloc'd memory, no meminfo (free it with :func:`free`)."""
-        return _calloc_array((d0, d1, d2))
-
-    @numba.njit(inline="always", cache=CACHE_KERNELS)
-    def free(a):
-        """Release an array of :func:`zeros1` ... :func:`zeros3` (free(NULL) is a no-op)."""
-        _free_array(a)
-
-    @numba.njit(inline="always", cache=CACHE_KERNELS)
-    def is_null(a):
-        """True when the allocation of ``a`` failed."""
-        return _null_array(a)
 
 
 __all__ = ["zeros1", "zeros2", "zeros3", "free", "is_null"]

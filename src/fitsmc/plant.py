@@ -276,9 +276,10 @@ def check_step(arm, friction, dt: float, q=None, stops=None) -> None:
             f"see fitsmc.plant.max_step); choose sim.dt_plant <= {h:.3g} s")
 
 
-# the plant's helpers are inlined by LLVM (forceinline), not at numba-IR level: the same machine
-# code, but numba types and lowers each once instead of once per call site
-@kernel(forceinline=True, refcount=False)
+# the plant's helpers with two call sites are inlined by LLVM (forceinline), not at numba-IR
+# level: the same machine code, but numba types and lowers each once instead of once per call
+# site; _accel (one call site) is inlined at numba-IR level, without a compile unit of its own
+@kernel(inline="always", refcount=False)
 def _accel(arm, work, q, qd, tau, tf, qdd, tmp, stop):
     """qdd for applied torque tau, held friction torque tf and the end stops at (q, qd)."""
     n = q.shape[0]
@@ -324,9 +325,10 @@ def _friction_eval(fric, pw, z, dt):
         b[_DTDV, i] = d_i if d_i > 0.0 else 0.0
 
 
-# inlined into the loop by LLVM (its one call site passes ~300 words of model and scratch
-# tuples by value per plant step)
-@kernel(forceinline=True, refcount=False)
+# inlined at numba-IR level: one call site in the loop (and one in plant_step), so it is typed
+# once either way, and it has no compile unit of its own, whose optimisation and machine code
+# the loop's would only throw away (measured on the first JIT, below)
+@kernel(inline="always", refcount=False)
 def plant_solve(arm, fric, pw, q, qd, z, tau, dt, tf_out):
     """Compute one plant step from ``(q, qd, z)`` into ``pw`` (module docstring); no state change.
 
