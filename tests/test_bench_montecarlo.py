@@ -45,7 +45,7 @@ def test_profile_parts_add_up():
     assert sum(parts.values()) == pytest.approx(p["cpu_s_per_run"], rel=1e-9)
     assert p["per_worker_s"]["network training (cache miss)"] > p["per_worker_s"]["network load (cache hit)"]
     # a fresh interpreter's start-up, measured as a spawned worker pays it
-    assert p["per_worker_s"]["start-up: imports"] > 0.05
+    assert p["per_worker_s"]["start-up: imports (a spawned worker; a forked one has them)"] > 0.05
     assert p["config"] == {"dt_plant": 1e-3, "t_final": 3.0, "controllers": ["fitsmc", "smc", "pid"]}
     text = bench.montecarlo_lines({"config": "configs/realistic.toml", "controllers": ["fitsmc", "smc", "pid"],
                                    "batches": [], "profile": p})

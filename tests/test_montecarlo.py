@@ -110,6 +110,77 @@ def test_same_records_in_process_in_local_processes_and_on_dask(tmp_path):
     assert json.dumps(s1["controllers"]) == json.dumps(sd["controllers"])
 
 
+def test_forked_and_spawned_workers_record_the_runs_of_this_process(tmp_path, monkeypatch):
+    from fitsmc.montecarlo.execution import START_ENV
+
+    cfg = C.parse_config(mc_dict(controllers=("pid", "fitsmc")))
+    run_montecarlo(cfg, 4, tmp_path / "one", workers=1, progress=False, plots=False)
+    ref = read_runs(tmp_path / "one" / RUNS_FILE)
+    for m in ("fork", "spawn"):
+        monkeypatch.setenv(START_ENV, m)
+        s = run_montecarlo(cfg, 4, tmp_path / m, workers=2, progress=False, plots=False)
+        assert s["execution"]["start_method"] == m and s["execution"]["mode"] == "local processes"
+        assert f"started by {m}" in (tmp_path / m / "summary.md").read_text()
+        recs = read_runs(tmp_path / m / RUNS_FILE)
+        for i in range(4):
+            assert comparable(recs[i]) == comparable(ref[i]), (m, i)
+        assert recs[0]["worker"] != ref[0]["worker"]
+
+
+def test_workers_fork_only_from_a_single_threaded_process_on_linux(monkeypatch):
+    import threading
+
+    from fitsmc.montecarlo.execution import START_ENV, start_method
+
+    monkeypatch.delenv(START_ENV, raising=False)
+    if threading.active_count() == 1 and sys.platform.startswith("linux"):
+        assert start_method() == "fork"
+    monkeypatch.setattr(sys, "platform", "darwin")
+    assert start_method() == "spawn"
+    monkeypatch.undo()
+    monkeypatch.delenv(START_ENV, raising=False)
+    stop = threading.Event()
+    t = threading.Thread(target=stop.wait, daemon=True)
+    t.start()
+    try:
+        # a thread may hold a lock at the fork, which the child would then wait for for ever
+        assert start_method() == "spawn"
+        monkeypatch.setenv(START_ENV, "spawn")
+        assert start_method() == "spawn"
+    finally:
+        stop.set()
+        t.join()
+    for bad in ("thread", "1", "fork spawn"):
+        monkeypatch.setenv(START_ENV, bad)
+        with pytest.raises(ValueError, match=r"FITSMC_MC_START must be one of auto, fork, forkserver, spawn"):
+            start_method()
+
+
+def test_a_bad_start_method_is_one_error_before_the_batch_touches_its_folder(tmp_path, capsys, monkeypatch):
+    from fitsmc.montecarlo.execution import START_ENV
+
+    p = write_cfg(tmp_path, mc_dict())
+    monkeypatch.setenv(START_ENV, "threads")
+    out = tmp_path / "out"
+    code = main(["montecarlo", str(p), "--runs", "2", "--workers", "2", "--out", str(out), "--quiet", "--no-plots"])
+    err = capsys.readouterr().err
+    assert code != 0 and "FITSMC_MC_START must be one of" in err and "Traceback" not in err
+    assert not (out / RUNS_FILE).exists()
+
+
+def test_the_batch_progress_bar_starts_no_thread():
+    import threading
+
+    from fitsmc.montecarlo.execution import progress_bar
+
+    before = threading.active_count()
+    bar = progress_bar(total=3, disable=True)
+    try:
+        assert threading.active_count() == before
+    finally:
+        bar.close()
+
+
 # ============================================================================ kill and resume
 @pytest.mark.slow
 def test_sigkill_then_resume_gives_exactly_the_uninterrupted_batch(tmp_path):

@@ -316,16 +316,18 @@ def _descendants(pid):
         return []
 
 
-def _start_batch(tmp_path, runs=50):
+# far more runs than the test lets finish: forked workers compute 50 of these in about a second
+def _start_batch(tmp_path, runs=2000, start="auto"):
     p = write_cfg(tmp_path, mc_dict(t_final=2.0))
-    env = {**os.environ, "PYTHONPATH": os.pathsep.join(sys.path)}
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join(sys.path), MC.START_ENV: start}
     proc = subprocess.Popen([str(SCRIPT), "montecarlo", str(p), "--runs", str(runs), "--workers", "2", "--out",
                              str(tmp_path / "o"), "--quiet", "--no-plots"], stdout=subprocess.DEVNULL,
                             stderr=subprocess.PIPE, env=env)
     t0 = time.monotonic()
     workers = []
     while time.monotonic() - t0 < 60:
-        workers = [c for c in _descendants(proc.pid) if "multiprocessing" in " ".join(c.cmdline())
+        # spawned workers run multiprocessing's spawn_main, forked ones the parent's command line
+        workers = [c for c in _descendants(proc.pid) if c.ppid() == proc.pid
                    and "resource_tracker" not in " ".join(c.cmdline())]
         if len(workers) >= 2:
             break
@@ -348,8 +350,9 @@ def _gone(procs, within=20.0):
 
 
 @pytest.mark.slow
-def test_sigkill_of_the_parent_ends_its_workers(tmp_path):
-    proc, kids = _start_batch(tmp_path)
+@pytest.mark.parametrize("start", ["fork", "spawn"])
+def test_sigkill_of_the_parent_ends_its_workers(tmp_path, start):
+    proc, kids = _start_batch(tmp_path, start=start)
     try:
         proc.send_signal(signal.SIGKILL)
         proc.wait()
@@ -364,8 +367,9 @@ def test_sigkill_of_the_parent_ends_its_workers(tmp_path):
 
 
 @pytest.mark.slow
-def test_sigterm_of_the_parent_stops_its_workers_and_exits_143(tmp_path):
-    proc, kids = _start_batch(tmp_path)
+@pytest.mark.parametrize("start", ["fork", "spawn"])
+def test_sigterm_of_the_parent_stops_its_workers_and_exits_143(tmp_path, start):
+    proc, kids = _start_batch(tmp_path, start=start)
     try:
         proc.send_signal(signal.SIGTERM)
         rc = proc.wait(30)

@@ -190,14 +190,16 @@ def montecarlo_profile(runs: int = 10) -> dict:
             "config": {"dt_plant": cfg.sim.dt_plant, "t_final": cfg.sim.t_final,
                        "controllers": list(cfg.montecarlo.controllers)},
             "per_worker_s": {"network training (cache miss)": train, "network load (cache hit)": load,
-                             "start-up: imports": start["import"],
+                             "start-up: imports (a spawned worker; a forked one has them)": start["import"],
                              "start-up: the first run's extra (JIT cache loads, jitted twins, network load)": start["first_extra"]}}
 
 
 def _worker_startup() -> dict:
     """CPU seconds a fresh worker spends before its runs cost their steady price, measured in a
-    new interpreter as a spawned worker starts: importing the worker's modules, then the first
-    run of configs/realistic.toml minus a later one (JIT cache loads, jitted twins, network load)."""
+    new interpreter as a spawned worker starts: importing the worker's modules (which a worker
+    forked from the batch's process, the default on Linux, :func:`fitsmc.montecarlo.start_method`,
+    inherits), then the first run of configs/realistic.toml minus a later one (JIT cache loads,
+    jitted twins, network load: every worker pays these)."""
     import json
     import subprocess
     import sys
@@ -275,9 +277,12 @@ MONTECARLO_NOTE = (
     "inertia range for `max_step` once per arm (the same plant arm in every run); records bitwise unchanged.  "
     "Where the rest goes: the kernel is about two thirds of a run at 1 ms; of the Python left per run (~20 ms), "
     "metrics, the result's sanity checks, the 3 variant configs' validation and the blocks' build are the largest parts "
-    "(1-4 ms each), in modules outside the Monte Carlo; a fresh worker spends 0.4-1.1 CPU s importing and about "
+    "(1-4 ms each), in modules outside the Monte Carlo; a spawned worker spends 0.4-1.1 CPU s importing and about "
     "as much on its first run's JIT cache loads (of which numba's own registries, with the scipy.linalg import of its "
-    "BLAS check, are ~0.4 s), most of the fixed cost of a 200-run batch.  Lever taken (issue 14): the 3 "
+    "BLAS check, are ~0.4 s), most of the fixed cost of a 200-run batch.  Lever taken (issue 14): workers are forked "
+    "from the batch's process where that is safe (Linux, one thread; `FITSMC_MC_START`), so they start with its "
+    "imports: the first run began 0.66-1.13 s after the batch started instead of 1.26-1.74 s, and 200 runs took "
+    "6.4/6.8/8.7 s against 9.3/7.4/10.2 s spawned (3 alternating pairs), the same records.  Lever taken (issue 14): the 3 "
     "Python-callable twins of kernels a worker calls (`fitsmc._jit.Kernel`) are cached on disk; numba keyed them on a "
     "per-process uuid, so every worker compiled them again (0.15-0.26 s each).  What would cut further: metrics and "
     "sanity checks in one jitted pass over the log, and one validation per run for the 3 variant configs."

@@ -17,8 +17,8 @@ Arrows point down the table's reverse order: ``run`` uses all others; ``executio
 
 from __future__ import annotations
 
-from .execution import (CONNECT_TIMEOUT_S, CRASH_ENV, WORKER_BASE_BYTES, Terminated, cap_workers,
-                        connect_dask, worker_bytes)
+from .execution import (CONNECT_TIMEOUT_S, CRASH_ENV, START_ENV, START_MODES, WORKER_BASE_BYTES, Terminated,
+                        cap_workers, connect_dask, start_method, worker_bytes)
 from .experiment import (EXPERIMENT_FILE, diff_ingredients, experiment_id, experiment_ingredients,
                          file_sha256, ingredients_id, input_files, run_one)
 from .records import RUNS_FILE, VOLATILE_KEYS, RunsFile, read_runs, repair_tail, scan_runs
@@ -31,7 +31,7 @@ __all__ = [
     "run_montecarlo", "Terminated", "sample_run", "apply_sample", "noise_seed", "draw", "extremes",
     "validate_batch", "experiment_ingredients", "experiment_id", "ingredients_id", "input_files",
     "file_sha256", "diff_ingredients", "run_one", "RunsFile", "scan_runs", "read_runs", "repair_tail",
-    "cap_workers", "worker_bytes", "connect_dask", "summarise", "summary_markdown", "plot_summary",
+    "cap_workers", "worker_bytes", "connect_dask", "start_method", "START_ENV", "START_MODES", "summarise", "summary_markdown", "plot_summary",
     "RUNS_FILE", "EXPERIMENT_FILE", "VOLATILE_KEYS", "PERCENTILES", "SUMMARY_METRICS", "NOISE_KEY",
     "NORMAL_EXTREME_STD", "CONNECT_TIMEOUT_S", "WORKER_BASE_BYTES", "CRASH_ENV", "MESSAGE_CHARS",
 ]

@@ -1,7 +1,7 @@
 """Execution of the runs: in this process, local worker processes, or a Dask cluster.
 
 Execution: in this process for ``workers = 1``; local processes
-(``concurrent.futures.ProcessPoolExecutor``, spawn) otherwise, capped by the CPU cores and the
+(``concurrent.futures.ProcessPoolExecutor``, started by :func:`start_method`) otherwise, capped by the CPU cores and the
 available memory (~300 MB + the run's log per worker; the cap is reported); or a Dask
 distributed cluster (``scheduler = "tcp://host:port"``, which must answer the Dask handshake
 within :data:`CONNECT_TIMEOUT_S`).  Local workers end with their parent (``PR_SET_PDEATHSIG``
@@ -94,6 +94,53 @@ def cap_workers(requested: int, cfg: C.Config, *, cores=None, available=None) ->
 
 _STARTED = None       # in a worker: the file each task appends its run index to when it starts
 
+#: how local workers start: ``auto`` (default: fork where :func:`start_method` finds it safe,
+#: else spawn), ``fork``, ``forkserver`` or ``spawn``
+START_ENV = "FITSMC_MC_START"
+START_MODES = ("auto", "fork", "forkserver", "spawn")
+
+
+def start_method() -> str:
+    """The multiprocessing start method of the local workers (``FITSMC_MC_START``); a
+    ValueError names the variable and its values.
+
+    Why fork by default (measured, 200 runs of configs/realistic.toml on 2 workers, 3 alternating
+    pairs): a spawned worker is a new interpreter that imports numpy, numba, scipy, pydantic and
+    fitsmc again before its first run (1.26-1.74 s after the batch started, against 0.66-1.13 s
+    forked from this process, which has imported them already), and the batch took 9.32, 7.36,
+    10.19 s spawned against 6.41, 6.82, 8.71 s forked.  Records are the same either way (each
+    run's randomness comes from its seed and index, nothing from the parent's state).
+
+    ``auto`` forks only where that is safe: Linux (macOS's system frameworks are not fork-safe,
+    which is why Python spawns there by default), and this process running one thread (a fork copies only the calling thread, so a lock another thread holds stays held in
+    the child for ever; Jupyter, a Dask client or a user's own threads mean spawn).  The batch's
+    own progress bar runs no monitor thread for this reason (:func:`progress_bar`)."""
+    import multiprocessing as mp
+    import threading
+
+    m = os.environ.get(START_ENV, "auto").strip().lower() or "auto"
+    if m not in START_MODES:
+        raise ValueError(f"{START_ENV} must be one of {', '.join(START_MODES)} (got {os.environ.get(START_ENV)!r})")
+    available = mp.get_all_start_methods()
+    if m != "auto":
+        if m not in available:
+            raise ValueError(f"{START_ENV}={m}: this platform starts processes by {', '.join(available)} only")
+        return m
+    safe = sys.platform.startswith("linux") and "fork" in available and threading.active_count() == 1
+    return "fork" if safe else "spawn"
+
+
+def progress_bar(**kw):
+    """A tqdm bar without tqdm's monitor thread (which would make this process multi-threaded,
+    and a forked worker unsafe: :func:`start_method`); the monitor only corrects a bar that
+    stalls between updates, and a batch updates it at every run."""
+    from tqdm.auto import tqdm
+
+    class _Bar(tqdm):
+        monitor_interval = 0
+
+    return _Bar(**kw)
+
 
 def _die_with_parent(parent_pid: int):
     """Make this worker end when ``parent_pid`` ends (prctl on Linux, a watchdog thread everywhere)."""
@@ -122,6 +169,9 @@ def _worker_init(parent_pid: int, started: str):
     _STARTED = started
     # the parent handles Ctrl-C and stops the workers: a worker must not die with a traceback
     signal.signal(signal.SIGINT, signal.SIG_IGN)
+    # a forked worker inherits the parent's SIGTERM handler (which raises Terminated in the
+    # parent's driver); a worker is stopped by SIGTERM as a spawned one is
+    signal.signal(signal.SIGTERM, signal.SIG_DFL)
     _die_with_parent(parent_pid)
     if os.environ.get(CRASH_ENV) == "start":
         os._exit(1)
@@ -162,14 +212,15 @@ def _kill_pool(pool):
             pass
 
 
-def _run_pool(base, todo, seed, workers, sink, expect, report):
-    """Run ``todo`` in local processes; a lost run is retried once alone (see the module docstring)."""
+def _run_pool(base, todo, seed, workers, sink, expect, report, start=None):
+    """Run ``todo`` in local processes started by ``start`` (None: :func:`start_method`); a lost
+    run is retried once alone (see the module docstring)."""
     import multiprocessing as mp
     import tempfile
     from concurrent.futures import ProcessPoolExecutor, as_completed
     from concurrent.futures.process import BrokenProcessPool
 
-    ctx = mp.get_context("spawn")
+    ctx = mp.get_context(start or start_method())
     attempts = {i: 0 for i in todo}
     queue, alone = list(todo), []
     dead_starts = 0         # pools in a row that lost their workers before any run started
@@ -357,8 +408,9 @@ def _run_dask(base, todo, seed, scheduler, sink, expect):
             pass
 
 
-def _execute(base, todo, seed, workers, scheduler, sink, expect=None, report=print):
-    """Run ``todo`` and hand each record to ``sink`` as it finishes."""
+def _execute(base, todo, seed, workers, scheduler, sink, expect=None, report=print, start=None):
+    """Run ``todo`` and hand each record to ``sink`` as it finishes (local workers started by
+    ``start``, None: :func:`start_method`)."""
     if not todo:
         return
     if scheduler is not None:
@@ -367,7 +419,7 @@ def _execute(base, todo, seed, workers, scheduler, sink, expect=None, report=pri
         for i in todo:
             sink(run_one(base, i, seed, expect))
     else:
-        _run_pool(base, todo, seed, workers, sink, expect, report)
+        _run_pool(base, todo, seed, workers, sink, expect, report, start)
 
 
 class _SigtermAsException:

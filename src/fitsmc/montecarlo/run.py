@@ -12,7 +12,7 @@ from .. import config as C
 from ..io import write_json_atomic, write_text_atomic
 from ..simulation import to_jsonable
 
-from .execution import _SigtermAsException, _cores, _execute, cap_workers
+from .execution import _SigtermAsException, _cores, _execute, cap_workers, progress_bar, start_method
 from .experiment import EXPERIMENT_FILE, diff_ingredients, experiment_ingredients, ingredients_id
 from .records import RUNS_FILE, _Appender, _reject_constant, repair_tail, scan_runs
 from .sampling import _short, validate_batch
@@ -31,8 +31,6 @@ def run_montecarlo(cfg: C.Config, runs: int, out, *, seed: int | None = None, wo
     ``report`` receives one-line notes (repairs of runs.jsonl, capped workers, lost workers);
     ``on_write`` (optional) is called once, after every check and before the first change to
     ``out`` (the CLI drops the previous run's manifest there)."""
-    from tqdm.auto import tqdm
-
     checks.integer("--runs", runs, 1, 1_000_000)
     mc = cfg.montecarlo
     if mc.sampler != "random" and runs != mc.design_runs:
@@ -49,6 +47,8 @@ def run_montecarlo(cfg: C.Config, runs: int, out, *, seed: int | None = None, wo
     from ..jit_parallel import mode
 
     mode()                              # a bad FITSMC_JIT_PARALLEL is one error, not N failed runs
+    # and so is a bad FITSMC_MC_START; decided before the progress bar exists
+    start = start_method() if scheduler is None and workers > 1 else None
     if scheduler is not None:
         from .execution import check_scheduler
 
@@ -105,7 +105,7 @@ def run_montecarlo(cfg: C.Config, runs: int, out, *, seed: int | None = None, wo
             notes.append(msg)
         workers = capped
     t0 = time.perf_counter()
-    bar = tqdm(total=runs, initial=runs - len(todo), desc="montecarlo", unit="run", disable=not progress or None,
+    bar = progress_bar(total=runs, initial=runs - len(todo), desc="montecarlo", unit="run", disable=not progress or None,
                dynamic_ncols=True)
     app = _Appender(path)
 
@@ -122,7 +122,7 @@ def run_montecarlo(cfg: C.Config, runs: int, out, *, seed: int | None = None, wo
     try:
         with _SigtermAsException():
             _execute(base, todo, seed, workers, scheduler, sink,
-                     {"id": exp, "files": ing["files"], "versions": ing["versions"]}, note)
+                     {"id": exp, "files": ing["files"], "versions": ing["versions"]}, note, start)
     finally:
         app.close()
         bar.close()
@@ -131,7 +131,8 @@ def run_montecarlo(cfg: C.Config, runs: int, out, *, seed: int | None = None, wo
     summary = summarise(cfg, [records[i] for i in range(runs) if i in records], runs=runs, seed=seed)
     summary["execution"] = {"wall_time_s": wall, "computed_runs": len(todo), "resumed_runs": runs - len(todo),
                             "workers": None if scheduler else workers, "scheduler": scheduler,
-                            "mode": "dask" if scheduler else ("in-process" if workers == 1 else "local processes")}
+                            "mode": "dask" if scheduler else ("in-process" if workers == 1 else "local processes"),
+                            "start_method": start if todo and scheduler is None and workers > 1 else None}
     summary["source"] = source
     summary["experiment"] = exp
     summary["notes"] = notes

@@ -88,7 +88,8 @@ def summary_markdown(cfg: C.Config, s: dict) -> str:
     ex = s.get("execution")
     if ex:
         L.append(f"Wall time {ex['wall_time_s']:.1f} s for {ex['computed_runs']} computed runs ({ex['mode']}"
-                 + (f", {ex['workers']} workers" if ex.get("workers") else "") + f"; {ex['resumed_runs']} resumed).\n")
+                 + (f", {ex['workers']} workers" if ex.get("workers") else "")
+                 + (f" started by {ex['start_method']}" if ex.get("start_method") else "") + f"; {ex['resumed_runs']} resumed).\n")
     L.append("## Targets (fraction of all runs with metric <= bound; failed runs do not meet it)\n")
     hdr = ["controller"] + [f"{m} <= {b:g}" for m, b in s["targets"].items()] + ["all targets", "failed"]
     rows = []

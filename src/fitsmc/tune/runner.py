@@ -203,6 +203,8 @@ def run_tune(cfg, controller: str, trials: int, out, *, storage: str | None = No
 def _parallel(cfg, controller, url, out, seed, todo, workers, bar, study):
     import multiprocessing as mp
 
+    # spawned, not forked as a Monte Carlo's workers are (fitsmc.montecarlo.start_method): this
+    # process holds the study's storage open, and SQLite says a connection must not cross a fork
     ctx = mp.get_context("spawn")
     quotas = [todo // workers + (1 if i < todo % workers else 0) for i in range(workers)]
     procs = [ctx.Process(target=_worker, args=(C.config_to_dict(cfg), controller, url, str(out), seed, q))
