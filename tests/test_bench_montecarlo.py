@@ -74,3 +74,12 @@ def test_network_is_cached_before_the_timed_batches(tmp_path, monkeypatch, small
     assert sorted(p for p in tmp_path.rglob("*") if p.is_file()) == entries
     assert small["network_before_s"] >= 0
     assert "put into its on-disk cache before the batches" in bench.montecarlo_lines(small)
+
+
+def test_markdown_line_names_how_the_workers_started():
+    b = {"runs": 200, "workers": 2, "wall_s": 7.0, "cpu_s": 13.0, "cpu_s_per_run": 0.065, "failed": 0}
+    mc = {"config": "configs/realistic.toml", "controllers": ["pid"], "targets_s": {"200": 12.0}}
+    line = bench.montecarlo_lines({**mc, "batches": [{**b, "start_method": "fork"}]})
+    assert "200 runs: 7.0 s wall on 2 workers (fork), 0.065 CPU s/run (CPU / workers = 6.5 s; target 12 s: met)" in line
+    # in one process there are no workers to start
+    assert "workers (" not in bench.montecarlo_lines({**mc, "batches": [{**b, "workers": 1, "start_method": None}]})

@@ -46,7 +46,7 @@ def bench_montecarlo(quick: bool = False, sizes=None, workers: int | None = None
             s = run_montecarlo(cfg, runs, d, workers=workers, progress=False, plots=False, report=_log)
             wall, cpu = time.perf_counter() - t0, _cpu_s() - c0
         batches.append({"runs": runs, "workers": workers, "wall_s": wall, "cpu_s": cpu, "cpu_s_per_run": cpu / runs,
-                        "failed": s["failed_count"]})
+                        "failed": s["failed_count"], "start_method": s["execution"].get("start_method")})
         _log(f"montecarlo {runs} runs on {workers} workers: {wall:.1f} s wall, {cpu / runs:.3f} CPU s/run")
     _log("Monte Carlo profile (one warm process)")
     profile = montecarlo_profile(runs=2 if quick else 10)
@@ -225,7 +225,8 @@ def montecarlo_lines(mc: dict) -> str:
     tg = mc.get("targets_s", {})
 
     def one(b):
-        txt = f"{b['runs']:,} runs: {b['wall_s']:.1f} s wall on {b['workers']} workers, {b['cpu_s_per_run']:.3f} CPU s/run"
+        how = f" ({b['start_method']})" if b.get("start_method") else ""
+        txt = f"{b['runs']:,} runs: {b['wall_s']:.1f} s wall on {b['workers']} workers{how}, {b['cpu_s_per_run']:.3f} CPU s/run"
         # what idle cores would take: the CPU time spread over the workers
         idle = b["cpu_s"] / b["workers"]
         txt += f" (CPU / workers = {idle:.1f} s"
