@@ -24,27 +24,52 @@ def _cpu_s() -> float:
     return me.ru_utime + me.ru_stime + kids.ru_utime + kids.ru_stime
 
 
+#: a batch as a user starts it: ``fitsmc montecarlo CONFIG --runs N --workers W --out DIR``
+_CLI = "import sys\nfrom fitsmc.cli import main\nsys.exit(main(sys.argv[1:]))\n"
+
+
+def _cli_batch(config: Path, runs: int, workers: int, out: str) -> tuple[float, float, dict]:
+    """Wall and CPU seconds (the command's whole process tree) of one ``fitsmc montecarlo`` in a
+    fresh process, and its summary.json."""
+    import json
+    import subprocess
+    import sys
+
+    cmd = [sys.executable, "-c", _CLI, "montecarlo", str(config), "--runs", str(runs), "--workers", str(workers),
+           "--out", out, "--quiet", "--no-plots"]
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join(sys.path)}
+    c0, t0 = _cpu_s(), time.perf_counter()
+    done = subprocess.run(cmd, env=env, capture_output=True, text=True)
+    wall, cpu = time.perf_counter() - t0, _cpu_s() - c0
+    try:
+        summary = json.loads((Path(out) / "summary.json").read_text(encoding="utf-8"))
+    except (OSError, ValueError):
+        raise RuntimeError(f"fitsmc montecarlo exited {done.returncode} without a summary: {done.stderr[-2000:]}") from None
+    return wall, cpu, summary
+
+
 def bench_montecarlo(quick: bool = False, sizes=None, workers: int | None = None) -> dict:
     """``fitsmc montecarlo configs/realistic.toml`` (three controllers) for 200 and 1,000 runs.
 
-    Each batch starts fresh worker processes on every core (as the CLI does), into a temporary
-    folder, without plots or progress; reported: wall time and CPU seconds per run (this process
-    plus its workers, so a shared machine's load does not inflate it).  ``--quick``: 8 and 16 runs.
+    Each batch is the command a user types, in a fresh process (which starts its workers, forked
+    or spawned, on every core), into a temporary folder, without plots or progress.  In the
+    bench's own process the workers would fork from a process that has every kernel loaded and
+    the network in memory, which a user's command has not: measured so, 200 runs took 5.5 s.
+    Reported: wall time and CPU seconds per run of the command's process tree (so a shared
+    machine's load does not inflate it).  ``--quick``: 8 and 16 runs.
     """
     from . import config as C
-    from .montecarlo import run_montecarlo
     from .montecarlo.execution import _cores
 
-    cfg = C.load_config(Path(__file__).resolve().parent / "configs" / "realistic.toml")
+    path = Path(__file__).resolve().parent / "configs" / "realistic.toml"
+    cfg = C.load_config(path)
     sizes = tuple(sizes or ((8, 16) if quick else (200, 1000)))
     workers = workers or _cores()
     net_s = _warm_network(cfg)
     batches = []
     for runs in sizes:
         with tempfile.TemporaryDirectory(prefix="fitsmc-bench-mc-") as d:
-            c0, t0 = _cpu_s(), time.perf_counter()
-            s = run_montecarlo(cfg, runs, d, workers=workers, progress=False, plots=False, report=_log)
-            wall, cpu = time.perf_counter() - t0, _cpu_s() - c0
+            wall, cpu, s = _cli_batch(path, runs, workers, d)
         batches.append({"runs": runs, "workers": workers, "wall_s": wall, "cpu_s": cpu, "cpu_s_per_run": cpu / runs,
                         "failed": s["failed_count"], "start_method": s["execution"].get("start_method")})
         _log(f"montecarlo {runs} runs on {workers} workers: {wall:.1f} s wall, {cpu / runs:.3f} CPU s/run")
