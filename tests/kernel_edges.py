@@ -912,10 +912,10 @@ def _scratch_probe():
         for i in range(n):
             out[2] += a[i] + b[i, 2] + c[1, i, 1]
         out[3] = 1.0 if (S.is_null(a) or S.is_null(b) or S.is_null(c) or S.is_null(e)) else 0.0
+        out[8] = 1.0 if S.any_null((a, b, c, e)) else 0.0
         S.free(a)
         S.free(b)
-        S.free(c)
-        S.free(e)
+        S.free_all((c, e))
         lw, ok = loopm.local_plant_work(pw)
         out[4] = 1.0 if ok else 0.0
         out[5] = lw.buf.shape[0] * 100 + lw.buf.shape[1] + lw.mat.shape[0] * 10 + lw.arm.R.shape[0]

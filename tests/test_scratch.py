@@ -42,6 +42,31 @@ def test_a_failed_or_overflowing_allocation_is_reported_not_used():
     assert try_alloc(1, 2 ** 30, 2 ** 30) == (True, -1.0)
 
 
+def test_one_failed_allocation_of_several_is_seen_and_all_are_released():
+    from fitsmc import _scratch as S
+
+    @numba.njit
+    def several(big):
+        a = S.zeros1(4)
+        b = S.zeros2(3, big)
+        c = S.zeros3(2, 2, 2)
+        a[3] = 1.0
+        c[1, 1, 1] = 2.0
+        bad = S.any_null((a, b, c))
+        each = (S.is_null(a), S.is_null(b), S.is_null(c))
+        x = a[3] + c[1, 1, 1]
+        if not bad:
+            # used (a store, then a load it may alias), so that LLVM cannot drop the allocation
+            # and assume it succeeded, which it may (and does) for memory that is never needed
+            b[2, big - 1] = 4.0
+            x += b[2, big - 1] + b[0, 0]
+        S.free_all((a, b, c))
+        return bad, each, x
+
+    assert several(5) == (False, (False, False, False), 7.0)
+    assert several(2 ** 62) == (True, (False, True, False), 3.0)
+
+
 def test_the_plant_on_local_scratch_is_the_plant_on_passed_scratch_bit_for_bit_and_compiles_nothing_new():
     arm, fric = _arm_and_friction()
     n = arm.mass.shape[0]

@@ -42,6 +42,12 @@ if JIT_DISABLED:
 
     def is_null(a):
         return False
+
+    def any_null(arrays):
+        return False
+
+    def free_all(arrays):
+        return None
 else:
     from llvmlite import ir
     from numba.core import cgutils, types
@@ -131,13 +137,51 @@ else:
 
         def codegen(context, builder, sig, args):
             ary = make_array(sig.args[0])(context, builder, args[0])
-            # LLVM may drop an allocation whose data is never used and then take this as False
-            # (allocation elision, legal in C); the loop uses its scratch, and its optimised IR
-            # keeps one compare per array (checked with inspect_llvm on an empty cache)
+            # LLVM may drop an allocation whose data is never needed and then take this as False
+            # (allocation elision, legal in C, and right: nothing needs that memory); in the
+            # loop's optimised IR 13 of the 14 scratch allocations remain, with their checks
+            # (inspect_llvm on an empty cache: 13 calloc, 26 free calls, error path and exit)
             addr = builder.ptrtoint(ary.data, context.get_value_type(types.intp))
             return builder.icmp_unsigned("==", addr, ir.Constant(addr.type, 0))
 
         return types.boolean(a), codegen
 
+    def _arrays(t):
+        return isinstance(t, types.BaseTuple) and len(t) >= 1 and all(isinstance(x, types.Array) for x in t)
 
-__all__ = ["zeros1", "zeros2", "zeros3", "free", "is_null"]
+    # one call for all of a kernel's scratch: 14 calls and a chain of 13 `or` branches were ~250
+    # numba-IR statements of the loop, typed, lowered and optimised on every first JIT
+    @intrinsic
+    def any_null(typingctx, arrays):
+        """True when the allocation of any array of the tuple ``arrays`` failed."""
+        if not _arrays(arrays):
+            return None
+
+        def codegen(context, builder, sig, args):
+            # (allocation elision as in is_null)
+            intp = context.get_value_type(types.intp)
+            out = ir.Constant(ir.IntType(1), 0)
+            for ty, val in zip(sig.args[0], cgutils.unpack_tuple(builder, args[0])):
+                addr = builder.ptrtoint(make_array(ty)(context, builder, val).data, intp)
+                out = builder.or_(out, builder.icmp_unsigned("==", addr, ir.Constant(intp, 0)))
+            return out
+
+        return types.boolean(arrays), codegen
+
+    @intrinsic
+    def free_all(typingctx, arrays):
+        """Release every array of the tuple ``arrays`` (each from :func:`zeros1` ... :func:`zeros3`)."""
+        if not _arrays(arrays):
+            return None
+
+        def codegen(context, builder, sig, args):
+            free_fn = _libc(builder, "free", ir.VoidType(), [cgutils.voidptr_t])
+            for ty, val in zip(sig.args[0], cgutils.unpack_tuple(builder, args[0])):
+                data = make_array(ty)(context, builder, val).data
+                builder.call(free_fn, [builder.bitcast(data, cgutils.voidptr_t)])
+            return context.get_dummy_value()
+
+        return types.none(arrays), codegen
+
+
+__all__ = ["zeros1", "zeros2", "zeros3", "free", "is_null", "any_null", "free_all"]

@@ -157,11 +157,8 @@ def local_plant_work(pw):
                       _scratch.zeros2(n, 3), _scratch.zeros2(n, 3), _scratch.zeros2(n, n),
                       _scratch.zeros2(n, n), _scratch.zeros1(n), _scratch.zeros2(8, 3))
     lw = PlantWork(arm, _scratch.zeros2(16, n), _scratch.zeros3(3, n, n), pw.stop)
-    ok = not (_scratch.is_null(arm.R) or _scratch.is_null(arm.o) or _scratch.is_null(arm.c)
-              or _scratch.is_null(arm.Iw) or _scratch.is_null(arm.om) or _scratch.is_null(arm.al)
-              or _scratch.is_null(arm.F) or _scratch.is_null(arm.N) or _scratch.is_null(arm.M)
-              or _scratch.is_null(arm.L) or _scratch.is_null(arm.h) or _scratch.is_null(arm.v3)
-              or _scratch.is_null(lw.buf) or _scratch.is_null(lw.mat))
+    ok = not _scratch.any_null((arm.R, arm.o, arm.c, arm.Iw, arm.om, arm.al, arm.F, arm.N, arm.M, arm.L, arm.h,
+                                arm.v3, lw.buf, lw.mat))
     if not ok:
         free_plant_work(lw)
     return lw, ok
@@ -171,20 +168,7 @@ def local_plant_work(pw):
 def free_plant_work(lw):
     """Release the scratch of :func:`local_plant_work` (not its end stops, which it borrowed)."""
     a = lw.arm
-    _scratch.free(a.R)
-    _scratch.free(a.o)
-    _scratch.free(a.c)
-    _scratch.free(a.Iw)
-    _scratch.free(a.om)
-    _scratch.free(a.al)
-    _scratch.free(a.F)
-    _scratch.free(a.N)
-    _scratch.free(a.M)
-    _scratch.free(a.L)
-    _scratch.free(a.h)
-    _scratch.free(a.v3)
-    _scratch.free(lw.buf)
-    _scratch.free(lw.mat)
+    _scratch.free_all((a.R, a.o, a.c, a.Iw, a.om, a.al, a.F, a.N, a.M, a.L, a.h, a.v3, lw.buf, lw.mat))
 
 
 @kernel(refcount=False, python=True)
