@@ -327,7 +327,8 @@ def _friction_eval(fric, pw, z, dt):
 
 # inlined at numba-IR level: one call site in the loop (and one in plant_step), so it is typed
 # once either way, and it has no compile unit of its own, whose optimisation and machine code
-# the loop's would only throw away (measured on the first JIT, below)
+# the loop's would only repeat (measured: the loop's first compile 55.65G -> 54.41G instructions
+# with _accel inlined so too, callgrind)
 @kernel(inline="always", refcount=False)
 def plant_solve(arm, fric, pw, q, qd, z, tau, dt, tf_out):
     """Compute one plant step from ``(q, qd, z)`` into ``pw`` (module docstring); no state change.
