@@ -117,32 +117,40 @@ else:
             return None
         return types.Array(types.float64, 3, "C")(d0, d1, d2), _calloc_codegen
 
+    def _is_null_bit(context, builder, ty, val):
+        """i1: the data pointer of array ``val`` (numba type ``ty``) is NULL."""
+        # LLVM may drop an allocation whose data is never needed and then take this as False
+        # (allocation elision, legal in C, and right: nothing needs that memory); in the loop's
+        # optimised IR 13 of the 14 scratch allocations remain, with their checks
+        # (inspect_llvm on an empty cache: 13 calloc, 26 free calls, error path and exit)
+        intp = context.get_value_type(types.intp)
+        addr = builder.ptrtoint(make_array(ty)(context, builder, val).data, intp)
+        return builder.icmp_unsigned("==", addr, ir.Constant(intp, 0))
+
+    def _free_one(context, builder, ty, val):
+        free_fn = _libc(builder, "free", ir.VoidType(), [cgutils.voidptr_t])
+        builder.call(free_fn, [builder.bitcast(make_array(ty)(context, builder, val).data, cgutils.voidptr_t)])
+
     @intrinsic
     def free(typingctx, a):
+        """Release an array of :func:`zeros1` ... :func:`zeros3` (free(NULL) is a no-op)."""
         if not isinstance(a, types.Array):
             return None
 
         def codegen(context, builder, sig, args):
-            ary = make_array(sig.args[0])(context, builder, args[0])
-            free_fn = _libc(builder, "free", ir.VoidType(), [cgutils.voidptr_t])
-            builder.call(free_fn, [builder.bitcast(ary.data, cgutils.voidptr_t)])
+            _free_one(context, builder, sig.args[0], args[0])
             return context.get_dummy_value()
 
         return types.none(a), codegen
 
     @intrinsic
     def is_null(typingctx, a):
+        """True when the allocation of ``a`` failed."""
         if not isinstance(a, types.Array):
             return None
 
         def codegen(context, builder, sig, args):
-            ary = make_array(sig.args[0])(context, builder, args[0])
-            # LLVM may drop an allocation whose data is never needed and then take this as False
-            # (allocation elision, legal in C, and right: nothing needs that memory); in the
-            # loop's optimised IR 13 of the 14 scratch allocations remain, with their checks
-            # (inspect_llvm on an empty cache: 13 calloc, 26 free calls, error path and exit)
-            addr = builder.ptrtoint(ary.data, context.get_value_type(types.intp))
-            return builder.icmp_unsigned("==", addr, ir.Constant(addr.type, 0))
+            return _is_null_bit(context, builder, sig.args[0], args[0])
 
         return types.boolean(a), codegen
 
@@ -158,12 +166,9 @@ else:
             return None
 
         def codegen(context, builder, sig, args):
-            # (allocation elision as in is_null)
-            intp = context.get_value_type(types.intp)
             out = ir.Constant(ir.IntType(1), 0)
             for ty, val in zip(sig.args[0], cgutils.unpack_tuple(builder, args[0])):
-                addr = builder.ptrtoint(make_array(ty)(context, builder, val).data, intp)
-                out = builder.or_(out, builder.icmp_unsigned("==", addr, ir.Constant(intp, 0)))
+                out = builder.or_(out, _is_null_bit(context, builder, ty, val))
             return out
 
         return types.boolean(arrays), codegen
@@ -175,13 +180,10 @@ else:
             return None
 
         def codegen(context, builder, sig, args):
-            free_fn = _libc(builder, "free", ir.VoidType(), [cgutils.voidptr_t])
             for ty, val in zip(sig.args[0], cgutils.unpack_tuple(builder, args[0])):
-                data = make_array(ty)(context, builder, val).data
-                builder.call(free_fn, [builder.bitcast(data, cgutils.voidptr_t)])
+                _free_one(context, builder, ty, val)
             return context.get_dummy_value()
 
         return types.none(arrays), codegen
-
 
 __all__ = ["zeros1", "zeros2", "zeros3", "free", "is_null", "any_null", "free_all"]
