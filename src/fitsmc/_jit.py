@@ -16,12 +16,15 @@ cfuncs).
 
 from __future__ import annotations
 
+import gc
 import hashlib
 import os
+import threading
 import warnings
 
 import numba
 from numba.core import config as _nbconfig
+from numba.core import event as _nbevent
 from numba.core.caching import FunctionCache
 from numba.core.registry import CPUDispatcher
 from numba.core.errors import NumbaExperimentalFeatureWarning
@@ -40,6 +43,52 @@ CACHE_KERNELS: bool = os.environ.get("FITSMC_JIT_CHILD") != "1"
 #: every :class:`LazyComponent` by ``"module:qualname:signature"`` of its step function
 #: (``LazyComponent.key``), so that the compile child finds the very object its parent reads
 COMPONENTS: dict = {}
+
+#: Python's generation-0 collection threshold while numba compiles (0: leave the collector alone)
+COMPILE_GC_THRESHOLD: int = 50_000
+
+
+class _CompileGC(_nbevent.Listener):
+    """Collects less often while numba holds its compiler lock: the generation-0 threshold is
+    :data:`COMPILE_GC_THRESHOLD` from the first ``numba:compiler_lock`` start to the last end
+    (nested and concurrent acquisitions are counted), then the thresholds before it again.
+
+    numba's compiler allocates millions of short-lived objects (IR nodes, deep copies of the
+    inlined callees' IR, type-inference records); at Python's default threshold of 700 the
+    collector ran 812 generation-0, 74 generation-1 and 7 full collections during the loop's
+    first compile and took 1.50-1.75 s of its 11.8-12.8 s (``gc.callbacks`` timestamps, kernel
+    scenario, empty cache); at 50,000 it ran 9 and 1 collections and took 0.18 s, and the young
+    objects in memory stay bounded by the threshold (disabling it left 400,000 more objects
+    alive at the compile's end).  A threshold a user set to 0 (no automatic collection) or
+    above this one is left as it is, and so is one changed during the compile."""
+
+    def __init__(self, threshold: int):
+        self.threshold = int(threshold)
+        self._lock = threading.Lock()
+        self._depth = 0
+        self._saved = None
+
+    def on_start(self, event):
+        with self._lock:
+            if self._depth == 0:
+                before = gc.get_threshold()
+                if 0 < before[0] < self.threshold:
+                    self._saved = before
+                    gc.set_threshold(self.threshold, *before[1:])
+            self._depth += 1
+
+    def on_end(self, event):
+        with self._lock:
+            self._depth -= 1
+            if self._depth == 0 and self._saved is not None:
+                if gc.get_threshold()[0] == self.threshold:
+                    gc.set_threshold(*self._saved)
+                self._saved = None
+
+
+COMPILE_GC = _CompileGC(COMPILE_GC_THRESHOLD)
+if not JIT_DISABLED and COMPILE_GC_THRESHOLD > 0:
+    _nbevent.register("numba:compiler_lock", COMPILE_GC)
 
 
 class _TwinCache(FunctionCache):
