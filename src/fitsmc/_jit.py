@@ -57,9 +57,10 @@ class _CompileGC(_nbevent.Listener):
     inlined callees' IR, type-inference records); at Python's default threshold of 700 the
     collector ran 812 generation-0, 74 generation-1 and 7 full collections during the loop's
     first compile and took 1.50-1.75 s of its 11.8-12.8 s (``gc.callbacks`` timestamps, kernel
-    scenario, empty cache); at 50,000 it ran 9 and 1 collections and took 0.18 s, and the young
-    objects in memory stay bounded by the threshold (disabling it left 400,000 more objects
-    alive at the compile's end).  A threshold a user set to 0 (no automatic collection) or
+    scenario, empty cache); at 50,000, 12 and 1 collections took 0.38-0.50 s (1.39 s at 700 in
+    the same phase), the process's peak memory went 274 -> 278 MB, and the young objects stay
+    bounded by the threshold (a disabled collector left 400,000 more objects alive at the
+    compile's end; 200,000 and 1,000,000 took no less time, 0.38-0.45 s).  A threshold a user set to 0 (no automatic collection) or
     above this one is left as it is, and so is one changed during the compile."""
 
     def __init__(self, threshold: int):
