@@ -137,6 +137,8 @@ def jit_lines(j: dict) -> list[str]:
                 + ", ".join(f"{k} {v:.1f}" for k, v in bd.items()) + ".  By numba's pipeline timings, lowering "
                 "(LLVM IR generation, optimisation and machine code) is about 60 % of it and type inference the "
                 "rest; every compile unit re-optimises the code it inlines, and `NUMBA_OPT` 1 to 3 change it by "
-                "under 5 %.  `make install` ends with `fitsmc warmup`, which puts every block and the loop into the "
+                "under 5 %.  Python's cyclic garbage collector runs at a generation-0 threshold of 50,000 while numba "
+                "compiles (`fitsmc._jit.COMPILE_GC`): at the default 700 it took 1.4-1.75 s of the loop's compile, "
+                "now about 0.4 s.  `make install` ends with `fitsmc warmup`, which puts every block and the loop into the "
                 "on-disk cache once (~30 s), so users and the test suite start from the cold-start figure above."]
     return out
