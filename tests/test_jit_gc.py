@@ -37,35 +37,33 @@ def _recording_intrinsic(seen):
     return probe
 
 
-def test_a_real_compile_runs_at_the_raised_threshold_and_restores_the_users(thresholds):
+def _probed_function(seen, fails):
+    probe = _recording_intrinsic(seen)
+    if fails:
+        @numba.njit(cache=False)
+        def f(x):
+            y = probe(x)
+            return y + "a"                           # a typing error, after the probe
+    else:
+        @numba.njit(cache=False)
+        def f(x):
+            return probe(x) + 1.0
+    return f
+
+
+@pytest.mark.parametrize("fails", [False, True], ids=["compiles", "typing-error"])
+def test_a_real_compile_runs_at_the_raised_threshold_and_restores_the_users(thresholds, fails):
     gc.set_threshold(700, 11, 12)
     seen = []
-    probe = _recording_intrinsic(seen)
-
-    @numba.njit(cache=False)
-    def f(x):
-        return probe(x) + 1.0
-
-    assert f(1.0) == 2.0
-    assert seen == [(COMPILE_GC_THRESHOLD, 11, 12)]
+    f = _probed_function(seen, fails)
+    if fails:
+        with pytest.raises(numba.core.errors.TypingError):
+            f(1.0)
+    else:
+        assert f(1.0) == 2.0
+    assert seen and all(s == (COMPILE_GC_THRESHOLD, 11, 12) for s in seen)
     assert gc.get_threshold() == (700, 11, 12)
     assert COMPILE_GC in _registered_listeners()
-
-
-def test_a_compile_that_fails_restores_the_threshold(thresholds):
-    gc.set_threshold(500, 10, 10)
-    seen = []
-    probe = _recording_intrinsic(seen)
-
-    @numba.njit(cache=False)
-    def g(x):
-        y = probe(x)
-        return y + "a"                               # a typing error, after the probe
-
-    with pytest.raises(numba.core.errors.TypingError):
-        g(1.0)
-    assert seen and all(s[0] == COMPILE_GC_THRESHOLD for s in seen)
-    assert gc.get_threshold() == (500, 10, 10)
 
 
 def test_nested_acquisitions_restore_once_at_the_outermost_end(thresholds):
