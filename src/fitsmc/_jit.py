@@ -54,18 +54,19 @@ class _CompileGC(_nbevent.Listener):
     (nested and concurrent acquisitions are counted), then the thresholds before it again.
 
     numba's compiler allocates millions of short-lived objects (IR nodes, deep copies of the
-    inlined callees' IR, type-inference records); at Python's default threshold of 700 the
+    inlined callees' IR, type-inference records).  At Python's default threshold of 700 the
     collector ran 812 generation-0, 74 generation-1 and 7 full collections during the loop's
-    first compile and took 1.50-1.75 s of its 11.8-12.8 s (``gc.callbacks`` timestamps, kernel
-    scenario, empty cache); at 50,000, 12 and 1 collections took 0.38-0.50 s (1.39 s at 700 in
-    the same phase), the process's peak memory went 274 -> 278 MB, and the young objects stay
-    bounded by the threshold (a disabled collector left 400,000 more objects alive at the
-    compile's end; 200,000 and 1,000,000 took no less time, 0.38-0.45 s).  A threshold a user set to 0 (no automatic collection) or
-    above this one is left as it is, and so is one changed during the compile."""
+    first compile and took 1.39-1.75 s of it (``gc.callbacks`` timestamps, kernel scenario,
+    empty cache, one process).  At 50,000: 12 and 1 collections, 0.38-0.50 s, peak memory of
+    the process 274 -> 278 MB, and the young objects stay bounded by the threshold (a disabled
+    collector left 400,000 more objects alive at the compile's end; 200,000 and 1,000,000 took
+    no less time, 0.38-0.45 s).  A threshold a user set to 0 (no automatic collection) or above
+    this one is left as it is, and so is one changed during the compile."""
 
     def __init__(self, threshold: int):
         self.threshold = int(threshold)
-        self._lock = threading.Lock()
+        # re-entrant: a gc callback that compiles would otherwise deadlock in on_start
+        self._lock = threading.RLock()
         self._depth = 0
         self._saved = None
 
