@@ -12,8 +12,7 @@ import pytest
 from numba.core import types
 from numba.extending import intrinsic
 
-from fitsmc import _jit
-from fitsmc._jit import COMPILE_GC_THRESHOLD, JIT_DISABLED, _CompileGC
+from fitsmc._jit import COMPILE_GC, COMPILE_GC_THRESHOLD, JIT_DISABLED, _CompileGC
 
 pytestmark = pytest.mark.skipif(JIT_DISABLED, reason="numba compiles nothing under NUMBA_DISABLE_JIT")
 
@@ -63,7 +62,8 @@ def test_a_real_compile_runs_at_the_raised_threshold_and_restores_the_users(thre
         assert f(1.0) == 2.0
     assert seen and all(s == (COMPILE_GC_THRESHOLD, 11, 12) for s in seen)
     assert gc.get_threshold() == (700, 11, 12)
-    assert COMPILE_GC in _registered_listeners()
+    # numba keeps its listeners by event kind (numba.core.event, no public query)
+    assert COMPILE_GC in numba.core.event._registered.get("numba:compiler_lock", ())
 
 
 def test_nested_acquisitions_restore_once_at_the_outermost_end(thresholds):
@@ -118,10 +118,3 @@ def test_concurrent_compiles_restore_after_the_last_one(thresholds):
     for t in ts:
         t.join()
     assert gc.get_threshold() == (700, 10, 10)
-
-
-COMPILE_GC = _jit.COMPILE_GC
-
-
-def _registered_listeners():
-    return list(numba.core.event._registered.get("numba:compiler_lock", ()))
