@@ -6,6 +6,8 @@ import sys
 
 import pytest
 
+from fitsmc.bench_report import TARGET_SOURCE, TARGETS, _met, target_text
+
 KEYS = ("kernel_steps_per_s", "numpy_ratio", "paper_run_s", "paper_converged", "jit_first_s", "cold_start_s",
         "batch_speedup", "step_latency_us", "kernel_vs_hand_fused", "machine")
 
@@ -21,7 +23,31 @@ def test_bench_quick_json(tmp_path):
         assert k in data, k
     assert data["kernel_steps_per_s"] > 0 and data["step_latency_us"] > 0
     assert data["details"]["batch"]["serial_equals_parallel"]
-    assert md.read_text().startswith("# Benchmarks")
+    text = md.read_text()
+    assert text.startswith("# Benchmarks")
+    # every target with the issue that set it, and "met" computed against that very target
+    assert set(data["targets"]) == set(TARGETS)
+    for k, t in data["targets"].items():
+        assert (t["op"], t["value"], t["source"]) == (*TARGETS[k], TARGET_SOURCE[k]), k
+        assert t["met"] == _met(k, data[k]), k
+    paper_row = next(ln for ln in text.splitlines() if ln.startswith("| paper run after JIT"))
+    assert f"| {target_text('paper_run_s', 's')} | {'yes' if _met('paper_run_s', data['paper_run_s']) else 'no'} |" in paper_row
+
+
+def test_every_target_names_its_issue():
+    assert set(TARGET_SOURCE) == set(TARGETS)
+    assert all(src.startswith("issue") for src in TARGET_SOURCE.values())
+    assert target_text("paper_run_s", "s") == "<= 0.15 s (issue 14; issue 4: <= 0.5 s)"
+
+
+@pytest.mark.parametrize("key, value, met", [
+    # the paper run against issue 14's 0.15 s: 0.2 s is a miss (issue 4's 0.5 s called it met)
+    ("paper_run_s", 0.2, False), ("paper_run_s", 0.15, True), ("paper_run_s", 0.149, True),
+    ("jit_first_s", 10.01, False), ("kernel_vs_hand_fused", 0.85, False), ("kernel_vs_hand_fused", 1.0, True),
+    ("paper_run_s", None, None),
+])
+def test_met_compares_with_the_open_target(key, value, met):
+    assert _met(key, value) is met
 
 
 @pytest.mark.skipif(__import__("shutil").which("objdump") is None, reason="needs binutils' objdump")

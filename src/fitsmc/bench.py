@@ -47,7 +47,7 @@ import numpy as np
 from .bench_jit import _FIRST_RESULT, _run_first_default, _run_first_result, bench_jit  # noqa: F401
 from .bench_montecarlo import (MONTECARLO_NOTE, _MC_PARTS, _cpu_s, bench_montecarlo,  # noqa: F401
                                montecarlo_lines, montecarlo_profile)
-from .bench_report import TARGETS, _met, markdown_table, peer_keys, peer_table  # noqa: F401
+from .bench_report import TARGET_SOURCE, TARGETS, _met, markdown_table, peer_keys, peer_table  # noqa: F401
 from .bench_scenarios import (KERNEL_GAINS, Q_FINAL, _batch_task, _batch_worker_init, _log,  # noqa: F401
                               _numpy_loop, _stats, bench_batch, bench_kernel, bench_numpy, bench_paper,
                               bench_peer_section, bench_step, kernel_scenario)
@@ -119,12 +119,10 @@ def run_bench(*, json_out: bool = False, markdown: str | None = None, quick: boo
         "kernel_vs_hand_fused": details["fused"]["kernel_vs_hand_fused"],
         "machine": machine(),
         "quick": quick,
-        "targets": {k: {"op": op, "value": v, "met": _met(k, None if k not in ("kernel_steps_per_s",) else ksps)}
-                    for k, (op, v) in TARGETS.items()},
         "details": details,
     }
-    for k in TARGETS:
-        result["targets"][k]["met"] = _met(k, result[k])
+    result["targets"] = {k: {"op": op, "value": v, "source": TARGET_SOURCE[k], "met": _met(k, result[k])}
+                         for k, (op, v) in TARGETS.items()}
     if peers:
         result.update(peer_keys(details["peers"]))
     if montecarlo:
@@ -145,7 +143,8 @@ def run_bench(*, json_out: bool = False, markdown: str | None = None, quick: boo
         for k in TARGETS:
             v = result[k]
             op, tgt = TARGETS[k]
-            print(f"{k:20s} {v if v is None else round(v, 4)!s:>14}   target {op} {tgt:g}   {'met' if result['targets'][k]['met'] else 'NOT met'}")
+            print(f"{k:20s} {v if v is None else round(v, 4)!s:>14}   target {op} {tgt:g} ({TARGET_SOURCE[k]})   "
+                  f"{'met' if result['targets'][k]['met'] else 'NOT met'}")
         print(f"{'paper_converged':20s} {result['paper_converged']!s:>14}")
         if peers:
             for k, e in details["peers"]["peers"].items():

@@ -263,7 +263,7 @@ def montecarlo_lines(mc: dict) -> str:
 
     parts = [one(b) for b in mc["batches"]]
     text = (f"Monte Carlo ({mc['config']}, controllers {', '.join(mc['controllers'])}; targets: 200 runs <= 12 s, "
-            f"1,000 <= 60 s on 2 cores): " + "; ".join(parts) + ".")
+            f"1,000 <= 60 s on 2 cores, issue 14): " + "; ".join(parts) + ".")
     if "network_before_s" in mc:
         text += (f"  The friction network was put into its on-disk cache before the batches "
                  f"({mc['network_before_s']:.3f} s: a training once per machine, a load after that).")

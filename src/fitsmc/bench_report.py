@@ -8,16 +8,36 @@ from __future__ import annotations
 
 from .bench_montecarlo import montecarlo_lines
 
+#: the target of each timed figure, ``key: (op, value)``; the issue that set it is :data:`TARGET_SOURCE`'s
 TARGETS = {
     "kernel_steps_per_s": (">=", 250_000.0),
     "numpy_ratio": (">=", 100.0),
-    "paper_run_s": ("<=", 0.5),
+    "paper_run_s": ("<=", 0.15),
     "jit_first_s": ("<=", 10.0),
     "cold_start_s": ("<=", 3.0),
     "batch_speedup": (">=", 1.7),
     "step_latency_us": ("<=", 5.0),
     "kernel_vs_hand_fused": (">=", 1.0),
 }
+#: where each target comes from: the issue that set it (a later issue's target replaces an earlier
+#: one's; the paper run's was issue 4's 0.5 s until issue 14 made it 0.15 s, and a report that still
+#: compared with 0.5 s said "met" of a run that misses the open target)
+TARGET_SOURCE = {
+    "kernel_steps_per_s": "issue 4",
+    "numpy_ratio": "issue 4",
+    "paper_run_s": "issue 14; issue 4: <= 0.5 s",
+    "jit_first_s": "issues 4, 14",
+    "cold_start_s": "issue 4",
+    "batch_speedup": "issue 4",
+    "step_latency_us": "issue 4",
+    "kernel_vs_hand_fused": "issue 14",
+}
+
+
+def target_text(key: str, unit: str) -> str:
+    """``"<= 0.15 s (issue 14; ...)"``: the target of ``key`` as the report prints it, with its issue."""
+    op, target = TARGETS[key]
+    return f"{op} {target:g} {unit} ({TARGET_SOURCE[key]})"
 
 
 def _met(key, value):
@@ -32,14 +52,12 @@ def markdown_table(result: dict) -> str:
     rows = []
 
     def row(name, key, stat, unit, fmt="{:,.0f}"):
-        val = result.get(key)
-        op, target = TARGETS[key]
-        met = _met(key, val)
+        met = _met(key, result.get(key))
         if stat is None:
-            rows.append(f"| {name} | n/a | | | {op} {target:g} {unit} | n/a |")
+            rows.append(f"| {name} | n/a | | | {target_text(key, unit)} | n/a |")
             return
         rows.append(f"| {name} | {fmt.format(stat['median'])} | {fmt.format(stat['min'])} | {fmt.format(stat['max'])} | "
-                    f"{op} {target:g} {unit} | {'yes' if met else 'no'} |")
+                    f"{target_text(key, unit)} | {'yes' if met else 'no'} |")
 
     row("kernel: plant steps/s (4 joints, LuGre, FIT-SMC, true state)", "kernel_steps_per_s", d["kernel"]["steps_per_s"], "steps/s")
     if d.get("numpy"):
@@ -57,7 +75,7 @@ def markdown_table(result: dict) -> str:
     b = d["batch"]
     pairs = b.get("speedup_pairs") or [b["speedup"]]
     rows.append(f"| batch: 64 runs, 1 vs 2 workers speed-up (median of {len(pairs)} alternating pairs) | "
-                f"{b['speedup']:.2f} | {min(pairs):.2f} | {max(pairs):.2f} | >= 1.7 | "
+                f"{b['speedup']:.2f} | {min(pairs):.2f} | {max(pairs):.2f} | {target_text('batch_speedup', 'x')} | "
                 f"{'yes' if _met('batch_speedup', b['speedup']) else 'no'} |")
     row("deployment step latency [us] (5 joints)", "step_latency_us", d["step"]["latency_us"], "us", "{:.2f}")
     m = result["machine"]
@@ -66,8 +84,8 @@ def markdown_table(result: dict) -> str:
         f"Measured by `fitsmc bench{' --peers' if d.get('peers') else ''}{' --montecarlo' if d.get('montecarlo') else ''} "
         f"--markdown docs/benchmarks.md` ({'quick' if result['quick'] else 'full'} mode) on "
         f"{m['cpu']}, {m['cores']} cores, Python {m['python']}, numpy {m['numpy']}, numba {m['numba']}, fitsmc {m['fitsmc']}. "
-        "Each figure is the median of the timed runs after a warm-up, with min and max; targets are from issue 4 "
-        "and are never asserted by tests.", "",
+        "Each figure is the median of the timed runs after a warm-up, with min and max; each target names the issue "
+        "that set it (a later issue's replaces an earlier one's), and none is asserted by tests.", "",
         "| figure | median | min | max | target | met |", "|---|---|---|---|---|---|",
     ]
     tail = ["", f"Paper run converged: **{result['paper_converged']}** (largest relative change of a Table 3 metric at a "
