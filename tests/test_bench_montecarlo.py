@@ -80,6 +80,19 @@ def test_markdown_line_names_how_the_workers_started():
     b = {"runs": 200, "workers": 2, "wall_s": 7.0, "cpu_s": 13.0, "cpu_s_per_run": 0.065, "failed": 0}
     mc = {"config": "configs/realistic.toml", "controllers": ["pid"], "targets_s": {"200": 12.0}}
     line = bench.montecarlo_lines({**mc, "batches": [{**b, "start_method": "fork"}]})
-    assert "200 runs: 7.0 s wall on 2 workers (fork), 0.065 CPU s/run (CPU / workers = 6.5 s; target 12 s: met)" in line
+    assert "200 runs: 7.0 s wall on 2 workers (fork), 0.065 CPU s/run (CPU / workers = 6.5 s; target 12 s wall: met)" in line
+    assert "targets: 200 runs <= 12 s of wall time on 2 cores, issue 14" in line
     # in one process there are no workers to start
     assert "workers (" not in bench.montecarlo_lines({**mc, "batches": [{**b, "workers": 1, "start_method": None}]})
+
+
+def test_montecarlo_target_is_judged_on_wall_time():
+    # 13 s of wall time misses a 12 s target even when the CPU spread over the workers (11.5 s)
+    # would fit in it: serial parts and a busy machine are what the user waits for too
+    b = {"runs": 200, "workers": 2, "wall_s": 13.0, "cpu_s": 23.0, "cpu_s_per_run": 0.115, "failed": 0}
+    mc = {"config": "configs/realistic.toml", "controllers": ["pid"], "targets_s": {"1000": 60.0, "200": 12.0},
+          "batches": [b]}
+    line = bench.montecarlo_lines(mc)
+    assert "(CPU / workers = 11.5 s; target 12 s wall: missed by 1.08x)" in line
+    assert "targets: 200 runs <= 12 s, 1,000 runs <= 60 s of wall time" in line
+    assert "targets: none" in bench.montecarlo_lines({**mc, "targets_s": {}})

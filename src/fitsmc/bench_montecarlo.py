@@ -252,18 +252,22 @@ def montecarlo_lines(mc: dict) -> str:
     def one(b):
         how = f" ({b['start_method']})" if b.get("start_method") else ""
         txt = f"{b['runs']:,} runs: {b['wall_s']:.1f} s wall on {b['workers']} workers{how}, {b['cpu_s_per_run']:.3f} CPU s/run"
-        # what idle cores would take: the CPU time spread over the workers
+        # what idle cores would take: the CPU time spread over the workers (context only: the
+        # target is the wall time the user waits for, serial parts and a busy machine included;
+        # judged by this figure, a batch whose wall time missed the target was reported as met)
         idle = b["cpu_s"] / b["workers"]
         txt += f" (CPU / workers = {idle:.1f} s"
         if str(b["runs"]) in tg:
             t = tg[str(b["runs"])]
-            txt += f"; target {t:g} s: {'met' if idle <= t else f'missed by {idle / t:.1f}x'}"
+            w = b["wall_s"]
+            txt += f"; target {t:g} s wall: {'met' if w <= t else f'missed by {w / t:.2f}x'}"
         txt += ")"
         return txt + (f", {b['failed']} failed" if b["failed"] else "")
 
     parts = [one(b) for b in mc["batches"]]
-    text = (f"Monte Carlo ({mc['config']}, controllers {', '.join(mc['controllers'])}; targets: 200 runs <= 12 s, "
-            f"1,000 <= 60 s on 2 cores, issue 14): " + "; ".join(parts) + ".")
+    targets = ", ".join(f"{int(k):,} runs <= {v:g} s" for k, v in sorted(tg.items(), key=lambda kv: int(kv[0])))
+    text = (f"Monte Carlo ({mc['config']}, controllers {', '.join(mc['controllers'])}; targets: "
+            f"{targets or 'none'} of wall time on 2 cores, issue 14): " + "; ".join(parts) + ".")
     if "network_before_s" in mc:
         text += (f"  The friction network was put into its on-disk cache before the batches "
                  f"({mc['network_before_s']:.3f} s: a training once per machine, a load after that).")
