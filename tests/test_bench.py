@@ -6,7 +6,7 @@ import sys
 
 import pytest
 
-from fitsmc.bench_report import TARGET_SOURCE, TARGETS, _met, target_text
+from fitsmc.bench_report import TARGET_SOURCE, TARGETS, _met, target_text, verdict
 
 KEYS = ("kernel_steps_per_s", "numpy_ratio", "paper_run_s", "paper_converged", "jit_first_s", "cold_start_s",
         "batch_speedup", "step_latency_us", "kernel_vs_hand_fused", "machine")
@@ -71,3 +71,8 @@ def test_perf_profile_annotates_dumped_machine_code_with_sample_counts(tmp_path)
     assert [(int(b[0]), b[-1]) for b in body] == [(0, "nop"), (2, "nop"), (1, "ret")]
     with pytest.raises(SystemExit, match="no dumped function"):
         pp.annotate(str(ips), str(tmp_path), "fused")
+
+
+def test_an_unmeasured_figure_is_neither_met_nor_missed():
+    # a quick run without the fused ratio (None) printed "NOT met" before
+    assert [verdict(_met("kernel_vs_hand_fused", v)) for v in (None, 0.85, 1.2)] == ["n/a", "NOT met", "met"]

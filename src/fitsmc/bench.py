@@ -47,7 +47,7 @@ import numpy as np
 from .bench_jit import _FIRST_RESULT, _run_first_default, _run_first_result, bench_jit  # noqa: F401
 from .bench_montecarlo import (MONTECARLO_NOTE, _MC_PARTS, _cpu_s, bench_montecarlo,  # noqa: F401
                                montecarlo_lines, montecarlo_profile)
-from .bench_report import TARGET_SOURCE, TARGETS, _met, markdown_table, peer_keys, peer_table  # noqa: F401
+from .bench_report import TARGET_SOURCE, TARGETS, _met, markdown_table, peer_keys, peer_table, verdict  # noqa: F401
 from .bench_scenarios import (KERNEL_GAINS, Q_FINAL, _batch_task, _batch_worker_init, _log,  # noqa: F401
                               _numpy_loop, _stats, bench_batch, bench_kernel, bench_numpy, bench_paper,
                               bench_peer_section, bench_step, kernel_scenario)
@@ -144,7 +144,7 @@ def run_bench(*, json_out: bool = False, markdown: str | None = None, quick: boo
             v = result[k]
             op, tgt = TARGETS[k]
             print(f"{k:20s} {v if v is None else round(v, 4)!s:>14}   target {op} {tgt:g} ({TARGET_SOURCE[k]})   "
-                  f"{'met' if result['targets'][k]['met'] else 'NOT met'}")
+                  f"{verdict(result['targets'][k]['met'])}")
         print(f"{'paper_converged':20s} {result['paper_converged']!s:>14}")
         if peers:
             for k, e in details["peers"]["peers"].items():

@@ -40,6 +40,12 @@ def target_text(key: str, unit: str) -> str:
     return f"{op} {target:g} {unit} ({TARGET_SOURCE[key]})"
 
 
+def verdict(met) -> str:
+    """The text output's word for :func:`_met`'s answer: ``met``, ``NOT met``, or ``n/a`` when the
+    figure was not measured in this mode or did not count (``None``: neither met nor missed)."""
+    return "n/a" if met is None else ("met" if met else "NOT met")
+
+
 def _met(key, value):
     op, target = TARGETS[key]
     if value is None:
