@@ -166,7 +166,7 @@ def _dynamics(arm, q, qd, tau):
     dyn.forward_kinematics(m, w, q)
     dyn.crba(m, w, M, True)
     dyn.rnea(m, w, qd, np.ones(n), 1.0, tq, True)
-    st_chol = dyn.cholesky_solve(M.copy(), np.ones(n), np.zeros((n, n)), x)
+    st_chol = dyn.ldl_solve(M.copy(), np.ones(n), np.zeros((n, n)), x)
     dyn.coriolis_matrix(m, w, qd, C, np.zeros((3, n)), np.zeros((3, n)), np.zeros((3, n)), np.zeros((3, n)),
                         np.zeros((n + 1, 3)))
     T, U = dyn.energy(m, w, q, qd)
@@ -177,7 +177,7 @@ def _dynamics(arm, q, qd, tau):
     return flat(M, tq, C, T, U, st, qdd, st_chol, x if st_chol == 0 else 0.0, c3, d3)
 
 
-@case("dynamics.forward_kinematics", "dynamics.crba", "dynamics.rnea", "dynamics.cholesky_solve", "dynamics.cholesky_substitute",
+@case("dynamics.forward_kinematics", "dynamics.crba", "dynamics.rnea", "dynamics.ldl_solve", "dynamics.ldl_substitute",
       "coriolis.coriolis_matrix", "dynamics.energy", "dynamics.forward_dynamics", "coriolis._cross",
       "dynamics._dot3")
 def arm_dynamics_edges():
@@ -189,10 +189,10 @@ def arm_dynamics_edges():
     return out
 
 
-@case("dynamics.forward_kinematics", "dynamics.crba", "dynamics.rnea", "dynamics.cholesky_solve",
+@case("dynamics.forward_kinematics", "dynamics.crba", "dynamics.rnea", "dynamics.ldl_solve",
       "coriolis.coriolis_matrix", "dynamics.energy", "dynamics.forward_dynamics")
 def arm_dynamics_zero_masses():
-    # M = 0: Cholesky reports "not positive definite" (status 1) instead of dividing by zero
+    # M = 0: the L D L^T solve reports "not positive definite" (status 1) instead of dividing by zero
     arm = massless(arm4())
     out = []
     for qd in (np.zeros(4), np.full(4, HUGE)):
@@ -200,25 +200,27 @@ def arm_dynamics_zero_masses():
     return out
 
 
-@case("dynamics.cholesky_solve", "dynamics.cholesky_substitute")
-def cholesky_tiny_and_huge_pivots():
-    # the factor keeps 1 / l_jj: pivots of 1e-300 and 1e300 (1 / sqrt within range), a coupled
-    # pair with a tiny pivot, a pivot of 2^-50 left by cancellation, and a refactorisation into a
+@case("dynamics.ldl_solve", "dynamics.ldl_substitute")
+def ldl_tiny_and_huge_pivots():
+    # the factor keeps 1 / d_j: pivots of 1e-300 and 1e300 (reciprocals within range), one below
+    # LDL_MIN_PIVOT (refused: status 1), a coupled pair with a tiny pivot, a pivot of 2^-50 left by
+    # cancellation, entries of 1e200 (no intermediate overflow), and a refactorisation into a
     # factor left by a failed one
     out = []
     for A in (np.diag([TINY, 1.0, 1e300, 1.0]), np.array([[TINY, 1e-150], [1e-150, 2.0]]),
-              np.array([[1.0, 0.5], [0.5, 0.25 + 2.0 ** -50]])):
+              np.array([[1.0, 0.5], [0.5, 0.25 + 2.0 ** -50]]), np.array([[1e200, 5e199], [5e199, 1e200]])):
         n = A.shape[0]
         L = np.full((n, n), np.nan)
         x = np.zeros(n)
-        st = dyn.cholesky_solve(A, np.ones(n), L, x)
+        st = dyn.ldl_solve(A, np.ones(n), L, x)
         y = np.zeros(n)
-        dyn.cholesky_substitute(L, np.ones(n), y)
+        dyn.ldl_substitute(L, np.ones(n), y)
         out += flat(st, x, y, np.tril(L))
     L = np.zeros((2, 2))
     x = np.zeros(2)
-    out.append(dyn.cholesky_solve(np.array([[1.0, 2.0], [2.0, 1.0]]), np.ones(2), L, x))   # fails: 1
-    out.append(dyn.cholesky_solve(np.array([[4.0, 2.0], [2.0, 5.0]]), np.ones(2), L, x))   # reuses L: 0
+    out.append(dyn.ldl_solve(np.array([[1.0, 2.0], [2.0, 1.0]]), np.ones(2), L, x))   # fails: 1
+    out.append(dyn.ldl_solve(np.diag([1.0, SUB]), np.ones(2), L, x))              # pivot < LDL_MIN_PIVOT: 1
+    out.append(dyn.ldl_solve(np.array([[4.0, 2.0], [2.0, 5.0]]), np.ones(2), L, x))   # reuses L: 0
     return out + flat(x, np.tril(L))
 
 

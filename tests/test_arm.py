@@ -304,7 +304,7 @@ def test_forward_dynamics_not_spd_status():
 
 
 @pytest.mark.parametrize("n", [1, 2, 4, 5, 7])
-def test_cholesky_solve_vs_numpy(n):
+def test_ldl_solve_vs_numpy(n):
     rng = np.random.default_rng(100 + n)
     L = np.zeros((n, n))
     x = np.zeros(n)
@@ -312,26 +312,37 @@ def test_cholesky_solve_vs_numpy(n):
         B = rng.normal(size=(n, n))
         A = B @ B.T + 0.1 * np.eye(n)
         b = rng.normal(size=n)
-        assert dyn.cholesky_solve(A, b, L, x) == 0
+        assert dyn.ldl_solve(A, b, L, x) == 0
         x_ref = ref.solve_spd(A, b)
         assert rel_err(x, x_ref) <= 1e-10 * np.linalg.cond(A)
-        # the factor's diagonal is stored as reciprocals (one division per column)
-        Lc = np.linalg.cholesky(A)
-        np.testing.assert_allclose(np.tril(L, -1), np.tril(Lc, -1), rtol=0, atol=1e-12 * np.abs(A).max())
-        np.testing.assert_allclose(np.diag(L) * np.diag(Lc), 1.0, rtol=1e-12)
-    # extreme but positive pivots: the reciprocal diagonal stays finite (1 / sqrt(s) lies in
-    # [5.6e-155, 4.5e161] for every positive finite s), the solve matches NumPy's
-    for d in (1e-300, 1e300):
+        # the factor against NumPy's A = C C^T: l_ij = c_ij / c_jj and d_j = c_jj^2, stored as
+        # u_ij = l_ij d_j below the diagonal and 1 / d_j on it
+        C = np.linalg.cholesky(A)
+        d = np.diag(C) ** 2
+        np.testing.assert_allclose(np.tril(L, -1), np.tril(C * np.diag(C)[None, :], -1), rtol=0,
+                                   atol=1e-12 * np.abs(A).max())
+        np.testing.assert_allclose(np.diag(L) * d, 1.0, rtol=1e-12)
+        # the substitution alone reuses the factor
+        y = np.zeros(n)
+        dyn.ldl_substitute(L, 2.0 * b, y)
+        np.testing.assert_allclose(y, 2.0 * x, rtol=1e-13, atol=1e-13 * np.abs(x).max())
+    # extreme but representable pivots: the reciprocal diagonal stays finite, the solve matches
+    # NumPy's; entries of 1e200 do not overflow an intermediate
+    for d0 in (1e-300, 1e300):
         A = np.eye(n)
-        A[0, 0] = d
-        assert dyn.cholesky_solve(A, np.ones(n), L, x) == 0
+        A[0, 0] = d0
+        assert dyn.ldl_solve(A, np.ones(n), L, x) == 0
         np.testing.assert_allclose(x, np.linalg.solve(A, np.ones(n)), rtol=1e-15)
-        assert np.all(np.isfinite(np.diag(L))) and np.diag(L)[0] == pytest.approx(d ** -0.5, rel=1e-15)
-    # indefinite, singular and NaN matrices are reported, not solved
-    for A in (np.diag(np.r_[np.ones(n - 1), -1.0]), np.zeros((n, n))):
-        assert ref.solve_spd(A, np.ones(n)) is None
-        assert dyn.cholesky_solve(A, np.ones(n), L, x) == 1
-    assert dyn.cholesky_solve(np.full((n, n), np.nan), np.ones(n), L, x) == 1
+        assert np.all(np.isfinite(np.diag(L))) and np.diag(L)[0] == pytest.approx(1.0 / d0, rel=1e-15)
+    A = 1e200 * (np.eye(n) + 0.5 * (np.ones((n, n)) - np.eye(n)) / n)
+    assert dyn.ldl_solve(A, np.ones(n), L, x) == 0
+    np.testing.assert_allclose(x, np.linalg.solve(A, np.ones(n)), rtol=1e-13)
+    # indefinite, singular, subnormal-pivot and NaN matrices are reported, not solved
+    for A in (np.diag(np.r_[np.ones(n - 1), -1.0]), np.zeros((n, n)), np.diag(np.r_[np.ones(n - 1), 5e-324])):
+        assert dyn.ldl_solve(A, np.ones(n), L, x) == 1
+    assert ref.solve_spd(np.diag(np.r_[np.ones(n - 1), -1.0]), np.ones(n)) is None
+    assert dyn.ldl_solve(np.full((n, n), np.nan), np.ones(n), L, x) == 1
+    assert dyn.LDL_MIN_PIVOT == 2.0 ** -1021 and np.isfinite(1.0 / dyn.LDL_MIN_PIVOT)
 
 
 # ============================================================================ 4-joint variant, payload

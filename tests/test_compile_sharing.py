@@ -3,7 +3,7 @@
 numba compiles a kernel once per argument type.  A controller's nominal model reaches its kernel
 as writable views of its packed parameters; the plant gets writable copies of its models
 (:func:`fitsmc.plant.kernel_model`), so one compiled forward kinematics, CRBA, RNEA and
-Cholesky solve serve both, and the plant's accuracy check (:func:`fitsmc.plant.check_step`)
+L D L^T solve serve both, and the plant's accuracy check (:func:`fitsmc.plant.check_step`)
 reuses the plant's compiled :func:`~fitsmc.arm.dynamics.forward_dynamics`.
 """
 
@@ -34,7 +34,7 @@ from fitsmc import plant as pl
 arm, f, kw = kernel_scenario(t_final=0.002)
 simulate(arm, f, **kw)
 names = {"forward_kinematics": dyn.forward_kinematics, "crba": dyn.crba, "rnea": dyn.rnea,
-         "cholesky_solve": dyn.cholesky_solve, "cholesky_substitute": dyn.cholesky_substitute,
+         "ldl_solve": dyn.ldl_solve, "ldl_substitute": dyn.ldl_substitute,
          "forward_dynamics": dyn.forward_dynamics, "stribeck": fr.stribeck, "_factor_solve": pl._factor_solve,
          "_friction_eval": pl._friction_eval, "_residual": pl._residual, "plant_solve": pl.plant_solve}
 print(json.dumps({k: [str(s) for s in v.signatures] for k, v in names.items()}))

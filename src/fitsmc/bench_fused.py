@@ -5,7 +5,7 @@ with ``feedback = "none"`` on the true state, plant step 0.1 ms, one control upd
 step) is coded here the way a competent numba programmer would write that one closed loop:
 one ``@njit`` function (:func:`fitsmc.bench_fused_kernel.fused_run`) whose body holds the step reference, FIT-SMC (Eqs. 27-37 as corrected
 in :mod:`fitsmc.controller.fitsmc`), the forward kinematics, CRBA and RNEA of the chain
-(Eq. 1), the Cholesky solves, the implicit LuGre friction solve (Eqs. 6-9, exact bristle
+(Eq. 1), the L D L^T solves, the implicit LuGre friction solve (Eqs. 6-9, exact bristle
 update, :mod:`fitsmc.friction`) and RK4 (:mod:`fitsmc.plant`), as loops over plain float64
 arrays: no tuples, no cfuncs, no function pointers, no calls, scratch allocated once per run.
 

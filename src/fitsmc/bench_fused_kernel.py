@@ -13,6 +13,7 @@ import numba
 import numpy as np
 
 from ._jit import JIT_DISABLED
+from .arm.dynamics import LDL_MIN_PIVOT
 
 #: per-link columns of the ``link`` array (the chain of :mod:`fitsmc.arm.chain`)
 L_OFFSET, L_ROT, L_POS, L_MASS, L_COM, L_INERTIA, L_ARMATURE = 0, 1, 10, 13, 14, 17, 26
@@ -486,21 +487,21 @@ def fused_run(link, world, fric, gains, q_final, x0, dt, n_steps, log_every, log
                     f2 += F2
                     # applied torque minus the held friction (pass -1: none) minus the bias
                     hb[i] = (tau[i] - tp[i] + 0.0) - (R[i, 0, 2] * n0 + R[i, 1, 2] * n1 + R[i, 2, 2] * n2)
-                # Cholesky M = L L^T (diagonal kept as 1 / l_jj) and the acceleration L^-T L^-1 hb
+                # M = L D L^T (fitsmc.arm.dynamics.ldl_solve: u_ij = l_ij d_j below the diagonal, 1 / d_j
+                # on it) and the acceleration L^-T D^-1 L^-1 hb
                 for j in range(n):
                     s = M[j, j]
                     for k in range(j):
-                        s -= L[j, k] * L[j, k]
-                    if not (s > 0.0):
+                        s -= (L[j, k] * L[k, k]) * L[j, k]
+                    if not (s >= LDL_MIN_PIVOT):
                         sing = True
                         break
-                    d = 1.0 / np.sqrt(s)
-                    L[j, j] = d
+                    L[j, j] = 1.0 / s
                     for i in range(j + 1, n):
                         s = M[i, j]
                         for k in range(j):
-                            s -= L[i, k] * L[j, k]
-                        L[i, j] = s * d
+                            s -= (L[i, k] * L[k, k]) * L[j, k]
+                        L[i, j] = s
                 if sing:
                     break
                 for i in range(n):
@@ -509,10 +510,10 @@ def fused_run(link, world, fric, gains, q_final, x0, dt, n_steps, log_every, log
                         s -= L[i, k] * kv[k]
                     kv[i] = s * L[i, i]
                 for i in range(n - 1, -1, -1):
-                    s = kv[i]
+                    s = 0.0
                     for k in range(i + 1, n):
-                        s -= L[k, i] * kv[k]
-                    kv[i] = s * L[i, i]
+                        s += L[k, i] * kv[k]
+                    kv[i] -= s * L[i, i]
                 if first:
                     # keep M(q0), its factor, tau - C qd0 - G and the free acceleration
                     for i in range(n):
@@ -576,17 +577,16 @@ def fused_run(link, world, fric, gains, q_final, x0, dt, n_steps, log_every, log
                     for j in range(n):
                         s = M[j, j]
                         for k in range(j):
-                            s -= LA[j, k] * LA[j, k]
-                        if not (s > 0.0):
+                            s -= (LA[j, k] * LA[k, k]) * LA[j, k]
+                        if not (s >= LDL_MIN_PIVOT):
                             sing = True
                             break
-                        d = 1.0 / np.sqrt(s)
-                        LA[j, j] = d
+                        LA[j, j] = 1.0 / s
                         for i in range(j + 1, n):
                             s = M[i, j]
                             for k in range(j):
-                                s -= LA[i, k] * LA[j, k]
-                            LA[i, j] = s * d
+                                s -= (LA[i, k] * LA[k, k]) * LA[j, k]
+                            LA[i, j] = s
                     if sing:
                         break
                     for i in range(n):
@@ -595,10 +595,10 @@ def fused_run(link, world, fric, gains, q_final, x0, dt, n_steps, log_every, log
                             s -= LA[i, k] * res[k]
                         res[i] = s * LA[i, i]
                     for i in range(n - 1, -1, -1):
-                        s = res[i]
+                        s = 0.0
                         for k in range(i + 1, n):
-                            s -= LA[k, i] * res[k]
-                        res[i] = s * LA[i, i]
+                            s += LA[k, i] * res[k]
+                        res[i] -= s * LA[i, i]
                     for i in range(n):
                         v[i] += res[i]
                         tp[i] = tf[i] + dtdv[i] * res[i]
@@ -610,10 +610,10 @@ def fused_run(link, world, fric, gains, q_final, x0, dt, n_steps, log_every, log
                             s -= L[i, k] * kv[k]
                         kv[i] = s * L[i, i]
                     for i in range(n - 1, -1, -1):
-                        s = kv[i]
+                        s = 0.0
                         for k in range(i + 1, n):
-                            s -= L[k, i] * kv[k]
-                        kv[i] = s * L[i, i]
+                            s += L[k, i] * kv[k]
+                        kv[i] -= s * L[i, i]
                     for i in range(n):
                         kv[i] = afree[i] - kv[i]
                         qs[i] = q[i]
@@ -646,10 +646,10 @@ def fused_run(link, world, fric, gains, q_final, x0, dt, n_steps, log_every, log
                     s -= LA[i, k] * res[k]
                 res[i] = s * LA[i, i]
             for i in range(n - 1, -1, -1):
-                s = res[i]
+                s = 0.0
                 for k in range(i + 1, n):
-                    s -= LA[k, i] * res[k]
-                res[i] = s * LA[i, i]
+                    s += LA[k, i] * res[k]
+                res[i] -= s * LA[i, i]
             for i in range(n):
                 v[i] += res[i]
             for it in range(7):
@@ -709,10 +709,10 @@ def fused_run(link, world, fric, gains, q_final, x0, dt, n_steps, log_every, log
                         s -= LA[i, k] * res[k]
                     res[i] = s * LA[i, i]
                 for i in range(n - 1, -1, -1):
-                    s = res[i]
+                    s = 0.0
                     for k in range(i + 1, n):
-                        s -= LA[k, i] * res[k]
-                    res[i] = s * LA[i, i]
+                        s += LA[k, i] * res[k]
+                    res[i] -= s * LA[i, i]
                 done = True
                 for i in range(n):
                     if not (abs(res[i]) <= 1e-8 * abs(v[i]) + 1e-9):
@@ -727,17 +727,16 @@ def fused_run(link, world, fric, gains, q_final, x0, dt, n_steps, log_every, log
                 for j in range(n):
                     s = M[j, j]
                     for k in range(j):
-                        s -= LA[j, k] * LA[j, k]
-                    if not (s > 0.0):
+                        s -= (LA[j, k] * LA[k, k]) * LA[j, k]
+                    if not (s >= LDL_MIN_PIVOT):
                         sing = True
                         break
-                    d = 1.0 / np.sqrt(s)
-                    LA[j, j] = d
+                    LA[j, j] = 1.0 / s
                     for i in range(j + 1, n):
                         s = M[i, j]
                         for k in range(j):
-                            s -= LA[i, k] * LA[j, k]
-                        LA[i, j] = s * d
+                            s -= (LA[i, k] * LA[k, k]) * LA[j, k]
+                        LA[i, j] = s
                 if sing:
                     break
                 for i in range(n):
@@ -746,10 +745,10 @@ def fused_run(link, world, fric, gains, q_final, x0, dt, n_steps, log_every, log
                         s -= LA[i, k] * res[k]
                     res[i] = s * LA[i, i]
                 for i in range(n - 1, -1, -1):
-                    s = res[i]
+                    s = 0.0
                     for k in range(i + 1, n):
-                        s -= LA[k, i] * res[k]
-                    res[i] = s * LA[i, i]
+                        s += LA[k, i] * res[k]
+                    res[i] -= s * LA[i, i]
                 for i in range(n):
                     v[i] += res[i]
             if sing:

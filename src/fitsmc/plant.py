@@ -54,7 +54,7 @@ class PlantWork(NamedTuple):
 
     arm: dyn.ArmWork
     buf: np.ndarray    # (16, n) friction solves, RK4 stages, the new state
-    mat: np.ndarray    # (3, n, n) M(q0), M(q0) + h diag(dT/dv) and its Cholesky factor (reciprocal diagonal)
+    mat: np.ndarray    # (3, n, n) M(q0), M(q0) + h diag(dT/dv) and its L D L^T factor (dynamics.ldl_solve)
     stop: np.ndarray   # (4, n) end stops: lower, upper [rad or m], stiffness, damping (0 = none)
 
 
@@ -113,7 +113,7 @@ def kernel_model(model):
     :class:`~fitsmc.arm.Arm`'s or a :class:`~fitsmc.friction.LuGre`'s own model is read-only.
     numba compiles a kernel once per argument type, and read-only differs from writable, so
     giving the plant writable arrays too makes the plant and the blocks share one compiled
-    forward kinematics, CRBA, RNEA, Cholesky solve and Stribeck curve (measured: about 4 s of
+    forward kinematics, CRBA, RNEA, L D L^T solve and Stribeck curve (measured: about 4 s of
     the first JIT).  The kernels never write a model.
     """
     return type(model)._make(np.array(a, dtype=np.float64, order="C") for a in model)
@@ -311,7 +311,7 @@ def _factor_solve(pw, dt, rhs, x):
         for j in range(n):
             A[i, j] = M[i, j]
         A[i, i] += dt * pw.buf[_DTDV, i]
-    return dyn.cholesky_solve(A, rhs, pw.mat[2], x)
+    return dyn.ldl_solve(A, rhs, pw.mat[2], x)
 
 
 @kernel(forceinline=True, refcount=False)
@@ -372,7 +372,7 @@ def plant_solve(arm, fric, pw, q, qd, z, tau, dt, tf_out):
             code = _accel(arm, w, q if first else qs, qd if first else vs, tau, zero if first else tp,
                           b[_AFREE] if first else kv, tmp, pw.stop)
             if first:
-                # M(q0) (kept), w.L = its Cholesky factor, w.h = tau + stops - C qd0 - G, a_free =
+                # M(q0) (kept), w.L = its L D L^T factor, w.h = tau + stops - C qd0 - G, a_free =
                 # M^-1 w.h; the end stops are a smooth force of (q, qd), integrated by RK4 with
                 # the rigid body
                 if code != 0:
@@ -393,7 +393,7 @@ def plant_solve(arm, fric, pw, q, qd, z, tau, dt, tf_out):
                     tp[i] = b[_TF, i] + b[_DTDV, i] * res[i]
                 # 2. RK4 on (q, qd) under tau and the predicted friction; stage 1 reuses M(q0)'s
                 # factor
-                dyn.cholesky_substitute(w.L, tp, kv)
+                dyn.ldl_substitute(w.L, tp, kv)
                 for i in range(n):
                     kv[i] = b[_AFREE, i] - kv[i]
                     qs[i] = q[i]
@@ -425,13 +425,13 @@ def plant_solve(arm, fric, pw, q, qd, z, tau, dt, tf_out):
         for j in range(n):
             s += M0[i, j] * (v[j] - vn[j])
         tmp[i] = -s
-    dyn.cholesky_substitute(LA, tmp, res)
+    dyn.ldl_substitute(LA, tmp, res)
     for i in range(n):
         v[i] += res[i]
     for it in range(NEWTON_ITERATIONS + 1):
         _friction_eval(fric, pw, z, dt)
         _residual(pw, vn, tp, dt, tmp)
-        dyn.cholesky_substitute(LA, tmp, res)
+        dyn.ldl_substitute(LA, tmp, res)
         done = True
         for i in range(n):
             if not (abs(res[i]) <= NEWTON_RTOL * abs(v[i]) + NEWTON_ATOL):

@@ -120,7 +120,7 @@ class ArmWork(NamedTuple):
     F: np.ndarray      # (n, 3) link inertial force
     N: np.ndarray      # (n, 3) link inertial moment about COM
     M: np.ndarray      # (n, n) mass matrix scratch
-    L: np.ndarray      # (n, n) Cholesky factor scratch (diagonal stored as 1 / l_jj, see cholesky_solve)
+    L: np.ndarray      # (n, n) L D L^T factor scratch (1 / d_j on the diagonal, see dynamics.ldl_solve)
     h: np.ndarray      # (n,) bias / rhs scratch
     v3: np.ndarray     # (8, 3) small vector scratch
 

@@ -334,18 +334,26 @@ def rnea(model, work, qd, qdd, gravity_scale, tau, include_actuator=True):
 
 
 # ----------------------------------------------------------------------------- linear solve
-@kernel(forceinline=True, refcount=False)
-def cholesky_solve(A, b, L, x):
-    """Solve ``A x = b`` for symmetric positive definite ``A`` (n small); returns 0 or 1 if not SPD.
+#: the smallest pivot :func:`ldl_solve` accepts: its reciprocal, stored in the factor, stays finite
+#: (1 / 2^-1021 = 2^1021); a positive pivot below it is a numerically singular matrix
+LDL_MIN_PIVOT = 2.0 ** -1021
 
-    ``L`` receives the Cholesky factor ``A = L L^T`` with its diagonal stored as reciprocals,
-    ``L[j, j] = 1 / l_jj``: every division of the factorisation and of the two substitutions
-    becomes a multiplication, one division per column remains (LAPACK's ``dpotf2`` likewise
-    scales each column by ``1 / l_jj``).  A plant step without a Newton iteration does 5
-    factorisations and 8 substitutions (4 of each in the RK4 stages' forward dynamics, one of
-    each for the friction predictor, one substitution for stage 1 and two for the corrector);
-    for n = 4 that was 94 divisions and is 20 now, and each Newton iteration adds one
-    factorisation and two substitutions, 22 divisions before and 4 now (issue 14).
+
+@kernel(forceinline=True, refcount=False)
+def ldl_solve(A, b, L, x):
+    """Solve ``A x = b`` for symmetric positive definite ``A`` (n small); returns 0, or 1 if a
+    pivot is not positive (or below :data:`LDL_MIN_PIVOT`, or NaN): ``A`` is not SPD.
+
+    The square-root-free Cholesky factorisation ``A = L D L^T`` (Golub & Van Loan, *Matrix
+    Computations*, 4th ed., Sec. 4.1), ``L`` unit lower triangular.  The factor array ``L``
+    holds ``u_ij = l_ij d_j`` below the diagonal and ``1 / d_j`` on it, so the factorisation has
+    one division per column and no square root, and the substitutions
+    (:func:`ldl_substitute`) none at all.  Why not ``L L^T``: its ``sqrt`` per column sits on the
+    plant step's critical path (each column waits for the previous one; five factorisations per
+    step, 20 square roots for n = 4); without them, measured with ``benchmarks/ab_trees.py`` on
+    this machine, the paper run took 2.5 % and the kernel scenario 1 % less time (issue 14).
+    Products are ordered ``(u_ik / d_k) u_jk`` so that no intermediate overflows where ``L
+    L^T``'s would not.
 
     Hand-written because numba's ``np.linalg.solve`` allocates and goes through LAPACK on every
     call: measured on this machine for n = 4, 0.55 us per call versus 0.06 us here, a cost paid
@@ -355,36 +363,37 @@ def cholesky_solve(A, b, L, x):
     for j in range(n):
         s = A[j, j]
         for k in range(j):
-            s -= L[j, k] * L[j, k]
-        if not (s > 0.0):
+            s -= (L[j, k] * L[k, k]) * L[j, k]
+        if not (s >= LDL_MIN_PIVOT):
             return 1
-        d = 1.0 / np.sqrt(s)
-        L[j, j] = d
+        L[j, j] = 1.0 / s
         for i in range(j + 1, n):
             s = A[i, j]
             for k in range(j):
-                s -= L[i, k] * L[j, k]
-            L[i, j] = s * d
-    cholesky_substitute(L, b, x)
+                s -= (L[i, k] * L[k, k]) * L[j, k]
+            L[i, j] = s
+    ldl_substitute(L, b, x)
     return 0
 
 
 @kernel(forceinline=True, refcount=False)
-def cholesky_substitute(L, b, x):
-    """Solve ``L L^T x = b`` with a Cholesky factor ``L`` of :func:`cholesky_solve` (lower
-    triangle used, reciprocal diagonal): forward then backward substitution (the second half of
-    :func:`cholesky_solve`, reused by the plant's Newton corrector with a factor it keeps)."""
+def ldl_substitute(L, b, x):
+    """Solve ``L D L^T x = b`` with a factor of :func:`ldl_solve` (its storage: ``u_ij = l_ij
+    d_j`` below the diagonal, ``1 / d_j`` on it): ``z = D^-1 L^-1 b`` forward, then ``x = L^-T z``
+    backward (the second half of :func:`ldl_solve`, reused by the plant with factors it keeps)."""
     n = b.shape[0]
+    # forward: y_i = b_i - sum_k l_ik y_k with l_ik y_k = u_ik z_k, z_k = y_k / d_k kept in x
     for i in range(n):
         s = b[i]
         for k in range(i):
             s -= L[i, k] * x[k]
         x[i] = s * L[i, i]
+    # backward: x_i = z_i - sum_k>i l_ki x_k, l_ki = u_ki / d_i
     for i in range(n - 1, -1, -1):
-        s = x[i]
+        s = 0.0
         for k in range(i + 1, n):
-            s -= L[k, i] * x[k]
-        x[i] = s * L[i, i]
+            s += L[k, i] * x[k]
+        x[i] -= s * L[i, i]
 
 
 @kernel(refcount=False, forceinline=True)
@@ -408,7 +417,7 @@ def forward_dynamics(model, work, q, qd, tau, qdd):
     rnea(model, work, qd, None, 1.0, work.h, True)
     for i in range(n):
         work.h[i] = tau[i] - work.h[i]
-    code = cholesky_solve(work.M, work.h, work.L, qdd)
+    code = ldl_solve(work.M, work.h, work.L, qdd)
     if code != 0:
         # M not positive definite: no acceleration (as before the bias skipped the zeroed qdd)
         for i in range(n):

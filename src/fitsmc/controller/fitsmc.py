@@ -120,7 +120,7 @@ def fitsmc_step(p, st, t, q_meas, est, ref, tf_hat, tau, fb, sig):
             return 1
     if fb_mode == 2:
         dyn.crba(arm, work, work.M, True)
-        if dyn.cholesky_solve(work.M, sliding, work.L, fb) != 0:
+        if dyn.ldl_solve(work.M, sliding, work.L, fb) != 0:
             return 2
     elif fb_mode == 1:
         for i in range(n):
