@@ -139,6 +139,10 @@ def sanity_checks(res: "SimResult", arm, known_finite=()) -> list:
     # ~8x slower (measured: 2.0 ms against 0.24 ms for the paper run's 50,001 x 4 log)
     qt = np.ascontiguousarray(res.q.T)
     q_min, q_max = qt.min(axis=1), qt.max(axis=1)
+    # released before the RMS temporaries below are made, so malloc hands them this block again:
+    # alive, each (K, n) temporary was fresh memory whose first touch faulted page by page
+    # (measured: the paper run's checks 3.3 -> 1.9 ms, the paper run 1.1 % faster, ab_trees)
+    del qt
     for j in range(res.n):
         lo, hi = lim[j]
         below, above = lo - q_min[j], q_max[j] - hi
