@@ -521,6 +521,35 @@ def test_the_log_is_one_allocation_of_c_contiguous_zeroed_series():
     assert make_log(0, 2, 0).sig.shape == (0, 1, 2)
 
 
+
+def test_every_value_a_result_holds_was_written_by_the_loop(monkeypatch, arm4):
+    """A NaN-filled log shows any sample, row or series that a result exposes and the loop did not
+    write (a zeroed one would pass it off as zeros): finished, decimated with the final sample,
+    diverged and stopped by a block error; the paper stack, configs/realistic.toml, a controller
+    without signals.  (Exposing one sample past the last written fails it.)"""
+    import fitsmc.simulation as S
+    from fitsmc import config as C
+    from fitsmc.loop import make_log
+    from fitsmc.paper import paper_config_path
+
+    monkeypatch.setattr(S, "make_log", lambda k, n, m: make_log(k, n, m, fill=np.nan))
+    runs = [ctc_run(arm4, t_final=0.0099, log_period=3e-4),                 # decimated, final sample
+            ctc_run(arm4, omega=1500.0, zeta=0.05, q_final=0.1, t_final=1.0, dt_plant=1e-3, throw=False),
+            simulate(arm4, LuGre(4), reference=Step(4, 0.0, 0.5), controller=ZeroTorque(4), t_final=0.005,
+                     dt_plant=1e-4),
+            simulate(arm4, LuGre(4), reference=Step(4, 0.0, 0.0), controller=FailingController(4, t_fail=0.0025),
+                     t_final=0.01, dt_plant=1e-4, throw=False)]
+    for path in (paper_config_path(), Path(fitsmc.__file__).parent / "configs" / "realistic.toml"):
+        d = config_to_dict(C.load_config(path))
+        d["sim"]["t_final"] = 0.02
+        runs.append(build(parse_config(d, source=str(path))).simulate())
+    assert [r.status for r in runs][:4] == ["ok", "diverged", "ok", "block error"]
+    for r in runs:
+        assert len(r.time) > 0
+        for k, v in all_arrays(r).items():
+            assert not np.any(np.isnan(v)), (r.config.get("name"), r.status, k)
+
+
 # the built-in ideal blocks' kernels behind steps of their own: called through their pointers
 
 

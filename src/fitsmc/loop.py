@@ -63,20 +63,23 @@ Log = namedtuple("Log", ("time", "q", "qd", "z", "tau", "friction", "ref", "q_me
                          "tau_cmd"))
 
 
-def make_log(n_samples: int, n: int, n_signals: int) -> Log:
-    """Zeroed :class:`Log` buffers: ``time`` (K,), ``ref`` (K, 3, n), ``obs`` (K, 2, n),
-    ``sig`` (K, max(k, 1), n), every other series (K, n).
+def make_log(n_samples: int, n: int, n_signals: int, fill: float = 0.0) -> Log:
+    """:class:`Log` buffers filled with ``fill``: ``time`` (K,), ``ref`` (K, 3, n), ``obs`` (K, 2,
+    n), ``sig`` (K, max(k, 1), n), every other series (K, n).
 
     The series are C-contiguous views of one allocation.  One buffer of the paper run's size
     (29 MB) gets transparent huge pages from NumPy (``madvise`` above 4 MB), twelve separate
     1.6 MB arrays do not: their first writes in the loop took one page fault per 4 kB (measured:
-    14 ms against 1.1 ms to touch 29 MB on this VM, most of the paper run's logging cost)."""
+    14 ms against 1.1 ms to touch 29 MB on this VM, most of the paper run's logging cost).
+    A result holds only samples the loop wrote whole (``tests/test_simulation.py`` runs it on a
+    NaN-filled log); an uninitialised buffer (``np.empty``) was not faster: the paper run read
+    1.015 of the zeroed one's time (``benchmarks/ab_trees.py``)."""
     K = int(n_samples)
     k = max(int(n_signals), 1)
     shapes = {f: (K, n) for f in Log._fields}
     shapes.update(time=(K,), ref=(K, 3, n), obs=(K, 2, n), sig=(K, k, n))
     sizes = [int(np.prod(shapes[f])) for f in Log._fields]
-    buf = np.zeros(sum(sizes))
+    buf = np.zeros(sum(sizes)) if fill == 0.0 else np.full(sum(sizes), float(fill))
     out, o = [], 0
     for f, size in zip(Log._fields, sizes):
         out.append(buf[o:o + size].reshape(shapes[f]))
