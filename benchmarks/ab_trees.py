@@ -52,9 +52,9 @@ SCENARIOS = ("kernel", "paper")
 # fitsmc resolves at run time (block registry, preset resources, the compile child)
 _IMPORT = re.compile(r"^(\s*)(from|import) fitsmc(\.|\b)", re.M)
 _MODULE_STRING = re.compile(r"""(["'])fitsmc\.(?=[a-z_]+(\.[a-z_]+)*\1)""")
-# strings that are names of things, not modules: kept (a saved network's format, pydantic's
-# model module)
-_KEEP = ("fitsmc.FrictionNN", "fitsmc.config\"")
+# a string that names a module but is not imported (pydantic's model module): kept; names with
+# capitals (a saved network's format, "fitsmc.FrictionNN") never match _MODULE_STRING
+_KEEP = ("fitsmc.config\"",)
 
 
 def rename_package(src: str, name: str) -> str:

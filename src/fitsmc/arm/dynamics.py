@@ -351,7 +351,7 @@ def ldl_solve(A, b, L, x):
     (:func:`ldl_substitute`) none at all.  Why not ``L L^T``: its ``sqrt`` per column sits on the
     plant step's critical path (each column waits for the previous one; five factorisations per
     step, 20 square roots for n = 4); without them, measured with ``benchmarks/ab_trees.py`` on
-    this machine, the paper run took 2.5 % and the kernel scenario 1 % less time (issue 14).
+    this machine, the paper run took 2.6 % and the kernel scenario 1.9 % less time (issue 14).
     Products are ordered ``(u_ik / d_k) u_jk`` so that no intermediate overflows where ``L
     L^T``'s would not.
 
