@@ -11,7 +11,7 @@ import pytest
 
 from fitsmc.estimator.nn import (
     FORMAT_VERSION, FrictionNN, NotFittedError, lm_jacobian, lm_residuals, lugre_training_data,
-    nn_forward_packed, nn_forward_with_weights, nn_hidden_packed, packed_layout,
+    nn_forward_packed, nn_forward_with_weights, nn_hidden_packed, nn_preactivation_packed, packed_layout,
     packed_output_layer, packed_size, train_default, validate_packed,
 )
 from fitsmc.friction import LuGre
@@ -163,6 +163,38 @@ def test_packed_kernels_match_reference(model, probe):
     np.testing.assert_allclose(out, y_ref, **TOL)
     np.testing.assert_allclose(out, model.predict(probe), **TOL)
     np.testing.assert_allclose(out_w, ya_ref, **TOL)
+
+
+@pytest.mark.parametrize("n_in", [1, 2, 3, 4])
+def test_packed_hidden_layer_for_any_input_count(n_in):
+    """The three-input path (scaled inputs in registers) and the general loop: both against the
+    NumPy reference, and bit for bit the per-neuron sums ``((b + W_0 x_0) + W_1 x_1) + ...``."""
+    rng = np.random.default_rng(n_in)
+    H = 7
+    lay = packed_layout(H, n_in)
+    p = np.zeros(packed_size(H, n_in))
+    p[0], p[1] = H, n_in
+    p[lay["W1"]] = rng.normal(0.0, 2.0, H * n_in)
+    p[lay["b1"]] = rng.normal(0.0, 1.0, H)
+    p[lay["Q"]] = rng.normal(0.0, 1.0, H)
+    p[lay["c"]] = 0.25
+    p[lay["x_min"]] = -rng.uniform(0.5, 2.0, n_in)
+    p[lay["x_max"]] = rng.uniform(0.5, 2.0, n_in)
+    X = np.vstack([rng.uniform(-3.0, 3.0, (40, n_in)), np.full((1, n_in), 1e300), np.full((1, n_in), -np.inf)])
+    _, P_ref = ref.packed_forward_ref(p, X)
+    W = p[lay["W1"]].reshape(H, n_in)
+    lo, hi = p[lay["x_min"]], p[lay["x_max"]]
+    P = np.empty(H)
+    for k, x in enumerate(X):
+        nn_hidden_packed(p, x, P)
+        np.testing.assert_allclose(P, P_ref[k], **TOL)
+        xs = np.clip((x - lo) * (2.0 / (hi - lo)) - 1.0, -1e100, 1e100)
+        pre = p[lay["b1"]].copy()
+        for i in range(n_in):
+            pre = pre + W[:, i] * xs[i]
+        Pre = np.empty(H)
+        nn_preactivation_packed(p, x, Pre)
+        np.testing.assert_array_equal(Pre, pre)
 
 
 def test_from_packed(model, probe):

@@ -159,17 +159,19 @@ def nn_block_step(p, st, t, q_meas, est, fb, truth, tf_hat):
     Qs = blob(st, NN_STATE.Q)
     Q0s = blob(st, NN_STATE.Q0)
     hidden_prev = blob(st, NN_STATE.hidden_prev)
+    adapt = started and zeta > 0.0 and h > 0.0
+    hz = h * zeta          # the step of Eq. 56, as (h zeta) (...) was evaluated inline
     for i in range(n):
         net = part(nets, i, net_len)
         Q = part(Qs, i, H)
         Q0 = part(Q0s, i, H)
         hid = part(hidden_prev, i, H)     # P of Eq. 23 (hidden-layer output) of the previous update
         # Eq. 56 (sign corrected) by forward Euler with the previous P and feedback w
-        if started and zeta > 0.0 and h > 0.0:
+        if adapt:
             w = fb[i]
             for j in range(H):
-                Q[j] -= h * zeta * (hid[j] * w + leak * (Q[j] - Q0[j]))
-            c[i] -= h * zeta * (w + leak * (c[i] - c0[i]))
+                Q[j] -= hz * (hid[j] * w + leak * (Q[j] - Q0[j]))
+            c[i] -= hz * (w + leak * (c[i] - c0[i]))
         v = est[OBS_QD, i]
         if mode == 0:
             z = truth[TRUTH_Z, i]

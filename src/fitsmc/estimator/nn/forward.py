@@ -114,11 +114,30 @@ def tansig_layer(a):
 
 
 @kernel(forceinline=True, refcount=False)
+def _scaled_input(p, oxmin, oxmax, x, i):
+    """Input ``i`` of ``x`` scaled to [-1, 1] by the packed ``x_min``/``x_max``, clamped to
+    ``+-INPUT_CLAMP`` (:func:`fitsmc.estimator.nn.packed.scale_inputs`)."""
+    lo = p[oxmin + i]
+    xs = (x[i] - lo) * (2.0 / (p[oxmax + i] - lo)) - 1.0
+    if xs > INPUT_CLAMP:
+        xs = INPUT_CLAMP
+    elif xs < -INPUT_CLAMP:
+        xs = -INPUT_CLAMP
+    return xs
+
+
+@kernel(forceinline=True, refcount=False)
 def nn_preactivation_packed(p, x, P_out):
     """Hidden-layer input ``W1 xs + b1`` (Eq. 23, before the activation) for one input ``x``
     (n_in,) into ``P_out`` (H,); ``xs`` is ``x`` scaled to [-1, 1] and clamped.
 
-    ``p`` is the packed vector (see module docstring).  No allocation, no validation.
+    ``p`` is the packed vector (see module docstring).  No allocation, no validation.  Each
+    neuron's sum is ``((b_j + W_j0 xs_0) + W_j1 xs_1) + ...``, in that order.  For the network's
+    three inputs (:data:`~fitsmc.estimator.nn.packed.N_INPUTS`) the scaled inputs stay in
+    registers and each sum in one, then one store per neuron; the general loop accumulates in
+    ``P_out``, whose every store the compiler must reload since it may alias ``p`` (measured, the
+    paper run's estimator update with 4 joints x 10 neurons: 411 -> ~330 ns with the adaptation's
+    hoisted step, bit for bit the same; ``tests/test_nn.py`` checks both paths against NumPy).
     """
     H = int(p[0])
     n = int(p[1])
@@ -126,16 +145,19 @@ def nn_preactivation_packed(p, x, P_out):
     ob = ow + H * n
     oxmin = ob + 2 * H + 1
     oxmax = oxmin + n
+    if n == 3:
+        x0 = _scaled_input(p, oxmin, oxmax, x, 0)
+        x1 = _scaled_input(p, oxmin, oxmax, x, 1)
+        x2 = _scaled_input(p, oxmin, oxmax, x, 2)
+        for j in range(H):
+            o = ow + 3 * j
+            P_out[j] = ((p[ob + j] + p[o] * x0) + p[o + 1] * x1) + p[o + 2] * x2
+        return
     for j in range(H):
         P_out[j] = p[ob + j]
     # scale each input once (the same sums, in the same order, as a per-neuron loop)
     for i in range(n):
-        lo = p[oxmin + i]
-        xs = (x[i] - lo) * (2.0 / (p[oxmax + i] - lo)) - 1.0
-        if xs > INPUT_CLAMP:
-            xs = INPUT_CLAMP
-        elif xs < -INPUT_CLAMP:
-            xs = -INPUT_CLAMP
+        xs = _scaled_input(p, oxmin, oxmax, x, i)
         for j in range(H):
             P_out[j] += p[ow + j * n + i] * xs
 
