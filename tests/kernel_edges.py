@@ -122,7 +122,8 @@ def friction_phi12():
     return flat([_phi12(x) for x in xs])
 
 
-@case("friction.lugre_step", "friction.bristle_torque", "friction.lugre_zdot", "friction.bristle_rate")
+@case("friction.lugre_step", "friction.bristle_torque", "friction.lugre_zdot", "friction.bristle_rate",
+      "friction.bristle_rate_g")
 def friction_lugre_at_the_bound():
     f = lugre3()
     m = f.model
@@ -565,7 +566,7 @@ def estimator_none_ideal():
     return out
 
 
-@case("compensation.lugre_observer_step", "compensation.lugre_observer_block_step", "compensation._advance_zhat",
+@case("compensation.lugre_observer_step", "compensation.lugre_observer_block_step", "compensation._lugre_copy",
       "compensation._lugre_rows")
 def estimator_lugre_observer_edges():
     out = []
@@ -574,7 +575,7 @@ def estimator_lugre_observer_edges():
     return out
 
 
-@case("compensation.nn_step", "compensation.nn_block_step", "compensation._advance_zhat", "forward.nn_forward_with_weights",
+@case("compensation.nn_step", "compensation.nn_block_step", "compensation._lugre_copy", "forward.nn_forward_with_weights",
       "forward.nn_hidden_packed")
 def estimator_nn_edges():
     # feedback w = 1e10 drives |Q| to ~1e10 per step: finite, or the 1e12 guard returns code 1
@@ -587,7 +588,8 @@ def estimator_nn_edges():
     return out
 
 
-@case("forward.nn_hidden_packed", "forward.nn_preactivation_packed", "forward.nn_output", "forward.nn_forward_packed",
+@case("forward.nn_hidden_packed", "forward.nn_preactivation_packed", "forward._scaled_input", "forward.nn_output",
+      "forward.nn_forward_packed",
       "forward.nn_forward_with_weights")
 def nn_forward_edges():
     p = _nets(1)[0].pack()

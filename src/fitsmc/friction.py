@@ -368,11 +368,17 @@ def bristle_torque(m, z_mean, zdot_mean, out):
 def bristle_rate(m, i, v, z):
     """Bristle rate dz/dt of joint ``i`` (Eq. 6) [rad/s]: ``v - sigma0 |v| z / g(v)``.
 
-    The one statement of Eq. 6: the plant's truth rows, the nominal LuGre copies of the
-    estimators and :meth:`LuGre.zdot` all call it.  (The exact update :func:`lugre_step` and
+    The one statement of Eq. 6: the plant's truth rows and :meth:`LuGre.zdot` call it, the
+    nominal LuGre copies of the estimators its form :func:`bristle_rate_g` with g(v) given.  (The exact update :func:`lugre_step` and
     :func:`lugre_held` integrate the same equation written as ``v - a z``, ``a = sigma0 |v| / g``.)
     """
-    return v - m.sigma0[i] * abs(v) * z / stribeck(m, i, v)
+    return bristle_rate_g(m, i, v, z, stribeck(m, i, v))
+
+
+@kernel(refcount=False)
+def bristle_rate_g(m, i, v, z, g):
+    """:func:`bristle_rate` with ``g = g(v)`` (Eq. 9) given, for a caller that has it already."""
+    return v - m.sigma0[i] * abs(v) * z / g
 
 
 @kernel(refcount=False)

@@ -25,7 +25,7 @@ import numpy as np
 from .._jit import component, kernel
 from ..blocks import ESTIMATOR_SIG, OBS_QD, TRUTH_TF, TRUTH_Z, TRUTH_ZDOT, Block, register
 from ..layout import Layout, blob, part, row
-from ..friction import LuGre, LuGreModel, _phi12, bristle_rate, stribeck
+from ..friction import LuGre, LuGreModel, _phi12, bristle_rate_g, stribeck
 from ..config.estimator import IdealEstimatorConfig, LuGreObserverConfig, NNEstimatorConfig, NoEstimatorConfig
 from . import nn as _nn
 
@@ -58,7 +58,10 @@ _ideal_c = component(ESTIMATOR_SIG)(ideal_step)
 LUGRE_ROWS = ("sigma0", "sigma1", "sigma2", "tau_coulomb", "tau_static", "omega_stribeck", "exponent", "enabled")
 
 LUGRE_PARAMS = Layout("estimator 'lugre_observer' params", rows=LUGRE_ROWS)
-LUGRE_STATE = Layout("estimator 'lugre_observer' state", scalars=("t_prev", "started"), rows=("z_hat", "v_prev"))
+#: ``g_prev`` is g(v_prev) (Eq. 9), computed for dz/dt at the previous update and reused by the
+#: bristle update of this one (:func:`_lugre_copy`)
+LUGRE_STATE = Layout("estimator 'lugre_observer' state", scalars=("t_prev", "started"),
+                     rows=("z_hat", "v_prev", "g_prev"))
 #: ``inputs`` 0 = paper (z, dz from the plant), 1 = observer; ``nets`` holds one packed net
 #: (:meth:`FrictionNN.pack`, ``net_size`` values) per joint
 NN_PARAMS = Layout("estimator 'nn' params", scalars=("inputs", "adapt_rate", "leakage", "net_size", "hidden_units"),
@@ -66,7 +69,7 @@ NN_PARAMS = Layout("estimator 'nn' params", scalars=("inputs", "adapt_rate", "le
 #: ``c`` and ``Q`` (hidden_units per joint) are the adapted output layer, ``c0`` and ``Q0`` the
 #: offline one, ``hidden_prev`` the previous hidden-layer output P (Eq. 23), ``features`` the
 #: net input (3)
-NN_STATE = Layout("estimator 'nn' state", scalars=("t_prev", "started"), rows=("z_hat", "v_prev", "c", "c0"),
+NN_STATE = Layout("estimator 'nn' state", scalars=("t_prev", "started"), rows=("z_hat", "v_prev", "g_prev", "c", "c0"),
                   blobs=("features", "Q", "Q0", "hidden_prev"))
 
 
@@ -82,17 +85,29 @@ def _lugre_values(f: LuGre) -> dict:
     return {name: getattr(f, name) for name in LUGRE_ROWS}
 
 
-@kernel(refcount=False)
-def _advance_zhat(m, i, z, v, h):
-    """Exact bristle update of the nominal copy over ``h`` with ``v`` held; returns z_new."""
-    if m.enabled[i] == 0.0:
-        return z
+@kernel(forceinline=True, refcount=False)
+def _lugre_copy(m, i, z_hat, v_prev, g_prev, started, v, h):
+    """One update of joint ``i``'s nominal LuGre copy: ``z_hat`` advanced exactly over ``h`` with
+    the previous velocity held (Eq. 6 as :func:`fitsmc.friction.lugre_step`), then dz/dt at the
+    new velocity ``v`` (Eq. 6); returns ``(z, dz/dt)`` and keeps ``v`` and g(v) for the next update.
+
+    g(v_prev) is the g(v) of the previous update's dz/dt (``g_prev``), not computed again: one
+    ``exp`` per joint and update fewer, the same numbers bit for bit (paper run, 4 joints:
+    ``benchmarks/ab_trees.py``, see docs/benchmarks.md)."""
     g = stribeck(m, i, v)
-    a = m.sigma0[i] * abs(v) / g
-    if h > 0.0:
-        phi1, _ = _phi12(a * h)
-        z = z + (v - a * z) * h * phi1
-    return z
+    gp = g_prev[i] if started else g
+    vp = v_prev[i] if started else v
+    z = z_hat[i]
+    if m.enabled[i] != 0.0:
+        a = m.sigma0[i] * abs(vp) / gp
+        if h > 0.0:
+            phi1, _ = _phi12(a * h)
+            z = z + (vp - a * z) * h * phi1
+    zd = bristle_rate_g(m, i, v, z, g)
+    z_hat[i] = z
+    v_prev[i] = v
+    g_prev[i] = g
+    return z, zd
 
 
 @kernel(refcount=False)
@@ -104,14 +119,10 @@ def lugre_observer_step(p, st, t, est, tf_hat):
     h = t - st[LUGRE_STATE.t_prev] if started else 0.0
     z_hat = row(st, LUGRE_STATE.z_hat, n)
     v_prev = row(st, LUGRE_STATE.v_prev, n)
+    g_prev = row(st, LUGRE_STATE.g_prev, n)
     for i in range(n):
         v = est[OBS_QD, i]
-        zp = z_hat[i]
-        vp = v_prev[i] if started else v
-        z = _advance_zhat(m, i, zp, vp, h)
-        zd = bristle_rate(m, i, v, z)
-        z_hat[i] = z
-        v_prev[i] = v
+        z, zd = _lugre_copy(m, i, z_hat, v_prev, g_prev, started, v, h)
         tf_hat[i] = (m.sigma0[i] * z + m.sigma1[i] * zd + m.sigma2[i] * v) * m.enabled[i]
     st[LUGRE_STATE.t_prev] = t
     st[LUGRE_STATE.started] = 1.0
@@ -153,6 +164,7 @@ def nn_block_step(p, st, t, q_meas, est, fb, truth, tf_hat):
     h = t - st[NN_STATE.t_prev] if started else 0.0
     z_hat = row(st, NN_STATE.z_hat, n)
     v_prev = row(st, NN_STATE.v_prev, n)
+    g_prev = row(st, NN_STATE.g_prev, n)
     c = row(st, NN_STATE.c, n)
     c0 = row(st, NN_STATE.c0, n)
     x = blob(st, NN_STATE.features)
@@ -176,13 +188,9 @@ def nn_block_step(p, st, t, q_meas, est, fb, truth, tf_hat):
         if mode == 0:
             z = truth[TRUTH_Z, i]
             zd = truth[TRUTH_ZDOT, i]
+            v_prev[i] = v
         else:
-            zp = z_hat[i]
-            vp = v_prev[i] if started else v
-            z = _advance_zhat(m, i, zp, vp, h)
-            zd = bristle_rate(m, i, v, z)
-            z_hat[i] = z
-        v_prev[i] = v
+            z, zd = _lugre_copy(m, i, z_hat, v_prev, g_prev, started, v, h)
         x[0] = z
         x[1] = zd
         x[2] = v
