@@ -238,3 +238,57 @@ def test_a_kernel_declared_uncached_is_not_cached_nor_its_twin():
     k = kernel(cache=False)(f)
     assert isinstance(k._cache, NullCache) and isinstance(k._public()._cache, NullCache)
     assert k(np.array([4.0])) == 4.0
+
+
+def test_a_resolved_entry_exists_only_for_one_overload_and_computes_what_the_dispatcher_does():
+    import numba
+
+    from fitsmc._jit import resolved_entry
+
+    @numba.njit
+    def axpy(a, x):
+        return a * x + 1.0
+
+    assert resolved_entry(axpy) is None               # nothing compiled yet
+    x = np.arange(4.0)
+    ref = axpy(2.0, x)
+    entry = resolved_entry(axpy)
+    assert entry is not None
+    np.testing.assert_array_equal(entry(2.0, x), ref)
+    axpy(2, np.arange(4))                             # a second overload (int64)
+    assert resolved_entry(axpy) is None
+    assert resolved_entry(axpy.py_func) is None       # a plain function (NUMBA_DISABLE_JIT)
+
+
+def test_the_loops_later_chunks_go_through_the_entry_point(monkeypatch):
+    """Every chunk after the first calls the overload the first resolved to, not the dispatcher;
+    the run is the one-call run bit for bit (test_simulation's chunk test covers the rest)."""
+    import math
+
+    import fitsmc.simulation as S
+    from fitsmc.bench_scenarios import kernel_scenario
+
+    calls = {"dispatcher": 0, "entry": 0}
+    real = S.resolved_entry
+
+    def disp(*a):
+        calls["dispatcher"] += 1
+        return run_loop(*a)
+
+    def resolved(d):
+        e = real(run_loop)
+        assert e is not None
+
+        def counted(*a):
+            calls["entry"] += 1
+            return e(*a)
+        return counted
+
+    arm, fr, kw = kernel_scenario(t_final=0.01)
+    one = S.simulate(arm, fr, chunk_wall_time=math.inf, **kw)
+    monkeypatch.setattr(S, "run_loop", disp)
+    monkeypatch.setattr(S, "resolved_entry", resolved)
+    chunked = S.simulate(arm, fr, chunk_wall_time=1e-12, **kw)
+    assert calls["dispatcher"] == 1 and calls["entry"] == chunked.meta["kernel_calls"] - 1 > 10
+    for k in ("q", "qd", "z", "tau"):
+        np.testing.assert_array_equal(getattr(one, k), getattr(chunked, k))

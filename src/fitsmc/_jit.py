@@ -207,6 +207,22 @@ def kernel(fn=None, *, refcount: bool = True, python: bool = False, **kw):
     return wrap(fn) if fn is not None else wrap
 
 
+def resolved_entry(disp):
+    """The compiled CPython entry point of ``disp`` when it holds exactly one overload, else None.
+
+    For a caller that has just called ``disp`` with some arguments and calls it again with
+    arguments of the same types (the simulation loop's later chunks): the dispatcher resolved
+    the first call to that one overload (or compiled a second), and its entry point unboxes the
+    same arguments without the dispatcher's typing of each (measured, the paper run's 14
+    arguments with 18 block functions in tuples: 83 us per call through the dispatcher, 20 us
+    through the entry point).  None under ``NUMBA_DISABLE_JIT`` and for a dispatcher with
+    several overloads, whose callers then keep calling the dispatcher."""
+    overloads = getattr(disp, "overloads", None)
+    if not overloads or len(overloads) != 1:
+        return None
+    return next(iter(overloads.values())).entry_point
+
+
 def source_stamp(fn):
     """``(mtime, size)`` of the file that defines ``fn`` (numba's cache stamp), or None."""
     try:

@@ -17,6 +17,7 @@ import types
 import numpy as np
 
 from . import jit_parallel
+from ._jit import resolved_entry
 from .blocks import BLOCK_ORDER, truth_rows_read
 from .control import inline_codes, make_bus
 from .loop import (CHUNK_WALL_TIME, DIVERGENCE_LIMIT, ICONF_SIZE, LOG_FINITE, ST_BCODE, ST_BLOCK, ST_CODE, ST_FINITE,
@@ -392,8 +393,18 @@ def simulate(arm, friction, *, reference, controller, observer=None, estimator=N
                    joint_limits=joint_stops is not None)
         n_calls = 1
     else:
+        entry = []
+
         def call(iconf):
-            return run_loop(model, fmodel, pw, q, qd, z, steps, params, states, bus, iconf, fconf, log, status)
+            # the first chunk through the dispatcher, the later ones (the same argument types)
+            # through the overload it resolved to (_jit.resolved_entry)
+            if entry:
+                return entry[0](model, fmodel, pw, q, qd, z, steps, params, states, bus, iconf, fconf, log, status)
+            code = run_loop(model, fmodel, pw, q, qd, z, steps, params, states, bus, iconf, fconf, log, status)
+            fast = resolved_entry(run_loop)
+            if fast is not None:
+                entry.append(fast)
+            return code
 
         _code, n_calls = drive_chunks(call, n_ctl=n_ctl, n_sub=n_sub, log_every=log_every, status=status, bar=bar,
                                       chunk_wall_time=chunk_wall_time, extra=inline_codes(blocks))
