@@ -248,3 +248,52 @@ def test_ideal_compensation_is_the_true_friction(arm):
     K = len(r.time) - 1
     np.testing.assert_allclose(r.friction_hat[:K], fr.torque(r.qd[:K], r.z[:K]), rtol=0, atol=1e-9)
     assert r.meta["reads_truth"] == ["observer", "estimator"]
+
+
+# ============================================================================ the nominal copies
+@pytest.mark.parametrize("kind", ["lugre_observer", "nn"])
+def test_nominal_lugre_copy_advances_with_the_previous_velocitys_stribeck_value(kind):
+    """The copy keeps g(v) of each update's dz/dt for the next update's bristle step (one exp
+    fewer); update by update its z_hat must be the exact update of tests/reference/lugre_ref.py
+    with g evaluated afresh at the held (previous) velocity, and T_F_hat (LuGre observer) Eq. 8
+    at the new velocity.  A stale or misplaced cached value (another joint's, this update's
+    velocity's) moves z_hat by far more than the tolerance."""
+    try:
+        from reference import lugre_ref as ref
+    except ImportError:  # pragma: no cover - run from the repository root as a package
+        from tests.reference import lugre_ref as ref
+    from fitsmc.estimator import compensation as comp
+
+    fr = LuGre(3, exponent=[1.0, 2.0, 1.5])
+    if kind == "nn":
+        net = train_default(LuGre(1), seed=0, duration=2.0, max_samples=400)
+        blk = NNCompensation([net] * 3, fr, adapt_rate=0.0)
+        z_row = comp.NN_STATE.z_hat
+    else:
+        blk = LuGreObserver(fr)
+        z_row = comp.LUGRE_STATE.z_hat
+    p = np.ascontiguousarray(blk.params(), dtype=np.float64)
+    s = np.ascontiguousarray(blk.initial_state(np.zeros(3)), dtype=np.float64)
+    rng = np.random.default_rng(5)
+    vs = np.vstack([np.zeros(3), rng.uniform(-3.0, 3.0, (60, 3)), np.zeros((3, 3)), rng.normal(0.0, 1e-3, (20, 3))])
+    truth = np.zeros((5, 3))
+    tfh = np.zeros(3)
+    z = np.zeros(3)
+    v_prev = vs[0]
+    h = 1e-3
+    for k, v in enumerate(vs):
+        est = np.zeros((2, 3))
+        est[1] = v
+        assert blk.kernel(p, s, k * h, np.zeros(3), est, np.zeros(3), truth, tfh) == 0
+        for i in range(3):
+            par = dict(sigma0=fr.sigma0[i], tau_c=fr.tau_coulomb[i], tau_s=fr.tau_static[i],
+                       omega_s=fr.omega_stribeck[i], k=fr.exponent[i])
+            if k > 0:
+                z[i] = ref.step(v_prev[i], z[i], h, **par)[0]
+            if kind == "lugre_observer":
+                zd = ref.zdot(v[i], z[i], **par)
+                want = fr.sigma0[i] * z[i] + fr.sigma1[i] * zd + fr.sigma2[i] * v[i]
+                assert tfh[i] == pytest.approx(want, rel=1e-11, abs=1e-13)
+        o = z_row[0] + z_row[1] * 3          # the row's start (fitsmc.layout.row)
+        np.testing.assert_allclose(s[o:o + 3], z, rtol=1e-11, atol=1e-16)
+        v_prev = v
