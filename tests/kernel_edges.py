@@ -32,6 +32,7 @@ import numpy as np
 
 import fitsmc
 from fitsmc import observer as obs
+from fitsmc import friction as frm
 from fitsmc import plant as pl
 from fitsmc import reference as refm
 from fitsmc import sensors as sen
@@ -273,7 +274,8 @@ def _plant(arm, fric, q, qd, z, tau, dt):
 
 
 @case("plant.plant_truth", "plant.plant_solve", "plant.plant_commit", "plant.plant_step", "plant._accel",
-      "plant._friction_eval", "plant._residual", "plant._factor_solve", "friction.lugre_held", "friction._phi12_d")
+      "plant._friction_eval", "plant._residual", "plant._factor_solve", "friction.lugre_held", "friction._phi12_d",
+      "friction.lugre_velocity_terms", "friction.lugre_held_from_terms", "friction.lugre_held_cached")
 def plant_edges():
     arm = arm4()
     fric = LuGre(4, exponent=[1.0, 2.0, 1.5, 1.0], enabled=[True, True, True, False])
@@ -284,6 +286,20 @@ def plant_edges():
             for dt in (0.0, TINY, 1e-4):
                 out += _plant(arm, fric, np.zeros(4), qd, z, np.zeros(4), dt)
     return out
+
+
+@case("friction.lugre_held_cached", "friction.lugre_velocity_terms", "friction.lugre_held_from_terms",
+      nonfinite="a NaN velocity propagates; the empty cache and its disabled joint hold NaN")
+def friction_held_cache():
+    # misses, hits (a repeated velocity, +0 after -0), a NaN velocity (never a hit), a disabled joint
+    fric = LuGre(3, exponent=[1.0, 2.0, 1.5], enabled=[True, True, False])
+    cache = np.full((9, 3), np.nan)
+    out = []
+    for v in (0.0, -0.0, 0.0, TINY, TINY, -HUGE, -HUGE, np.nan, np.nan, 1.0, SUB):
+        for dt in (1e-4, 1e-4):
+            for i in range(3):
+                out += flat(frm.lugre_held_cached(fric.model, i, v, 0.5 * fric.z_bound()[i], dt, cache))
+    return out + flat(cache)
 
 
 @case("plant.stop_torque", "plant.plant_solve", "plant.plant_step", "plant._accel")
@@ -898,6 +914,8 @@ def _scratch_probe():
 
     from fitsmc import _scratch as S
 
+    cache_row = pl.PLANT_CACHE
+
     @numba.njit
     def probe(n, pw):
         # every array zeroed at its shape, written and read back, freed; the plant's own
@@ -926,7 +944,12 @@ def _scratch_probe():
         s = 0.0
         for i in range(lw.buf.shape[0]):
             for j in range(lw.buf.shape[1]):
-                s += lw.buf[i, j]
+                x = lw.buf[i, j]
+                # zeroed, but the friction cache's velocities: NaN (nothing cached)
+                if i == cache_row:
+                    out[9] += 1.0 if x != x else 0.0
+                else:
+                    s += x
         out[6] = s
         out[7] = lw.stop[2, 0]
         loopm.free_plant_work(lw)

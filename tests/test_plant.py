@@ -288,3 +288,48 @@ if __name__ == "__main__" and "--update-table3" in sys.argv:
     data["table3"] = {j: {k: round(v, 6) for k, v in row.items()} for j, row in paper_table3().items()}
     GOLDEN_TABLE3.write_text(json.dumps(data, indent=2) + "\n")
     print(f"wrote {GOLDEN_TABLE3}; add a 'history' line saying why it changed")
+
+
+# ============================================================================ the friction cache
+def test_cached_held_friction_is_lugre_held_bit_for_bit():
+    """lugre_held_cached: a miss computes and keeps the velocity terms, a hit (the same velocity,
+    +0 after -0) reuses them; either way lugre_held's numbers exactly; NaN never hits."""
+    from fitsmc.friction import LUGRE_CACHE_ROWS, lugre_held_cached
+
+    fric = LuGre(3, exponent=[1.0, 2.0, 1.5], enabled=[True, True, False])
+    zb = fric.z_bound()
+    cache = np.full((LUGRE_CACHE_ROWS, 3), np.nan)
+    for v in (0.3, 0.3, -0.0, 0.0, -2.5, -2.5, 1e-12, np.nan, np.nan, 0.3):
+        for i in range(3):
+            for z0 in (0.0, 0.6 * zb[i], -zb[i]):
+                got = lugre_held_cached(fric.model, i, v, z0, 1e-4, cache)
+                want = lugre_held(fric.model, i, v, z0, 1e-4)
+                np.testing.assert_array_equal(got, want)
+        assert cache[0, 2] != cache[0, 2]            # the disabled joint caches nothing
+        if v == v:
+            assert np.all(cache[0, :2] == v)
+
+
+def test_the_plant_step_leaves_its_final_velocity_cached_and_plant_step_starts_empty():
+    """After a step the cache holds the friction terms at the new qd (the next predictor's
+    velocity); plant_step empties it first, so a work area used with another friction model or
+    step gives what a fresh one gives."""
+    arm = fitsmc.ed7220c(joints=4)
+    fa, fb = LuGre(4), LuGre(4, tau_coulomb=3.0, tau_static=4.0)
+    tau = np.array([3.0, -8.0, 2.0, 0.5])
+
+    def steps(pw, fric, dt, k):
+        q, qd, z, tf = np.zeros(4), np.zeros(4), np.zeros(4), np.zeros(4)
+        for _ in range(k):
+            assert pl.plant_step(arm.model, fric.model, pw, q, qd, z, tau, dt, tf) == 0
+        return q, qd, z, tf
+
+    pw = pl.make_plant_work(4)
+    assert np.all(np.isnan(pw.buf[pl.PLANT_CACHE]))
+    _, qd, _, _ = steps(pw, fa, 1e-4, 30)
+    np.testing.assert_array_equal(pw.buf[pl.PLANT_CACHE], qd)
+    for fric, dt in ((fb, 1e-4), (fa, 2e-4)):
+        reused = steps(pw, fric, dt, 30)
+        fresh = steps(pl.make_plant_work(4), fric, dt, 30)
+        for a, b in zip(reused, fresh):
+            np.testing.assert_array_equal(a, b)

@@ -324,8 +324,55 @@ def lugre_held(m, i, v, z0, dt):
     """
     if m.enabled[i] == 0.0:
         return z0, 0.0, 0.0
+    xk, e, ig, a, phi1, phi2, d1, d2 = lugre_velocity_terms(m, i, v, dt)
+    return lugre_held_from_terms(m, i, v, z0, dt, xk, e, ig, a, phi1, phi2, d1, d2)
+
+
+#: rows of the cache of :func:`lugre_held_cached`: the velocity, then :func:`lugre_velocity_terms`
+LUGRE_CACHE_ROWS = 9
+
+
+@kernel(forceinline=True, refcount=False)
+def lugre_held_cached(m, i, v, z0, dt, cache):
+    """:func:`lugre_held` that reuses its :func:`lugre_velocity_terms` when ``v`` is the velocity
+    of the last call for joint ``i``: ``cache`` is (:data:`LUGRE_CACHE_ROWS`, n), row 0 that
+    velocity (NaN, which equals nothing, for none), rows 1-8 its terms; updated on a miss.
+
+    Bit for bit :func:`lugre_held`: the same terms of the same velocity.  The caller owns the
+    cache for one friction model and one ``dt``; another model or step needs a NaN row 0 first."""
+    if m.enabled[i] == 0.0:
+        return z0, 0.0, 0.0
+    if v == cache[0, i]:
+        xk = cache[1, i]
+        e = cache[2, i]
+        ig = cache[3, i]
+        a = cache[4, i]
+        phi1 = cache[5, i]
+        phi2 = cache[6, i]
+        d1 = cache[7, i]
+        d2 = cache[8, i]
+    else:
+        xk, e, ig, a, phi1, phi2, d1, d2 = lugre_velocity_terms(m, i, v, dt)
+        cache[0, i] = v
+        cache[1, i] = xk
+        cache[2, i] = e
+        cache[3, i] = ig
+        cache[4, i] = a
+        cache[5, i] = phi1
+        cache[6, i] = phi2
+        cache[7, i] = d1
+        cache[8, i] = d2
+    return lugre_held_from_terms(m, i, v, z0, dt, xk, e, ig, a, phi1, phi2, d1, d2)
+
+
+@kernel(forceinline=True, refcount=False)
+def lugre_velocity_terms(m, i, v, dt):
+    """The part of :func:`lugre_held` that depends on the held velocity ``v`` (and ``dt``) only:
+    ``(xk, e, ig, a, phi1, phi2, d1, d2)`` with ``xk = |v/omega_s|^k``, ``e = exp(-xk)``, ``ig =
+    1/g(v)``, ``a = sigma0 |v| / g(v)`` and :func:`_phi12_d` of ``a dt``: both transcendental
+    calls and the divisions.  The plant keeps them for the next step's predictor, which holds
+    the very velocity the corrector ended at (:func:`fitsmc.plant.plant_solve`)."""
     s0 = m.sigma0[i]
-    s1 = m.sigma1[i]
     av = abs(v)
     # Eq. 9 with its exponential kept for a' (stribeck() computes the same g)
     xs = av / m.omega_stribeck[i]
@@ -343,6 +390,16 @@ def lugre_held(m, i, v, z0, dt):
     a = s0 * av * ig
     x = a * dt
     phi1, phi2, d1, d2 = _phi12_d(x)
+    return xk, e, ig, a, phi1, phi2, d1, d2
+
+
+@kernel(forceinline=True, refcount=False)
+def lugre_held_from_terms(m, i, v, z0, dt, xk, e, ig, a, phi1, phi2, d1, d2):
+    """:func:`lugre_held` of an enabled joint from its :func:`lugre_velocity_terms` at ``v``."""
+    s0 = m.sigma0[i]
+    s1 = m.sigma1[i]
+    k = m.exponent[i]
+    dg = m.tau_static[i] - m.tau_coulomb[i]
     r = v - a * z0
     z_new = z0 + r * dt * phi1
     t_held = s0 * (z0 + r * dt * phi2) + s1 * (r * phi1) + m.sigma2[i] * v

@@ -26,7 +26,7 @@ from .blocks import BLOCK_ORDER, TRUTH_Q, TRUTH_QD, TRUTH_TF, TRUTH_Z, TRUTH_ZDO
 from .control import control_update
 from . import _scratch
 from .arm import dynamics as dyn
-from .plant import PlantWork, plant_commit, plant_solve, plant_truth
+from .plant import PLANT_CACHE, PLANT_ROWS, PlantWork, plant_commit, plant_solve, plant_truth
 from .result import RunStatus
 
 DIVERGENCE_LIMIT = 1e10
@@ -159,11 +159,15 @@ def local_plant_work(pw):
                       _scratch.zeros3(n, 3, 3), _scratch.zeros2(n, 3), _scratch.zeros2(n, 3),
                       _scratch.zeros2(n, 3), _scratch.zeros2(n, 3), _scratch.zeros2(n, n),
                       _scratch.zeros2(n, n), _scratch.zeros1(n), _scratch.zeros2(8, 3))
-    lw = PlantWork(arm, _scratch.zeros2(16, n), _scratch.zeros3(3, n, n), pw.stop)
+    lw = PlantWork(arm, _scratch.zeros2(PLANT_ROWS, n), _scratch.zeros3(3, n, n), pw.stop)
     ok = not _scratch.any_null((arm.R, arm.o, arm.c, arm.Iw, arm.om, arm.al, arm.F, arm.N, arm.M, arm.L, arm.h,
                                 arm.v3, lw.buf, lw.mat))
     if not ok:
         free_plant_work(lw)
+    else:
+        # the friction cache starts empty (plant_solve)
+        for i in range(n):
+            lw.buf[PLANT_CACHE, i] = np.nan
     return lw, ok
 
 
