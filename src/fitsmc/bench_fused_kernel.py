@@ -541,7 +541,7 @@ def fused_run(link, world, fric, gains, q_final, x0, dt, n_steps, log_every, log
                         s1 = fric[i, F_S1]
                         kx = fric[i, F_K]
                         dg = fric[i, F_TS] - fric[i, F_TC]
-                        # the velocity terms of the last call for this joint (friction.lugre_held_cached)
+                        # the velocity terms the last corrector left (friction.lugre_held_cached)
                         if vi == cv[i]:
                             xk = cxk[i]
                             ex_ = cex[i]
@@ -577,15 +577,6 @@ def fused_run(link, world, fric, gains, q_final, x0, dt, n_steps, log_every, log
                                 phi2 = (x - em) * ix * ix
                                 d1 = (1.0 - em - phi1) * ix
                                 d2 = (phi1 - 2.0 * phi2) * ix
-                            cv[i] = vi
-                            cxk[i] = xk
-                            cex[i] = ex_
-                            cig[i] = ig
-                            cal[i] = al
-                            cp1[i] = phi1
-                            cp2[i] = phi2
-                            cd1[i] = d1
-                            cd2[i] = d2
                         rr = vi - al * z0_
                         zn[i] = z0_ + rr * dt * phi1
                         tf[i] = s0 * (z0_ + rr * dt * phi2) + s1 * (rr * phi1) + fric[i, F_S2] * vi
@@ -691,51 +682,41 @@ def fused_run(link, world, fric, gains, q_final, x0, dt, n_steps, log_every, log
                     s1 = fric[i, F_S1]
                     kx = fric[i, F_K]
                     dg = fric[i, F_TS] - fric[i, F_TC]
-                    # the velocity terms of the last call for this joint (friction.lugre_held_cached)
-                    if vi == cv[i]:
-                        xk = cxk[i]
-                        ex_ = cex[i]
-                        ig = cig[i]
-                        al = cal[i]
-                        phi1 = cp1[i]
-                        phi2 = cp2[i]
-                        d1 = cd1[i]
-                        d2 = cd2[i]
+                    # every evaluation keeps its velocity terms for the next step's predictor
+                    av = abs(vi)
+                    xs = av / fric[i, F_WS]
+                    if kx == 1.0:
+                        xk = xs
+                    elif kx == 2.0:
+                        xk = xs * xs
                     else:
-                        av = abs(vi)
-                        xs = av / fric[i, F_WS]
-                        if kx == 1.0:
-                            xk = xs
-                        elif kx == 2.0:
-                            xk = xs * xs
-                        else:
-                            xk = xs ** kx
-                        ex_ = np.exp(-xk)
-                        g = fric[i, F_TC] + dg * ex_
-                        ig = 1.0 / g
-                        al = s0 * av * ig
-                        x = al * dt
-                        if x < 1e-2:
-                            phi1 = 1.0 - x * (1.0 / 2 - x * (1.0 / 6 - x * (1.0 / 24 - x * (1.0 / 120 - x / 720.0))))
-                            phi2 = 0.5 - x * (1.0 / 6 - x * (1.0 / 24 - x * (1.0 / 120 - x * (1.0 / 720 - x / 5040.0))))
-                            d1 = -0.5 + x * (1.0 / 3 - x * (1.0 / 8 - x * (1.0 / 30 - x * (1.0 / 144 - x / 840.0))))
-                            d2 = -1.0 / 6 + x * (1.0 / 12 - x * (1.0 / 40 - x * (1.0 / 180 - x * (1.0 / 1008 - x / 6720.0))))
-                        else:
-                            em = -np.expm1(-x)
-                            ix = 1.0 / x
-                            phi1 = em * ix
-                            phi2 = (x - em) * ix * ix
-                            d1 = (1.0 - em - phi1) * ix
-                            d2 = (phi1 - 2.0 * phi2) * ix
-                        cv[i] = vi
-                        cxk[i] = xk
-                        cex[i] = ex_
-                        cig[i] = ig
-                        cal[i] = al
-                        cp1[i] = phi1
-                        cp2[i] = phi2
-                        cd1[i] = d1
-                        cd2[i] = d2
+                        xk = xs ** kx
+                    ex_ = np.exp(-xk)
+                    g = fric[i, F_TC] + dg * ex_
+                    ig = 1.0 / g
+                    al = s0 * av * ig
+                    x = al * dt
+                    if x < 1e-2:
+                        phi1 = 1.0 - x * (1.0 / 2 - x * (1.0 / 6 - x * (1.0 / 24 - x * (1.0 / 120 - x / 720.0))))
+                        phi2 = 0.5 - x * (1.0 / 6 - x * (1.0 / 24 - x * (1.0 / 120 - x * (1.0 / 720 - x / 5040.0))))
+                        d1 = -0.5 + x * (1.0 / 3 - x * (1.0 / 8 - x * (1.0 / 30 - x * (1.0 / 144 - x / 840.0))))
+                        d2 = -1.0 / 6 + x * (1.0 / 12 - x * (1.0 / 40 - x * (1.0 / 180 - x * (1.0 / 1008 - x / 6720.0))))
+                    else:
+                        em = -np.expm1(-x)
+                        ix = 1.0 / x
+                        phi1 = em * ix
+                        phi2 = (x - em) * ix * ix
+                        d1 = (1.0 - em - phi1) * ix
+                        d2 = (phi1 - 2.0 * phi2) * ix
+                    cv[i] = vi
+                    cxk[i] = xk
+                    cex[i] = ex_
+                    cig[i] = ig
+                    cal[i] = al
+                    cp1[i] = phi1
+                    cp2[i] = phi2
+                    cd1[i] = d1
+                    cd2[i] = d2
                     rr = vi - al * z0_
                     zn[i] = z0_ + rr * dt * phi1
                     tf[i] = s0 * (z0_ + rr * dt * phi2) + s1 * (rr * phi1) + fric[i, F_S2] * vi
