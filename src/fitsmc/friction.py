@@ -425,9 +425,10 @@ def bristle_torque(m, z_mean, zdot_mean, out):
 def bristle_rate(m, i, v, z):
     """Bristle rate dz/dt of joint ``i`` (Eq. 6) [rad/s]: ``v - sigma0 |v| z / g(v)``.
 
-    The one statement of Eq. 6: the plant's truth rows and :meth:`LuGre.zdot` call it, the
-    nominal LuGre copies of the estimators its form :func:`bristle_rate_g` with g(v) given.  (The exact update :func:`lugre_step` and
-    :func:`lugre_held` integrate the same equation written as ``v - a z``, ``a = sigma0 |v| / g``.)
+    The one statement of Eq. 6: the plant's truth rows and :meth:`LuGre.zdot` call it, and the
+    nominal LuGre copies of the estimators its form :func:`bristle_rate_g`, with g(v) given.
+    (The exact update :func:`lugre_step` and :func:`lugre_held` integrate the same equation
+    written as ``v - a z``, ``a = sigma0 |v| / g``.)
     """
     return bristle_rate_g(m, i, v, z, stribeck(m, i, v))
 
