@@ -33,6 +33,9 @@ def test_info_json_holds_the_arm_versions_and_cache(capsys):
     assert set(cache) >= {"dir", "kernels", "loop_cached", "jit_disabled"}
     if not cache["jit_disabled"]:
         assert isinstance(cache["kernels"], int) and cache["kernels"] >= 0
+        # the faster numba flag comparison is in use and fitsmc info says so (fitsmc._numba_flags)
+        assert cache["numba_flags"] == "installed"
+        assert "numba compile flags: fast comparison installed" in envinfo.info_text(doc)
 
 
 def test_an_absent_optional_package_is_reported_absent(monkeypatch):

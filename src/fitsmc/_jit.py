@@ -34,6 +34,13 @@ warnings.filterwarnings("ignore", category=NumbaExperimentalFeatureWarning)
 
 JIT_DISABLED: bool = bool(_nbconfig.DISABLE_JIT)
 
+# numba's compile flags compared without rebuilding their values on every typing-template lookup
+# (same answers, checked before installing; a quarter of the loop's first compile): see the module
+if not JIT_DISABLED:
+    from . import _numba_flags
+
+    _numba_flags.install()
+
 #: False in the child process of :mod:`fitsmc.jit_parallel`: it compiles a run's block cfuncs
 #: into the on-disk cache while its parent compiles the loop, and saves only those cfuncs (the
 #: kernels below them it compiles too, but the parent may be writing their cache entries, and

@@ -163,6 +163,9 @@ def jit_lines(j: dict) -> list[str]:
                 "rest; every compile unit re-optimises the code it inlines, and `NUMBA_OPT` 1 to 3 change it by "
                 "under 5 %.  Python's cyclic garbage collector runs at a generation-0 threshold of 50,000 while numba "
                 "compiles (`fitsmc._jit.COMPILE_GC`): at the default 700 it took 1.4-1.75 s of the loop's compile, "
-                "now about 0.4 s.  `make install` ends with `fitsmc warmup`, which puts every block and the loop into the "
+                "now about 0.4 s.  numba's compile flags are compared without rebuilding their ~40 values on each of "
+                "type inference's template-cache lookups (`fitsmc._numba_flags`, the same answers, checked before "
+                "use; `FITSMC_NUMBA_FLAGS=numba` turns it off): the loop's compile took 10.8 s with numba's own "
+                "comparison and 7.7-8.3 s with it.  `make install` ends with `fitsmc warmup`, which puts every block and the loop into the "
                 "on-disk cache once (~30 s), so users and the test suite start from the cold-start figure above."]
     return out

@@ -98,11 +98,14 @@ def cache_state() -> dict:
     ``dir``: the loop's cache folder (``__pycache__`` beside the sources, or under
     ``NUMBA_CACHE_DIR``); ``kernels``: compiled-kernel index files (``*.nbi``) of fitsmc in that
     tree; ``loop_cached``: whether the simulation loop's current source has a cached build (the
-    cold-cache test); ``None`` where numba does not say (JIT disabled)."""
+    cold-cache test); ``None`` where numba does not say (JIT disabled).  ``numba_flags``: whether
+    the faster comparison of numba's compile flags is in use (:mod:`fitsmc._numba_flags`)."""
     from ._jit import JIT_DISABLED
+    from . import _numba_flags
 
     state: dict = {"jit_disabled": JIT_DISABLED, "dir": None, "kernels": None, "loop_cached": None,
-                   "numba_cache_dir_env": os.environ.get("NUMBA_CACHE_DIR") or None}
+                   "numba_cache_dir_env": os.environ.get("NUMBA_CACHE_DIR") or None,
+                   "numba_flags": _numba_flags.STATE}
     cache = None if JIT_DISABLED else _loop_cache()
     if cache is None:
         return state
@@ -214,4 +217,6 @@ def info_text(doc: dict) -> str:
     else:
         state = {True: "warm", False: "cold: the next run compiles (or run 'fitsmc warmup')", None: "unknown"}[c["loop_cached"]]
         L.append(f"numba cache: {c['dir']}; {c['kernels']} compiled kernel indexes; simulation loop {state}")
+        L.append(f"numba compile flags: fast comparison {c.get('numba_flags', 'not tried')} "
+                 "(fitsmc._numba_flags; FITSMC_NUMBA_FLAGS=numba leaves numba's own)")
     return "\n".join(L)
