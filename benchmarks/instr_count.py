@@ -134,11 +134,25 @@ def jit_instructions(per_fn) -> int:
 
 
 # ------------------------------------------------------------------------------ runs
+def _tree_stamp() -> str:
+    """A digest of the fitsmc sources as imported (path, size, mtime of each module): an edit
+    makes the next count warm the cache again, before the two runs that must not both compile."""
+    import hashlib
+
+    import fitsmc
+
+    h = hashlib.sha1()
+    for f in sorted(Path(fitsmc.__file__).parent.rglob("*.py")):
+        st = f.stat()
+        h.update(f"{f}:{st.st_size}:{st.st_mtime_ns}".encode())
+    return h.hexdigest()[:12]
+
+
 def count(which: str, cache: str, t_short: float, t_long: float, tmp: str) -> dict:
     """JIT instructions per plant step of kernel ``which`` (one of :data:`KERNELS`)."""
     env = dict(os.environ, NUMBA_CACHE_DIR=cache, FITSMC_JIT_PARALLEL="0")
     env.pop("NUMBA_DISABLE_JIT", None)
-    marker = Path(cache) / f".warm-{which}"
+    marker = Path(cache) / f".warm-{which}-{_tree_stamp()}"
     if not marker.exists():
         print(f"[instr] {which}: compiling under valgrind into {cache} (once per tree; minutes)", file=sys.stderr)
         p = subprocess.run(["valgrind", "--tool=none", sys.executable, "-c", _CHILD, which, "0.001"], env=env,

@@ -92,3 +92,17 @@ def test_main_refuses_bad_arguments(capsys):
     with pytest.raises(SystemExit):
         ic.main(["--t-short", "1.0", "--t-long", "0.5"])
     assert "need 0 < --t-short < --t-long" in capsys.readouterr().err
+
+
+def test_the_warm_up_marker_follows_the_sources(tmp_path, monkeypatch):
+    import fitsmc
+
+    pkg = tmp_path / "fitsmc"
+    pkg.mkdir()
+    (pkg / "__init__.py").write_text("")
+    (pkg / "loop.py").write_text("x = 1\n")
+    monkeypatch.setattr(fitsmc, "__file__", str(pkg / "__init__.py"))
+    a = ic._tree_stamp()
+    assert ic._tree_stamp() == a
+    (pkg / "loop.py").write_text("x = 22\n")
+    assert ic._tree_stamp() != a

@@ -30,6 +30,7 @@ By construction:
   one class only the options set in either are compared (every other one is the same default
   object in both), each as dict equality compares values.
 
+They apply to every numba compile in the process, fitsmc's or not; the answers are numba's.
 :func:`install` puts them on ``TargetConfig`` only after checking, on flag sets it builds, that
 they give numba's answers; it leaves numba as it is when a check fails, when numba's class
 lacks what they read, or when ``FITSMC_NUMBA_FLAGS=numba``.  :data:`STATE` says which.
