@@ -87,10 +87,13 @@ def test_uninstall_and_install_again():
     assert TargetConfig.__hash__ is nf.fast_hash
 
 
-@pytest.mark.parametrize("setting, state", [("numba", "off"), ("", "installed")])
+@pytest.mark.parametrize("setting, state", [("numba", "off"), ("", "installed"), ("FitSMC", "installed"),
+                                            ("off", "not")])
 def test_the_environment_switch(setting, state):
     code = ("import fitsmc._jit, fitsmc._numba_flags as f; from numba.core.targetconfig import TargetConfig as T; "
-            "print(f.STATE, T.__hash__ is f.fast_hash)")
+            "print(f.STATE.split(':')[0].split()[0], T.__hash__ is f.fast_hash)")
     env = dict(os.environ, FITSMC_NUMBA_FLAGS=setting)
     out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, check=True)
     assert out.stdout.split() == [state, str(state == "installed")]
+    # a value that is neither choice is said, with the two it may be, and numba's own is kept
+    assert ("FITSMC_NUMBA_FLAGS must be 'fitsmc'" in out.stderr and "'numba'" in out.stderr) == (state == "not")

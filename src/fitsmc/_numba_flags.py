@@ -33,12 +33,14 @@ By construction:
 They apply to every numba compile in the process, fitsmc's or not; the answers are numba's.
 :func:`install` puts them on ``TargetConfig`` only after checking, on flag sets it builds, that
 they give numba's answers; it leaves numba as it is when a check fails, when numba's class
-lacks what they read, or when ``FITSMC_NUMBA_FLAGS=numba``.  :data:`STATE` says which.
+lacks what they read, or when ``FITSMC_NUMBA_FLAGS=numba`` (any value but ``numba``, ``fitsmc``
+or empty is refused with a warning that names the two, and numba's own methods are kept).  :data:`STATE` says which.
 """
 
 from __future__ import annotations
 
 import os
+import warnings
 
 #: ``"installed"``, ``"off"`` (``FITSMC_NUMBA_FLAGS=numba``), ``"not installed: <reason>"``, or
 #: ``"not tried"`` before :func:`install` ran
@@ -47,6 +49,8 @@ STATE = "not tried"
 ORIGINAL: dict = {}
 
 _HASHES: dict = {}
+#: the values of ``FITSMC_NUMBA_FLAGS`` (lower case): unset or ``fitsmc`` installs, ``numba`` does not
+SETTINGS = ("", "fitsmc", "numba")
 
 
 def fast_values(self) -> dict:
@@ -136,8 +140,15 @@ def check(values, hash_, eq, original=None) -> str | None:
 def install() -> str:
     """Put the fast methods on numba's ``TargetConfig`` when they check out; returns :data:`STATE`."""
     global STATE
-    if os.environ.get("FITSMC_NUMBA_FLAGS", "").strip().lower() == "numba":
+    setting = os.environ.get("FITSMC_NUMBA_FLAGS", "").strip().lower()
+    if setting == "numba":
         STATE = "off"
+        return STATE
+    if setting not in SETTINGS:
+        # a typo must not pass for either choice: numba's own methods, and a warning that says so
+        STATE = f"not installed: FITSMC_NUMBA_FLAGS={setting!r} is neither 'fitsmc' nor 'numba'"
+        warnings.warn(f"fitsmc: FITSMC_NUMBA_FLAGS must be 'fitsmc' (the fast comparison, also when unset) or "
+                      f"'numba' (numba's own), got {setting!r}; numba's own is used", RuntimeWarning, stacklevel=2)
         return STATE
     try:
         from numba.core.targetconfig import TargetConfig
