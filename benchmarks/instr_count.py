@@ -4,9 +4,10 @@ Why: the 2-core KVM guest this project is measured on has no hardware counters a
 drifts by 10-40 % within minutes, so timing resolves a change to 1-2 % at best
 (``benchmarks/ab_trees.py``).  Instruction counts are exact and repeat to the instruction.  They
 are not time (a spill reload and a square root count one each), but a change that moves them
-says what it did, and the kernel / hand-fused gap of issue 14 turned out to be mostly counts
-(session 15: fitsmc 28,041 JIT instructions per plant step against 23,934, 1.17x, the time ratio
-1 / 0.83 = 1.20).
+says what it did.  Session 15: fitsmc 28,041 JIT instructions per plant step against the
+hand-fused kernel's 24,043 (1.17x, close to the time ratio 1 / 0.87-1 / 0.84), but removing 5 % of
+fitsmc's count (cheap, predictable checks) moved its time by only 1.3 %: the gap in time sits in
+spill reloads on the critical path, which ``--breakdown`` shows as stack loads.
 
 How: each kernel runs in a process under callgrind twice, for ``--t-short`` and ``--t-long``
 simulated seconds; the difference of the instructions executed in numba's JIT code (callgrind's

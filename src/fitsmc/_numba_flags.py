@@ -95,7 +95,8 @@ def fast_eq(self, other):
 
 def sample_flags() -> list:
     """numba ``Flags`` to check the methods on: the default, options set to their defaults and
-    to other values, copies, and the flags numba's own ``njit`` and ``cfunc`` compiles use."""
+    to other values (those fitsmc's kernels set: nrt, no_cpython_wrapper, error_model), fastmath
+    sets and copies."""
     from numba.core.compiler import Flags
     from numba.core.cpu import FastMathOptions
 
