@@ -154,7 +154,7 @@ def test_forced_mode_starts_a_child_for_the_missing_blocks(monkeypatch, scenario
     blocks, probe = _cold(monkeypatch, scenario)
     started = jp.start(blocks, run_loop, probe, LOOP_STEPS_ARG)
     assert isinstance(started, _Started)
-    assert started.keys[0] == jp.PLANT_KEY
+    assert started.keys[0] == jp.DYNAMICS_KEY
     assert [k.split(":")[1] for k in started.keys[1:]] == [c.fn.__name__ for c in jp.components_of(blocks)]
 
 
@@ -369,11 +369,19 @@ hits = {k.split(":")[1]: c._cf._cache_hits for k, c in COMPONENTS.items() if c._
 from fitsmc import plant
 from numba.core.caching import FunctionCache
 entries = {}
+from fitsmc import jit_plant
+from fitsmc.arm import dynamics as dyn
 for name in jp.PLANT_LATE:
     hits[name] = sum(getattr(plant, name)._cache_hits.values())
     entries[name] = len(FunctionCache(getattr(plant, name).py_func)._cache_file._load_index())
+fd = dyn.forward_dynamics
+hits["forward_dynamics"] = sum(fd._cache_hits.values())
+entries["forward_dynamics"] = len(FunctionCache(fd.py_func)._cache_file._load_index())
 print(json.dumps({"hash": h.hexdigest(), "status": res.status, "started": jp.children_started, "entries": entries,
-                  "loop_signatures": len(run_loop.signatures), "hits": hits}))
+                  "loop_signatures": len(run_loop.signatures), "hits": hits,
+                  "dynamics_types": [tuple(s) for s in fd.signatures] == [jit_plant.dynamics_types()],
+                  "below_dynamics": sorted(k.__name__ for k in (dyn.forward_kinematics, dyn.crba, dyn.rnea)
+                                           if k.signatures)}))
 """
 
 
@@ -393,16 +401,18 @@ def test_a_cold_run_compiled_in_two_processes_is_bitwise_the_serial_one(tmp_path
     assert par["status"] == ser["status"] == "ok"
     assert par["hash"] == ser["hash"]
     assert par["started"] == 1 and ser["started"] == 0
-    # the loop compiled once, for the probe's types; every block and the plant's late kernels
-    # came from the child's cache
+    # the loop compiled once, for the probe's types; every block and the plant's forward
+    # dynamics came from the child's cache (the parent waited for the dynamics and compiled
+    # neither it nor the kinematics, CRBA and RNEA below it), the late kernels were the parent's
     assert par["loop_signatures"] == 1
-    # (a plant kernel is a hit only when the child saved it before this process reached it: a
-    # race either way, with the same code)
     late = set(jp.PLANT_LATE)
     assert par["hits"] and all(v == 1 for k, v in par["hits"].items() if k not in late), par["hits"]
-    assert all(par["hits"][k] in (0, 1) for k in late)
-    # either way the parent and the child wrote one and the same entry per plant kernel
-    assert par["entries"] == {k: 1 for k in late}, par["entries"]
+    assert all(par["hits"][k] == 0 for k in late), par["hits"]
+    assert par["below_dynamics"] == [], par["below_dynamics"]
+    # the dynamics were asked for with the very types the child compiled them for
+    assert par["dynamics_types"] and ser["dynamics_types"]
+    # one entry per kernel: one writer each
+    assert par["entries"] == {k: 1 for k in late | {"forward_dynamics"}}, par["entries"]
     assert all(v == 0 for v in ser["hits"].values()), ser["hits"]
 
 
@@ -417,6 +427,16 @@ def test_the_child_saves_only_the_block_cfuncs(tmp_path, monkeypatch, scenario):
     assert child.join() is True
     saved = sorted(p.name.split("-")[0].split(".")[-1] for p in tmp_path.rglob("*.nbi"))
     assert saved == ["fitsmc_step"], saved
+
+
+@pytest.mark.slow
+def test_the_child_saves_the_forward_dynamics_alone(tmp_path, monkeypatch):
+    """Not the kinematics, CRBA, RNEA and solves below it, which the parent may be saving."""
+    monkeypatch.setenv("NUMBA_CACHE_DIR", str(tmp_path))
+    child = jp.BlockCompile([jp.DYNAMICS_KEY])
+    assert child.join() is True
+    saved = sorted(p.name.split("-")[0].split(".")[-1] for p in tmp_path.rglob("*.nbi"))
+    assert saved == ["forward_dynamics"], saved
 
 
 @pytest.mark.slow

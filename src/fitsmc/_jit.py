@@ -169,6 +169,19 @@ class Kernel(CPUDispatcher):
             raise TypeError(f"{self.py_func.__name__}: a kernel takes positional arguments only")
         return self._public()(*args)
 
+    def compile(self, sig):
+        # a compile child may be producing this very overload (fitsmc.jit_parallel): wait for it
+        hook = BEFORE_COMPILE
+        if hook is not None:
+            hook(self, sig)
+        return super().compile(sig)
+
+
+#: None, or ``hook(kernel, sig)`` called before a :class:`Kernel` compiles (numba then finds the
+#: overload in its on-disk cache when the hook waited for another process to save it):
+#: :func:`fitsmc.jit_plant.wait_for_child` while a compile child works for this process
+BEFORE_COMPILE = None
+
 
 def kernel(fn=None, *, refcount: bool = True, python: bool = False, **kw):
     """Decorate a numerical kernel: ``numba.njit(cache=True, nogil=True)``.

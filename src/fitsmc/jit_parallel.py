@@ -1,6 +1,6 @@
-"""The first JIT on two cores: a run's block cfuncs, and the plant kernels that the loop's
-compile reaches last, compile in a child process into the numba on-disk cache while this process
-compiles the loop; the loop then finds them in the cache.
+"""The first JIT on two cores: a run's block cfuncs, and the plant's forward dynamics, compile in
+a child process into the numba on-disk cache while this process compiles the loop; the loop
+then finds them in the cache.
 
 Why (measured with numba's pipeline timings on the kernel scenario, issue 14 item 3): on an
 empty cache the first result costs ~12.5 s of one core, of which ~8 s is the loop's critical
@@ -18,18 +18,28 @@ has its own parallelism), at least two cores are usable and one beside this proc
 cfunc of the run is neither compiled in this process nor in the cache, and neither is the loop
 for the run's argument types.
 
-Order in the child: first the plant step's friction evaluation, factor-and-solve and residual
-(:data:`PLANT_LATE`, ~1 s), which the loop's compile reaches only after the forward dynamics, so
-this process finds them cached when it gets there; then the blocks.
+Order in the child: first the plant's forward dynamics for the loop's types (kinematics, CRBA,
+RNEA and the L D L^T solve below it, :data:`DYNAMICS_KEY`: ~2.5 s of one core, the largest
+piece of the loop's compile that it need not do itself), then the blocks.  This process reaches
+that kernel about 1.5 s into the loop's compile, before the child has saved it, so its compile
+waits there (:func:`wait_for_child`) and compiles the plant's late kernels meanwhile (friction
+evaluation, factor-and-solve and residual, :data:`PLANT_LATE`, which the loop reaches right
+after); then numba loads the dynamics from the cache.  Measured (``fitsmc bench``'s first-result
+process, kernel scenario, empty cache, six alternating pairs in a slow phase of this VM): 11.04
+s (10.75-12.02) with the child compiling the late kernels and the blocks and this process the
+dynamics, 9.05 s (7.90-11.37) with this split.
+(When the arm model's types are not the ones the child compiles for, the child compiles the late
+kernels first instead, :data:`PLANT_KEY`, and this process compiles the dynamics.)
 
-Safety: the child saves only those (``FITSMC_JIT_CHILD=1``, :data:`fitsmc._jit.CACHE_KERNELS`):
-the kernels below them are the ones this process may be saving at the same time, and two
-writers of one numba index with different entries can pair an entry with the other's data file
-(two writers of the same entry, as when this process reaches a plant kernel before the child
-has saved it, write the same file name with equivalent code).  The child's results
-are numba's own cache entries, checked by numba on load (source stamp, signature, CPU); a child
-that fails, is killed or is not done in time (:meth:`BlockCompile.join`) only means this process
-compiles the rest itself, and the numbers of a run never depend on where a block was compiled.
+Safety: one writer per cache index.  The child saves only the block cfuncs and the one kernel it
+was given first (``FITSMC_JIT_CHILD=1``, :data:`fitsmc._jit.CACHE_KERNELS`; the kernels below
+them it compiles too, unsaved); this process saves the rest, and compiles the dynamics itself
+only once the child has ended without saving it, or after stopping it (:data:`DYNAMICS_WAIT_S`):
+two writers of one numba index with different entries can pair an entry with the other's data
+file.  The child's results are numba's own cache entries, checked by numba on load (source
+stamp, signature, CPU); a child that fails, is killed or is not done in time
+(:meth:`BlockCompile.join`) only means this process compiles the rest itself, and the numbers of
+a run never depend on where a kernel was compiled.
 """
 
 from __future__ import annotations
@@ -40,8 +50,9 @@ import sys
 import time
 from pathlib import Path
 
-from . import _jit
+from . import _jit, jit_plant
 from .envinfo import usable_cpus
+from .jit_plant import DYNAMICS_KEY, PLANT_KEY, PLANT_LATE  # noqa: F401  (the child's first tasks)
 
 #: how many compile children this process has started (read by the bench and the tests)
 children_started = 0
@@ -302,11 +313,15 @@ def start(blocks, loop, args, steps_index: int, engine: str = "fitsmc"):
         return None     # the loop is ready: the blocks compiling here cost less than a child
     if m == "auto" and spare_cores() < IDLE_CORE:
         return None
-    # the plant kernels only when the child's types for them are this run's (else the two
-    # processes would add different entries to one cache index)
-    plant = [PLANT_KEY] if _plant_types_match(args) else []
+    # the plant's forward dynamics (and this process then compiles the late plant kernels) only
+    # when the child's types for them are this run's: else the two processes would add different
+    # entries to one cache index, and this one would wait for an entry its loop does not use
+    if jit_plant.plant_types_match(args):
+        first = [DYNAMICS_KEY] if jit_plant.dynamics_types_match(args) else [PLANT_KEY]
+    else:
+        first = []
     try:
-        child = BlockCompile(plant + [c.key for c in pending])
+        child = BlockCompile(first + [c.key for c in pending])
     except OSError:
         return None
     _count_child()
@@ -324,56 +339,17 @@ def _count_child() -> None:
     children_started += 1
 
 
-def compile_loop(loop, args, steps_index: int, blocks) -> None:
+def compile_loop(loop, args, steps_index: int, blocks, child=None) -> None:
     """Compile ``loop`` for the run's argument types without the blocks' cfuncs (while the
-    child compiles those)."""
-    loop.compile(loop_types(args, steps_index, components_of(blocks)))
-
-
-#: the plant step's kernels that its solve reaches last (after the dynamics): the child compiles
-#: and saves them first, so that the parent finds them in the cache when it gets there
-PLANT_LATE = ("_friction_eval", "_factor_solve", "_residual")
-
-
-PLANT_KEY = "plant:late"
-
-
-def _plant_late_args() -> dict:
-    """Arguments with the types of the plant's: {kernel name: args} for :data:`PLANT_LATE`."""
-    import numpy as np
-
-    from . import plant
-    from .friction import LuGre
-
-    n = 2
-    fr = plant.kernel_model(LuGre(n).model)
-    pw = plant.make_plant_work(n)
-    v = np.zeros(n)
-    dt = 1e-4
-    return {"_friction_eval": (fr, pw, v, dt), "_factor_solve": (pw, dt, v, v), "_residual": (pw, v, v, dt, v)}
-
-
-def _plant_types_match(args) -> bool:
-    """Whether the loop's friction model and plant scratch (``args[1]``, ``args[2]``) have the types
-    the child compiles the plant kernels for."""
-    import numba
-
-    fr, pw = _plant_late_args()["_friction_eval"][:2]
+    child compiles those).  With a ``child`` that compiles the plant's forward dynamics
+    (:data:`DYNAMICS_KEY`), the loop's compile waits for it where it reaches that kernel
+    (:func:`fitsmc.jit_plant.wait_for_child`), compiling the plant's late kernels meanwhile."""
+    if child is not None and DYNAMICS_KEY in child.keys:
+        jit_plant.expect_dynamics(child)
     try:
-        return numba.typeof(args[1]) == numba.typeof(fr) and numba.typeof(args[2]) == numba.typeof(pw)
-    except (IndexError, ValueError, TypeError):
-        return False
-
-
-def _plant_late() -> None:
-    import numba
-
-    from . import plant
-
-    for name, args in _plant_late_args().items():
-        d = getattr(plant, name)
-        d.enable_caching()
-        d.compile(tuple(numba.typeof(a) for a in args))
+        loop.compile(loop_types(args, steps_index, components_of(blocks)))
+    finally:
+        jit_plant.expect_nothing()
 
 
 def _child(keys) -> int:
@@ -383,9 +359,9 @@ def _child(keys) -> int:
     warnings.simplefilter("ignore")
     bad = 0
     for key in keys:
-        if key == PLANT_KEY:
+        if key in (PLANT_KEY, DYNAMICS_KEY):
             try:
-                _plant_late()
+                jit_plant.compile_late() if key == PLANT_KEY else jit_plant.compile_dynamics()
             except Exception:
                 bad = 1
             continue

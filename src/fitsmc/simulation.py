@@ -358,7 +358,7 @@ def simulate(arm, friction, *, reference, controller, observer=None, estimator=N
             if prepare is not None:
                 prepare(n_ctl, control_period)
         if parallel is not None:
-            jit_parallel.compile_loop(run_loop, probe, LOOP_STEPS_ARG, blocks)
+            jit_parallel.compile_loop(run_loop, probe, LOOP_STEPS_ARG, blocks, parallel)
             parallel.join()
     finally:
         if parallel is not None:
