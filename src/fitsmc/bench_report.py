@@ -149,7 +149,8 @@ def jit_lines(j: dict) -> list[str]:
     if j.get("jit_first_serial_s"):
         ch = j.get("jit_first_child") or []
         out += ["", f"First JIT as a user gets it (the figure above: `FITSMC_JIT_PARALLEL` at its default, so the blocks' "
-                    f"cfuncs compile in a child process beside the loop when a core is idle; the child ran in "
+                    f"cfuncs and the plant's forward dynamics compile in a child process beside the loop when a core "
+                    f"is idle, `fitsmc/jit_parallel.py`; the child ran in "
                     f"{sum(bool(c) for c in ch)} of {len(ch)} runs): {j['jit_first_s']['median']:.2f} s to the first result; "
                     f"{j['jit_first_cpu_s']['median']:.2f} s CPU of the whole process tree from start to exit.  In one process "
                     f"(`FITSMC_JIT_PARALLEL=0`, also what a one-core or busy machine gets): "
