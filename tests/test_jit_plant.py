@@ -110,6 +110,14 @@ def test_only_the_dynamics_for_the_childs_types_wait(waits):
     assert waits["looks"] == 1
 
 
+def test_dynamics_compiled_here_already_need_no_wait(waits, monkeypatch):
+    child = _Child()
+    types = _arm(child)
+    monkeypatch.setattr(dyn.forward_dynamics, "overloads", {tuple(types): object()}, raising=False)
+    jit_plant.wait_for_child(dyn.forward_dynamics, types)
+    assert waits["looks"] == 0 and child.proc.polls == 0 and waits["late"] == 0
+
+
 def test_a_failing_late_compile_is_left_to_the_loop(waits):
     waits["late_fails"] = True
     waits["saved_after"] = 1

@@ -18,9 +18,10 @@ import time
 
 from . import _jit
 
-#: the longest the loop's compile waits for the child's forward dynamics [s] (the child saves it
-#: about 3 s after it starts, on this machine; this process would compile it in about 2.5 s)
-DYNAMICS_WAIT_S = 20.0
+#: the longest the loop's compile waits for the child's forward dynamics [s]: the child saves it
+#: about 3 s after it starts, on this machine, and this process would compile it in about 2.5 s;
+#: a child still at it after this long is stuck or starved, and compiling here is no slower
+DYNAMICS_WAIT_S = 10.0
 #: how often the wait looks for the child's entry [s]
 WAIT_POLL_S = 0.01
 #: {id(kernel): (kernel, argument types, child)} this process waits for (:func:`expect_dynamics`)
@@ -71,6 +72,8 @@ def wait_for_child(disp, sig) -> None:
     if d is not disp or tuple(args) != tuple(types):
         return
     del _WAITS[id(disp)]
+    if tuple(types) in d.overloads:
+        return          # compiled in this process already (a plant_step call before the run)
     t_end = time.perf_counter() + DYNAMICS_WAIT_S
     late = False
     while not _saved(d, types):
