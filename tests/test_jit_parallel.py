@@ -423,28 +423,29 @@ def test_the_child_saves_only_the_block_cfuncs(tmp_path, monkeypatch, scenario):
     arm, fr, kw = scenario
     monkeypatch.setenv("NUMBA_CACHE_DIR", str(tmp_path))
     ctl = jp.components_of(_blocks(kw, arm.n))[4]
-    child = jp.BlockCompile([ctl.key])
-    assert child.join() is True
-    saved = sorted(p.name.split("-")[0].split(".")[-1] for p in tmp_path.rglob("*.nbi"))
+    saved = _saved_by_child(tmp_path, [ctl.key])
     assert saved == ["fitsmc_step"], saved
+
+
+def _saved_by_child(cache, keys) -> list:
+    """The functions a child given ``keys`` saved into the (empty) cache folder ``cache``."""
+    child = jp.BlockCompile(keys)
+    assert child.join() is True
+    return sorted(p.name.split("-")[0].split(".")[-1] for p in cache.rglob("*.nbi"))
 
 
 @pytest.mark.slow
 def test_the_child_saves_the_forward_dynamics_alone(tmp_path, monkeypatch):
     """Not the kinematics, CRBA, RNEA and solves below it, which the parent may be saving."""
     monkeypatch.setenv("NUMBA_CACHE_DIR", str(tmp_path))
-    child = jp.BlockCompile([jp.DYNAMICS_KEY])
-    assert child.join() is True
-    saved = sorted(p.name.split("-")[0].split(".")[-1] for p in tmp_path.rglob("*.nbi"))
+    saved = _saved_by_child(tmp_path, [jp.DYNAMICS_KEY])
     assert saved == ["forward_dynamics"], saved
 
 
 @pytest.mark.slow
 def test_the_child_saves_the_plant_kernels_the_loop_reaches_last(tmp_path, monkeypatch):
     monkeypatch.setenv("NUMBA_CACHE_DIR", str(tmp_path))
-    child = jp.BlockCompile([jp.PLANT_KEY])
-    assert child.join() is True
-    saved = sorted(p.name.split("-")[0].split(".")[-1] for p in tmp_path.rglob("*.nbi"))
+    saved = _saved_by_child(tmp_path, [jp.PLANT_KEY])
     assert saved == sorted(jp.PLANT_LATE), saved
 
 
