@@ -22,7 +22,7 @@ Order in the child: first the plant's forward dynamics for the loop's types (kin
 RNEA and the L D L^T solve below it, :data:`DYNAMICS_KEY`: ~2.5 s of one core, the largest
 piece of the loop's compile that it need not do itself), then the blocks.  This process reaches
 that kernel about 1.5 s into the loop's compile, before the child has saved it, so its compile
-waits there (:func:`wait_for_child`) and compiles the plant's late kernels meanwhile (friction
+waits there (:func:`fitsmc.jit_plant.wait_for_child`) and compiles the plant's late kernels meanwhile (friction
 evaluation, factor-and-solve and residual, :data:`PLANT_LATE`, which the loop reaches right
 after); then numba loads the dynamics from the cache.  Measured (``fitsmc bench``'s first-result
 process, kernel scenario, empty cache, six alternating pairs in a slow phase of this VM): 11.04
@@ -34,7 +34,8 @@ kernels first instead, :data:`PLANT_KEY`, and this process compiles the dynamics
 Safety: one writer per cache index.  The child saves only the block cfuncs and the one kernel it
 was given first (``FITSMC_JIT_CHILD=1``, :data:`fitsmc._jit.CACHE_KERNELS`; the kernels below
 them it compiles too, unsaved); this process saves the rest, and compiles the dynamics itself
-only once the child has ended without saving it, or after stopping it (:data:`DYNAMICS_WAIT_S`):
+only once the child has ended without saving it, or after stopping it
+(:data:`fitsmc.jit_plant.DYNAMICS_WAIT_S`):
 two writers of one numba index with different entries can pair an entry with the other's data
 file.  The child's results are numba's own cache entries, checked by numba on load (source
 stamp, signature, CPU); a child that fails, is killed or is not done in time
