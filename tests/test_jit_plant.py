@@ -54,6 +54,8 @@ def waits(monkeypatch):
 
     monkeypatch.setattr(jit_plant, "_saved", saved)
     monkeypatch.setattr(jit_plant, "compile_late", late)
+    # as in a process that has not compiled the dynamics (another test may have, in this one)
+    monkeypatch.setattr(dyn.forward_dynamics, "overloads", {}, raising=False)
     monkeypatch.setattr(jit_plant, "WAIT_POLL_S", 0.001)
     yield state
     jit_plant.expect_nothing()
