@@ -144,13 +144,13 @@ def dynamics_types_match(args) -> bool:
 
 
 def compile_dynamics() -> None:
-    import numba
-
+    """The compile child's first task (:data:`DYNAMICS_KEY`): the forward dynamics for
+    :func:`dynamics_types`, saved (the kernels below it are not)."""
     from .arm import dynamics as dyn
 
     d = dyn.forward_dynamics
     d.enable_caching()
-    d.compile(tuple(numba.typeof(a) for a in dynamics_args()))
+    d.compile(dynamics_types())
 
 
 def plant_late_args() -> dict:
