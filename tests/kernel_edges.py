@@ -909,6 +909,29 @@ def view_edges():
     return out
 
 
+@case("loop.pin_arguments")
+def pin_edges():
+    # the loop's arguments with their shapes pinned (fitsmc._view.pin_shapes, an intrinsic): those
+    # of a 1-joint and a 3-joint arm (one signal row and no log samples, four rows and two), then
+    # the same arrays pinned to one joint more or fewer (ValueError under the JIT as in Python)
+    from fitsmc.control import make_bus
+
+    out = []
+    for n, k, K in ((1, 1, 0), (3, 4, 2)):
+        arm = fitsmc.ed7220c(joints=n)
+        q = np.linspace(-0.5, 0.5, n)
+        args = (pl.kernel_model(arm.model), pl.kernel_model(LuGre(n).model), np.zeros((4, n)),
+                q, -q, 0.5 * q, make_bus(n, k), loopm.make_log(K, n, k, fill=0.25))
+        out += flat(loopm.pin_arguments(n, *args))
+        for m in (n + 1, n - 1):
+            try:
+                loopm.pin_arguments(m, *args)
+                out.append(0.0)
+            except ValueError:
+                out.append(1.0)
+    return out
+
+
 def _scratch_probe():
     import numba
 
@@ -938,7 +961,7 @@ def _scratch_probe():
         S.free(a)
         S.free(b)
         S.free_all((c, e))
-        lw, ok = loopm.local_plant_work(pw)
+        lw, ok = loopm.local_plant_work(pw.stop, pw.buf.shape[1])
         out[4] = 1.0 if ok else 0.0
         out[5] = lw.buf.shape[0] * 100 + lw.buf.shape[1] + lw.mat.shape[0] * 10 + lw.arm.R.shape[0]
         s = 0.0

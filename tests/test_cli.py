@@ -205,6 +205,13 @@ def test_warmup_compiles_every_block(capsys):
         for obj in vars(mod).values():
             if isinstance(obj, _jit.LazyComponent):
                 assert obj._cf is not None or _jit.JIT_DISABLED
+    # and the loop for every joint count of the ED-7220C preset (one compiled loop per count)
+    if not _jit.JIT_DISABLED:
+        from fitsmc.cli_commands import WARM_JOINTS
+        from fitsmc.loop import run_loop
+
+        counts = {len(sig[-1]) for sig in run_loop.overloads}
+        assert set(WARM_JOINTS) <= counts and WARM_JOINTS == (1, 2, 3, 4, 5, 6, 7)
 
 
 def test_readme_one_liner_works_after_import_fitsmc(tmp_path):

@@ -240,7 +240,7 @@ def test_a_kernel_declared_uncached_is_not_cached_nor_its_twin():
     assert k(np.array([4.0])) == 4.0
 
 
-def test_a_resolved_entry_exists_only_for_one_overload_and_computes_what_the_dispatcher_does():
+def test_a_resolved_entry_is_the_overload_of_the_arguments_and_computes_what_the_dispatcher_does():
     import numba
 
     from fitsmc._jit import resolved_entry
@@ -257,6 +257,10 @@ def test_a_resolved_entry_exists_only_for_one_overload_and_computes_what_the_dis
     np.testing.assert_array_equal(entry(2.0, x), ref)
     axpy(2, np.arange(4))                             # a second overload (int64)
     assert resolved_entry(axpy) is None
+    # with several overloads, the one of the arguments' types (the loop has one per joint count)
+    np.testing.assert_array_equal(resolved_entry(axpy, (2.0, x))(2.0, x), ref)
+    assert resolved_entry(axpy, (2, np.arange(4)))(2, np.arange(4)).tolist() == [1, 3, 5, 7]
+    assert resolved_entry(axpy, (2.0, np.arange(4.0).reshape(2, 2))) is None     # not compiled
     assert resolved_entry(axpy.py_func) is None       # a plain function (NUMBA_DISABLE_JIT)
 
 
@@ -275,8 +279,8 @@ def test_the_loops_later_chunks_go_through_the_entry_point(monkeypatch):
         calls["dispatcher"] += 1
         return run_loop(*a)
 
-    def resolved(d):
-        e = real(run_loop)
+    def resolved(d, args=None):
+        e = real(run_loop, args)
         assert e is not None
 
         def counted(*a):
@@ -286,6 +290,16 @@ def test_the_loops_later_chunks_go_through_the_entry_point(monkeypatch):
 
     arm, fr, kw = kernel_scenario(t_final=0.01)
     one = S.simulate(arm, fr, chunk_wall_time=math.inf, **kw)
+    # the loop of another joint count too (one overload per count): still the entry point
+    from fitsmc import ed7220c
+    from fitsmc.controller import PID
+    from fitsmc.friction import LuGre
+    from fitsmc.reference import Step
+
+    a2 = ed7220c(joints=2)
+    S.simulate(a2, LuGre(2), t_final=0.002, dt_plant=1e-4, reference=Step(2, 0.0, 0.1),
+               controller=PID(a2, kp=10.0, ki=0.0, kd=1.0))
+    assert len(run_loop.overloads) >= 2
     monkeypatch.setattr(S, "run_loop", disp)
     monkeypatch.setattr(S, "resolved_entry", resolved)
     chunked = S.simulate(arm, fr, chunk_wall_time=1e-12, **kw)

@@ -17,7 +17,7 @@ import pytest
 from fitsmc import jit_parallel as jp
 from fitsmc.bench_scenarios import kernel_scenario
 from fitsmc.estimator import NoCompensation
-from fitsmc.loop import STATUS_SIZE, make_log, run_loop
+from fitsmc.loop import STATUS_SIZE, joint_count, make_log, run_loop
 from fitsmc.control import make_bus
 from fitsmc.plant import kernel_model, make_plant_work
 from fitsmc.sensors import IdealActuator, IdealEncoder
@@ -345,7 +345,7 @@ def test_the_probe_types_are_the_runs_types(scenario):
             tuple(np.ascontiguousarray(b.params(), dtype=np.float64) for b in blocks),
             tuple(np.ascontiguousarray(b.initial_state(q.copy(), 0.0), dtype=np.float64) for b in blocks),
             make_bus(n, len(sig_names)), np.zeros(5, dtype=np.int64), np.zeros(3), make_log(10, n, len(sig_names)),
-            np.zeros(STATUS_SIZE, dtype=np.int64))
+            np.zeros(STATUS_SIZE, dtype=np.int64), joint_count(n))
     assert jp.loop_types(probe, LOOP_STEPS_ARG, comps) == tuple(numba.typeof(a) for a in real)
     # and the very types the fixture's real run compiled the loop for
     assert jp.loop_types(probe, LOOP_STEPS_ARG, comps) in run_loop.overloads

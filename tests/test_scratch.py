@@ -84,7 +84,7 @@ def test_the_plant_on_local_scratch_is_the_plant_on_passed_scratch_bit_for_bit_a
 
     @numba.njit
     def steps_local(pw, q, qd, z, tau, dt, k):
-        lw, ok = loopm.local_plant_work(pw)
+        lw, ok = loopm.local_plant_work(pw.stop, pw.buf.shape[1])
         tf = np.zeros(q.shape[0])
         for _ in range(k):
             pl.plant_solve(arm, fric, lw, q, qd, z, tau, dt, tf)
@@ -114,7 +114,7 @@ def test_the_plant_on_local_scratch_is_the_plant_on_passed_scratch_bit_for_bit_a
 def test_the_loops_scratch_has_the_shapes_of_make_plant_work():
     @numba.njit
     def shapes(pw):
-        lw, ok = loopm.local_plant_work(pw)
+        lw, ok = loopm.local_plant_work(pw.stop, pw.buf.shape[1])
         a = lw.arm
         out = (ok, a.R.shape, a.o.shape, a.c.shape, a.Iw.shape, a.om.shape, a.al.shape, a.F.shape, a.N.shape,
                a.M.shape, a.L.shape, a.h.shape, a.v3.shape, lw.buf.shape, lw.mat.shape, lw.stop[2, lw.stop.shape[1] - 1])

@@ -606,7 +606,7 @@ def test_the_ideal_blocks_inline_give_the_numbers_of_their_steps_through_pointer
 def _loop_args(status, iconf):
     # run_loop's arguments for one control update of a 2-joint arm with the default blocks
     from fitsmc.control import make_bus
-    from fitsmc.loop import DIVERGENCE_LIMIT, make_log
+    from fitsmc.loop import DIVERGENCE_LIMIT, joint_count, make_log
     from fitsmc.plant import kernel_model, make_plant_work
 
     arm = fitsmc.ed7220c(joints=2)
@@ -618,7 +618,7 @@ def _loop_args(status, iconf):
     return (kernel_model(arm.model), kernel_model(fr.model), make_plant_work(2, None), q, q.copy(), q.copy(),
             tuple(b.step for b in blocks), tuple(np.ascontiguousarray(b.params(), dtype=np.float64) for b in blocks),
             tuple(np.ascontiguousarray(b.initial_state(q.copy(), 0.0), dtype=np.float64) for b in blocks),
-            make_bus(2, k), iconf, np.array([1e-4, 0.0, DIVERGENCE_LIMIT]), make_log(4, 2, k), status)
+            make_bus(2, k), iconf, np.array([1e-4, 0.0, DIVERGENCE_LIMIT]), make_log(4, 2, k), status, joint_count(2))
 
 
 def test_the_loop_refuses_status_and_iconf_vectors_of_the_old_layout():

@@ -4,7 +4,7 @@ import numba
 import numpy as np
 import pytest
 
-from fitsmc._view import view2, view3
+from fitsmc._view import pin_shapes, view2, view3
 
 
 @numba.njit
@@ -39,3 +39,58 @@ def test_view_past_the_end_raises(off, d0):
     b = np.zeros(10)
     with pytest.raises(ValueError, match="past the end"):
         numba.njit(lambda b, o, d: view2(b, o, d, 3).sum())(b, off, d0)
+
+
+@numba.njit
+def _pinned_sum(a, b, joints):
+    # n a compile-time constant, as in fitsmc.loop.run_loop
+    n = len(joints)
+    (p, r), differs = pin_shapes((a, b), ((n, 3), (n,)))
+    if differs:
+        return -1.0, 0, 0, 0
+    p[n - 1, 2] = -1.0
+    s = 0.0
+    for i in range(p.shape[0]):
+        r[i] = 2.0
+        for j in range(p.shape[1]):
+            s += p[i, j]
+    return s, p.shape[0], p.strides[0], p.strides[1]
+
+
+def test_pin_shapes_gives_the_arrays_themselves_with_their_shapes_from_the_tuple():
+    a = np.arange(12.0).reshape(4, 3)
+    b = np.zeros(4)
+    s, d0, s0, s1 = _pinned_sum(a, b, (0,) * 4)
+    assert a[3, 2] == -1.0 and s == a.sum() and (d0, s0, s1) == (4, 24, 8) and np.all(b == 2.0)
+
+
+@pytest.mark.parametrize("joints,rows", [(3, 4), (5, 4), (4, 5), (4, 3)])
+def test_pin_shapes_says_when_a_shape_differs(joints, rows):
+    # the matrix's rows or the vector's length differ from the joints: flagged, nothing written
+    a = np.zeros((4, 3))
+    b = np.zeros(rows)
+    assert _pinned_sum(a, b, (0,) * joints)[0] == -1.0
+    assert not a.any() and not b.any()
+
+
+def test_pin_shapes_without_the_jit_is_the_same_answer():
+    from fitsmc._view import _pin_shapes_py
+
+    a, b = np.zeros((4, 3)), np.zeros(4)
+    assert _pin_shapes_py((a, b), ((4, 3), (4,)))[1] is False
+    assert _pin_shapes_py((a, b), ((4, 3), (3,)))[1] is True
+
+
+def test_the_loop_refuses_arrays_of_another_joint_count():
+    # a 2-joint run's arrays given to the loop compiled for 3 joints (simulate never does that):
+    # a clear error, never a read or write past the ends of the arrays
+    from fitsmc.loop import joint_count, run_loop
+    from tests.test_simulation import _loop_args
+
+    args = list(_loop_args(np.zeros(7, dtype=np.int64), np.array([1, 1, 1, 0, 1, 0, 0, 0, 0, 0, 0])))
+    assert run_loop(*args) == 0
+    args[-1] = joint_count(3)
+    with pytest.raises(ValueError, match=r"len\(joints\) joints"):
+        run_loop(*args)
+    with pytest.raises(ValueError, match="at least 1 joint"):
+        joint_count(0)

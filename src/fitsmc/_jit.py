@@ -227,20 +227,31 @@ def kernel(fn=None, *, refcount: bool = True, python: bool = False, **kw):
     return wrap(fn) if fn is not None else wrap
 
 
-def resolved_entry(disp):
-    """The compiled CPython entry point of ``disp`` when it holds exactly one overload, else None.
+def resolved_entry(disp, args=None):
+    """The compiled CPython entry point of ``disp`` for the types of ``args``, or None.
 
-    For a caller that has just called ``disp`` with some arguments and calls it again with
-    arguments of the same types (the simulation loop's later chunks): the dispatcher resolved
-    the first call to that one overload (or compiled a second), and its entry point unboxes the
-    same arguments without the dispatcher's typing of each (measured, the paper run's 14
-    arguments with 18 block functions in tuples: 83 us per call through the dispatcher, 20 us
-    through the entry point).  None under ``NUMBA_DISABLE_JIT`` and for a dispatcher with
-    several overloads, whose callers then keep calling the dispatcher."""
+    For a caller that has just called ``disp`` with ``args`` and calls it again with arguments
+    of the same types (the simulation loop's later chunks): the dispatcher resolved the first
+    call to an overload (or compiled one), and its entry point unboxes the same arguments
+    without the dispatcher's typing of each (measured, the paper run's 14 arguments with 18
+    block functions in tuples: 83 us per call through the dispatcher, 20 us through the entry
+    point).  With one overload that is the one; with several (the loop is compiled once per
+    joint count, :func:`fitsmc.loop.joint_count`) the one whose signature is the types numba
+    gives ``args`` (``Dispatcher.typeof_pyval``, as its own call does), else None.  None under
+    ``NUMBA_DISABLE_JIT``, and for several overloads without ``args``: the caller then keeps
+    calling the dispatcher."""
     overloads = getattr(disp, "overloads", None)
-    if not overloads or len(overloads) != 1:
+    if not overloads:
         return None
-    return next(iter(overloads.values())).entry_point
+    if len(overloads) == 1:
+        return next(iter(overloads.values())).entry_point
+    if args is None:
+        return None
+    try:
+        cres = overloads.get(tuple(disp.typeof_pyval(a) for a in args))
+    except Exception:       # a value numba cannot type: the dispatcher would have refused it
+        return None
+    return None if cres is None else cres.entry_point
 
 
 def source_stamp(fn):

@@ -32,9 +32,15 @@ def _view3_py(a, off, d0, d1, d2):
     return _view_py(a, off, (d0, d1, d2))
 
 
+def _pin_shapes_py(arrays, shapes):
+    differs = any(x.shape != tuple(d) for x, d in zip(arrays, shapes))
+    return arrays, differs
+
+
 if JIT_DISABLED:
     view2 = _view2_py
     view3 = _view3_py
+    pin_shapes = _pin_shapes_py
 else:
     import numba
     from numba.core import cgutils, types
@@ -75,6 +81,52 @@ else:
 
         return retty(a, off, shape), codegen
 
+    def _pin_types_ok(arrays, shapes):
+        return (isinstance(arrays, types.BaseTuple) and isinstance(shapes, types.BaseTuple)
+                and len(arrays) == len(shapes)
+                and all(isinstance(a, types.Array) and a.layout == "C" and isinstance(d, types.BaseTuple)
+                        and len(d) == a.ndim and all(isinstance(x, types.Integer) for x in d)
+                        for a, d in zip(arrays, shapes)))
+
+    @intrinsic
+    def pin_shapes(typingctx, arrays, shapes):
+        """``(arrays, differs)``: the tuple (or named tuple) of C-contiguous ``arrays`` itself, each
+        array's shape taken by the compiled code from its entry of ``shapes`` (a tuple of integer
+        tuples), and whether any array's shape differs from it (then the arrays must not be used).
+        Where ``shapes`` holds compile-time constants, LLVM knows every loop bound and index
+        stride over the arrays (:func:`fitsmc.loop.joint_count`).  One intrinsic for a whole
+        tuple: the loop pins 45 arrays, and a kernel per array (inlined, with a tuple comparison
+        and a raise each) made its compile about 3 s longer."""
+        if not _pin_types_ok(arrays, shapes):
+            return None
+
+        def codegen(context, builder, sig, args):
+            tup_ty, shapes_ty = sig.args
+            intp = context.get_value_type(types.intp)
+            members = cgutils.unpack_tuple(builder, args[0])
+            dims_all = cgutils.unpack_tuple(builder, args[1])
+            differs = cgutils.false_bit
+            out_members = []
+            for aty, val, dty, dval in zip(tup_ty, members, shapes_ty, dims_all):
+                ary = make_array(aty)(context, builder, val)
+                dims = [context.cast(builder, d, t, types.intp)
+                        for d, t in zip(cgutils.unpack_tuple(builder, dval), dty)]
+                for have, want in zip(cgutils.unpack_tuple(builder, ary.shape), dims):
+                    differs = builder.or_(differs, builder.icmp_signed("!=", have, want))
+                out = make_array(aty)(context, builder)
+                strides = [None] * aty.ndim
+                acc = ary.itemsize
+                for k in range(aty.ndim - 1, -1, -1):
+                    strides[k] = acc
+                    acc = builder.mul(acc, dims[k])
+                populate_array(out, data=ary.data, shape=[builder.bitcast(d, intp) for d in dims], strides=strides,
+                               itemsize=ary.itemsize, meminfo=ary.meminfo, parent=ary.parent)
+                out_members.append(impl_ret_borrowed(context, builder, aty, out._getvalue()))
+            pinned = context.make_tuple(builder, tup_ty, out_members)
+            return context.make_tuple(builder, sig.return_type, [pinned, differs])
+
+        return types.Tuple((arrays, types.boolean))(arrays, shapes), codegen
+
     @numba.njit(inline="always", cache=CACHE_KERNELS)
     def view2(a, off, d0, d1):
         """A C-contiguous (d0, d1) view of ``a[off:off + d0 d1]`` (ValueError past the end)."""
@@ -90,4 +142,4 @@ else:
         return _c_view_unchecked(a, off, (d0, d1, d2))
 
 
-__all__ = ["view2", "view3"]
+__all__ = ["pin_shapes", "view2", "view3"]

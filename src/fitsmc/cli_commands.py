@@ -211,11 +211,17 @@ def warmup_modules() -> list:
     return out
 
 
+#: the joint counts whose simulation loop ``fitsmc warmup`` compiles: the ED-7220C preset's
+#: (``fitsmc.ed7220c(joints=1..5)``) and the 6 and 7 of common URDF arms (UR5, Panda); an arm
+#: of another count compiles its loop on its first run
+WARM_JOINTS = (1, 2, 3, 4, 5, 6, 7)
+
+
 def cmd_warmup(args) -> int:
     """Compile every registered block and the simulation loop into numba's on-disk cache."""
     import importlib
 
-    from ._jit import LazyComponent
+    from ._jit import JIT_DISABLED, LazyComponent
     from .bench_scenarios import kernel_scenario
     from .jit_parallel import mode
     from .simulation import simulate
@@ -232,8 +238,22 @@ def cmd_warmup(args) -> int:
         if not args.quiet:
             print(f"warm: {modname} ({time.perf_counter() - t0:.1f} s)")
     arm, fr, kw = kernel_scenario(t_final=1e-4)
-    simulate(arm, fr, **kw)              # the loop (one compiled version serves every block set)
-    print(f"numba cache warm: {count} blocks and the simulation loop in {time.perf_counter() - t0:.1f} s")
+    simulate(arm, fr, **kw)              # the loop for 4 joints (one compiled loop per count serves every block set)
+    if not JIT_DISABLED:
+        # the loop is compiled once per joint count (fitsmc.loop.joint_count); its other argument
+        # types do not depend on the arm (numba types carry no shapes), so the run's signature
+        # with another count's is that count's loop
+        from numba.core import types as nbt
+
+        from .loop import run_loop
+
+        base = next(sig for sig in run_loop.overloads if len(sig[-1]) == arm.n)
+        for n in WARM_JOINTS:
+            run_loop.compile(base[:-1] + (nbt.UniTuple(nbt.int64, n),))
+            if not args.quiet:
+                print(f"warm: the simulation loop for {n} joint{'s' if n > 1 else ''} ({time.perf_counter() - t0:.1f} s)")
+    print(f"numba cache warm: {count} blocks and the simulation loop for {', '.join(map(str, WARM_JOINTS))} joints "
+          f"in {time.perf_counter() - t0:.1f} s")
     return EXIT_OK
 
 

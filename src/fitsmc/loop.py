@@ -22,9 +22,10 @@ from collections import namedtuple
 import numpy as np
 
 from ._jit import kernel
-from .blocks import BLOCK_ORDER, TRUTH_Q, TRUTH_QD, TRUTH_TF, TRUTH_Z, TRUTH_ZDOT
+from .blocks import BLOCK_ORDER, N_TRUTH, TRUTH_Q, TRUTH_QD, TRUTH_TF, TRUTH_Z, TRUTH_ZDOT
 from .control import control_update
 from . import _scratch
+from ._view import pin_shapes
 from .arm import dynamics as dyn
 from .plant import PLANT_CACHE, PLANT_ROWS, PlantWork, plant_commit, plant_solve, plant_truth
 from .result import RunStatus
@@ -146,20 +147,61 @@ def _log_sample(k, t, q, qd, z, bus, log):
     return ok
 
 
+# ------------------------------------------------------------------ the joint count as a constant
+def joint_count(n: int) -> tuple:
+    """:func:`run_loop`'s ``joints`` for an ``n``-joint arm: ``n`` zeros, whose numba type
+    (``UniTuple(int64, n)``) carries ``n``.  The loop is compiled once per joint count, with
+    ``n = len(joints)`` a constant: every argument's shape is pinned to it (:func:`pin_arguments`),
+    so that LLVM knows each loop bound and index stride of the plant step, the dynamics inlined
+    into it and the logging (kernel scenario: 0.90 of the time of the same loop with ``n`` read
+    from the arrays, ``benchmarks/ab_trees.py``, bit for bit the same trajectory; the hand-fused
+    kernel gained 17 % from the same change).  The price is one loop compile per joint count."""
+    n = int(n)
+    if n < 1:
+        raise ValueError(f"run_loop: an arm has at least 1 joint, got {n}")
+    return (0,) * n
+
+
+#: the message when an array of the loop has another number of joints than ``joints``
+_OTHER_JOINTS = "run_loop: every array must have the len(joints) joints the loop is compiled for (joint_count)"
+
+
 @kernel(inline="always", refcount=False)
-def local_plant_work(pw):
-    """A :class:`PlantWork` like ``pw`` (its end stops shared) whose scratch the calling kernel
-    owns: zeroed arrays from :mod:`fitsmc._scratch`, which LLVM knows overlap nothing else
+def pin_arguments(n, arm, fric, stop, q, qd, z, bus, log):
+    """The loop's arrays with their joint axis pinned to ``n`` (:func:`fitsmc._view.pin_shapes`:
+    the same arrays; ValueError when one has another number of joints): the arm model
+    (:class:`fitsmc.arm.chain.ArmModel`, its fields in order), the friction model (eight (n,)
+    rows), the end stops (4, n), the state, the bus (:func:`fitsmc.control.make_bus`) and the log
+    (:func:`make_log`)."""
+    K = log.time.shape[0]
+    k = bus.sig.shape[0]
+    arm, bad_arm = pin_shapes(arm, ((n,), (n,), (n, 3, 3), (n, 3), (3, 3), (3,), (n,), (n, 3), (n, 3, 3), (n,),
+                                    (3,)))
+    fric, bad_fric = pin_shapes(fric, ((n,), (n,), (n,), (n,), (n,), (n,), (n,), (n,)))
+    state, bad_state = pin_shapes((stop, q, qd, z), ((4, n), (n,), (n,), (n,)))
+    # Bus: ref, truth, q_meas, obs, tf_hat, tau_cmd, fb_new, sig, tau, fb, friction
+    bus, bad_bus = pin_shapes(bus, ((3, n), (N_TRUTH, n), (n,), (2, n), (n,), (n,), (n,), (k, n), (n,), (n,), (n,)))
+    # Log: time, q, qd, z, tau, friction, ref, q_meas, obs, tf_hat, sig, tau_cmd
+    log, bad_log = pin_shapes(log, ((K,), (K, n), (K, n), (K, n), (K, n), (K, n), (K, 3, n), (K, n), (K, 2, n),
+                                    (K, n), (K, log.sig.shape[1], n), (K, n)))
+    if bad_arm or bad_fric or bad_state or bad_bus or bad_log:
+        raise ValueError(_OTHER_JOINTS)
+    return arm, fric, state[0], state[1], state[2], state[3], bus, log
+
+
+@kernel(inline="always", refcount=False)
+def local_plant_work(stop, n):
+    """A :class:`PlantWork` for ``n`` joints with the end stops ``stop`` (borrowed) whose scratch
+    the calling kernel owns: zeroed arrays from :mod:`fitsmc._scratch`, which LLVM knows overlap nothing else
     (callgrind, kernel scenario: 25,374 -> 24,502 instructions of the loop's code per plant
     step, bit for bit the same trajectory).  Release it with
     :func:`free_plant_work` before returning; returns ``(work, ok)``, ``ok`` False when an
     allocation failed (every array is then released already)."""
-    n = pw.buf.shape[1]
     arm = dyn.ArmWork(_scratch.zeros3(n + 1, 3, 3), _scratch.zeros2(n + 1, 3), _scratch.zeros2(n, 3),
                       _scratch.zeros3(n, 3, 3), _scratch.zeros2(n, 3), _scratch.zeros2(n, 3),
                       _scratch.zeros2(n, 3), _scratch.zeros2(n, 3), _scratch.zeros2(n, n),
                       _scratch.zeros2(n, n), _scratch.zeros1(n), _scratch.zeros2(8, 3))
-    lw = PlantWork(arm, _scratch.zeros2(PLANT_ROWS, n), _scratch.zeros3(3, n, n), pw.stop)
+    lw = PlantWork(arm, _scratch.zeros2(PLANT_ROWS, n), _scratch.zeros3(3, n, n), stop)
     ok = not _scratch.any_null((arm.R, arm.o, arm.c, arm.Iw, arm.om, arm.al, arm.F, arm.N, arm.M, arm.L, arm.h,
                                 arm.v3, lw.buf, lw.mat))
     if not ok:
@@ -179,7 +221,7 @@ def free_plant_work(lw):
 
 
 @kernel(refcount=False, python=True)
-def run_loop(arm, fric, pw, q, qd, z, steps, params, states, bus, iconf, fconf, log, status):
+def run_loop(arm, fric, pw, q, qd, z, steps, params, states, bus, iconf, fconf, log, status, joints):
     """Run ``iconf[1]`` control periods of the closed loop in place; see the module docstring.
 
     ``pw`` a :class:`fitsmc.plant.PlantWork` that lends its end stops (the loop steps the plant
@@ -192,16 +234,20 @@ def run_loop(arm, fric, pw, q, qd, z, steps, params, states, bus, iconf, fconf, 
     :func:`fitsmc.control.inline_codes`), ``fconf = [dt_plant, t0, limit, truth_rows]``
     (:data:`FCONF_TRUTH`: rows dz/dt and T_F of ``bus.truth`` are NaN unless they are read); ``log`` a preallocated :class:`Log`;
     ``status`` in/out (layout :data:`ST_CODE` ..., ``status[ST_NLOG]`` = samples logged so far,
-    ``status[ST_FINITE]`` whether every logged value so far was finite).
+    ``status[ST_FINITE]`` whether every logged value so far was finite); ``joints``
+    :func:`joint_count` of the arm (ValueError when an array has another number of joints).
     Calling it chunk by chunk gives bitwise the same result as one call.
     """
     if status.shape[0] < STATUS_SIZE:
         raise ValueError(_SHORT_STATUS)
     if iconf.shape[0] < ICONF_SIZE:
         raise ValueError(_SHORT_ICONF)
+    # n a compile-time constant, and every joint axis pinned to it (joint_count)
+    n = len(joints)
+    arm, fric, stop, q, qd, z, bus, log = pin_arguments(n, arm, fric, pw.stop, q, qd, z, bus, log)
     # the plant's scratch is this call's own (local_plant_work): LLVM then knows it
     # overlaps no argument; ``pw`` lends its end stops.  Every path below ends at its release
-    lw, ok = local_plant_work(pw)
+    lw, ok = local_plant_work(stop, n)
     if not ok:
         raise MemoryError(_NO_SCRATCH)
     truth = bus.truth
@@ -209,7 +255,6 @@ def run_loop(arm, fric, pw, q, qd, z, steps, params, states, bus, iconf, fconf, 
     tf = bus.friction
     ref_f = steps[0]
     ref_p = params[0]
-    n = q.shape[0]
     n_sub = iconf[0]
     n_ctl = iconf[1]
     log_every = iconf[2]

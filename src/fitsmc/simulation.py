@@ -21,7 +21,8 @@ from ._jit import resolved_entry
 from .blocks import BLOCK_ORDER, truth_rows_read
 from .control import inline_codes, make_bus
 from .loop import (CHUNK_WALL_TIME, DIVERGENCE_LIMIT, ICONF_SIZE, LOG_FINITE, ST_BCODE, ST_BLOCK, ST_CODE, ST_FINITE,
-                   ST_JOINT, ST_NLOG, ST_STEP, STATUS_SIZE, _check_state, _log_sample, drive_chunks, make_log, run_loop)
+                   ST_JOINT, ST_NLOG, ST_STEP, STATUS_SIZE, _check_state, _log_sample, drive_chunks, joint_count, make_log,
+                   run_loop)
 from .plant import check_step, kernel_model, make_plant_work
 from .result import (ESTIMATE_RATIO, FRICTION_FLOOR, RANGE_MARGIN, STATUS_BLOCK_ERROR, STATUS_DIVERGED,
                      STATUS_NAMES, STATUS_OK, STATUS_SINGULAR, VELOCITY_FLOOR, RunStatus, SanityCheck, SimResult,
@@ -47,7 +48,7 @@ def loop_probe(model, fmodel, pw, q, qd, z, fconf, status) -> tuple:
     n = q.shape[0]
     k = len(BLOCK_ORDER)
     return (model, fmodel, pw, q, qd, z, None, (np.zeros(1),) * k, (np.zeros(1),) * k, make_bus(n, 1),
-            np.zeros(ICONF_SIZE, dtype=np.int64), fconf, make_log(1, n, 1), status)
+            np.zeros(ICONF_SIZE, dtype=np.int64), fconf, make_log(1, n, 1), status, joint_count(n))
 
 
 # ============================================================================ Python front
@@ -394,14 +395,17 @@ def simulate(arm, friction, *, reference, controller, observer=None, estimator=N
         n_calls = 1
     else:
         entry = []
+        joints = joint_count(n)
 
         def call(iconf):
             # the first chunk through the dispatcher, the later ones (the same argument types)
             # through the overload it resolved to (_jit.resolved_entry)
             if entry:
-                return entry[0](model, fmodel, pw, q, qd, z, steps, params, states, bus, iconf, fconf, log, status)
-            code = run_loop(model, fmodel, pw, q, qd, z, steps, params, states, bus, iconf, fconf, log, status)
-            fast = resolved_entry(run_loop)
+                return entry[0](model, fmodel, pw, q, qd, z, steps, params, states, bus, iconf, fconf, log, status,
+                                joints)
+            args = (model, fmodel, pw, q, qd, z, steps, params, states, bus, iconf, fconf, log, status, joints)
+            code = run_loop(*args)
+            fast = resolved_entry(run_loop, args)
             if fast is not None:
                 entry.append(fast)
             return code
