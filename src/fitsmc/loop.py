@@ -153,9 +153,10 @@ def joint_count(n: int) -> tuple:
     (``UniTuple(int64, n)``) carries ``n``.  The loop is compiled once per joint count, with
     ``n = len(joints)`` a constant: every argument's shape is pinned to it (:func:`pin_arguments`),
     so that LLVM knows each loop bound and index stride of the plant step, the dynamics inlined
-    into it and the logging (kernel scenario: 0.90 of the time of the same loop with ``n`` read
-    from the arrays, ``benchmarks/ab_trees.py``, bit for bit the same trajectory; the hand-fused
-    kernel gained 17 % from the same change).  The price is one loop compile per joint count."""
+    into it and the logging (``benchmarks/ab_trees.py`` against the same loop with ``n`` read
+    from the arrays: kernel scenario 0.84-0.90 and paper run 0.87-0.91 of the time, bit for bit
+    the same trajectories; the hand-fused kernel with ``n = 4`` written in ran in 0.83 of its
+    time).  The price is one loop compile per joint count (``fitsmc warmup`` compiles 1 to 7)."""
     n = int(n)
     if n < 1:
         raise ValueError(f"run_loop: an arm has at least 1 joint, got {n}")
