@@ -49,6 +49,23 @@ else:
     from numba.core.imputils import impl_ret_borrowed
     from numba.np.arrayobj import make_array, populate_array
 
+    def _intp_dims(context, builder, value, tuple_type):
+        """The entries of an integer tuple ``value`` as intp LLVM values."""
+        return [context.cast(builder, d, t, types.intp) for d, t in zip(cgutils.unpack_tuple(builder, value), tuple_type)]
+
+    def _populate_c(context, builder, out, ary, data, dims):
+        """Fill the array struct ``out`` as a C-contiguous array of shape ``dims`` at ``data``,
+        owned as ``ary`` is (its meminfo and parent): the last axis strides by the item size,
+        each earlier one by the product of the later dims."""
+        intp = context.get_value_type(types.intp)
+        strides = [None] * len(dims)
+        acc = ary.itemsize
+        for k in range(len(dims) - 1, -1, -1):
+            strides[k] = acc
+            acc = builder.mul(acc, dims[k])
+        populate_array(out, data=data, shape=[builder.bitcast(d, intp) for d in dims], strides=strides,
+                       itemsize=ary.itemsize, meminfo=ary.meminfo, parent=ary.parent)
+
     @intrinsic
     def _c_view_unchecked(typingctx, a, off, shape):
         """``a[off:off + prod(shape)].reshape(shape)`` for a 1-D C-contiguous ``a``, unchecked."""
@@ -64,20 +81,9 @@ else:
             aryty = sig.args[0]
             ary = make_array(aryty)(context, builder, args[0])
             out = make_array(sig.return_type)(context, builder)
-            intp = context.get_value_type(types.intp)
             off_v = context.cast(builder, args[1], sig.args[1], types.intp)
-            dims = [context.cast(builder, d, t, types.intp)
-                    for d, t in zip(cgutils.unpack_tuple(builder, args[2]), sig.args[2])]
-            itemsize = ary.itemsize
-            # C strides: the last axis itemsize, each earlier one the product of the later dims
-            strides = [None] * nd
-            acc = itemsize
-            for k in range(nd - 1, -1, -1):
-                strides[k] = acc
-                acc = builder.mul(acc, dims[k])
-            data = cgutils.gep(builder, ary.data, off_v)
-            populate_array(out, data=data, shape=[builder.bitcast(d, intp) for d in dims], strides=strides,
-                           itemsize=itemsize, meminfo=ary.meminfo, parent=ary.parent)
+            dims = _intp_dims(context, builder, args[2], sig.args[2])
+            _populate_c(context, builder, out, ary, cgutils.gep(builder, ary.data, off_v), dims)
             return impl_ret_borrowed(context, builder, sig.return_type, out._getvalue())
 
         return retty(a, off, shape), codegen
@@ -105,25 +111,17 @@ else:
 
         def codegen(context, builder, sig, args):
             tup_ty, shapes_ty = sig.args
-            intp = context.get_value_type(types.intp)
             members = cgutils.unpack_tuple(builder, args[0])
             dims_all = cgutils.unpack_tuple(builder, args[1])
             differs = cgutils.false_bit
             out_members = []
             for aty, val, dty, dval in zip(tup_ty, members, shapes_ty, dims_all):
                 ary = make_array(aty)(context, builder, val)
-                dims = [context.cast(builder, d, t, types.intp)
-                        for d, t in zip(cgutils.unpack_tuple(builder, dval), dty)]
+                dims = _intp_dims(context, builder, dval, dty)
                 for have, want in zip(cgutils.unpack_tuple(builder, ary.shape), dims):
                     differs = builder.or_(differs, builder.icmp_signed("!=", have, want))
                 out = make_array(aty)(context, builder)
-                strides = [None] * aty.ndim
-                acc = ary.itemsize
-                for k in range(aty.ndim - 1, -1, -1):
-                    strides[k] = acc
-                    acc = builder.mul(acc, dims[k])
-                populate_array(out, data=ary.data, shape=[builder.bitcast(d, intp) for d in dims], strides=strides,
-                               itemsize=ary.itemsize, meminfo=ary.meminfo, parent=ary.parent)
+                _populate_c(context, builder, out, ary, ary.data, dims)
                 out_members.append(impl_ret_borrowed(context, builder, aty, out._getvalue()))
             pinned = context.make_tuple(builder, tup_ty, out_members)
             return context.make_tuple(builder, sig.return_type, [pinned, differs])
