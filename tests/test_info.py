@@ -30,7 +30,7 @@ def test_info_json_holds_the_arm_versions_and_cache(capsys):
     assert doc["versions"]["numba"] == importlib.metadata.version("numba")
     assert set(doc["versions"]["optional"]) == {name for name, _ in envinfo.OPTIONAL}
     cache = doc["cache"]
-    assert set(cache) >= {"dir", "kernels", "loop_cached", "jit_disabled"}
+    assert set(cache) >= {"dir", "kernels", "loop_cached", "loop_joints", "jit_disabled"}
     if not cache["jit_disabled"]:
         assert isinstance(cache["kernels"], int) and cache["kernels"] >= 0
         # the faster numba flag comparison is in use and fitsmc info says so (fitsmc._numba_flags)
@@ -69,4 +69,5 @@ def test_cache_state_after_a_run_in_this_process_is_warm():
     if st["jit_disabled"]:
         pytest.skip("NUMBA_DISABLE_JIT")
     assert st["loop_cached"] is True and st["kernels"] >= 1
+    assert 2 in st["loop_joints"] and all(isinstance(n, int) and n >= 1 for n in st["loop_joints"])
     assert envinfo.cache_is_cold() is False

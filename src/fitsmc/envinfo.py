@@ -98,12 +98,13 @@ def cache_state() -> dict:
     ``dir``: the loop's cache folder (``__pycache__`` beside the sources, or under
     ``NUMBA_CACHE_DIR``); ``kernels``: compiled-kernel index files (``*.nbi``) of fitsmc in that
     tree; ``loop_cached``: whether the simulation loop's current source has a cached build (the
-    cold-cache test); ``None`` where numba does not say (JIT disabled).  ``numba_flags``: whether
+    cold-cache test) and ``loop_joints`` the joint counts it has one for (the loop is compiled
+    per count, :func:`fitsmc.loop.joint_count`); ``None`` where numba does not say (JIT disabled).  ``numba_flags``: whether
     the faster comparison of numba's compile flags is in use (:mod:`fitsmc._numba_flags`)."""
     from ._jit import JIT_DISABLED
     from . import _numba_flags
 
-    state: dict = {"jit_disabled": JIT_DISABLED, "dir": None, "kernels": None, "loop_cached": None,
+    state: dict = {"jit_disabled": JIT_DISABLED, "dir": None, "kernels": None, "loop_cached": None, "loop_joints": None,
                    "numba_cache_dir_env": os.environ.get("NUMBA_CACHE_DIR") or None,
                    "numba_flags": _numba_flags.STATE}
     cache = None if JIT_DISABLED else _loop_cache()
@@ -112,7 +113,12 @@ def cache_state() -> dict:
     try:
         folder = Path(cache._cache_path)
         state["dir"] = str(folder)
-        state["loop_cached"] = bool(cache._cache_file._load_index())
+        index = cache._cache_file._load_index()
+        state["loop_cached"] = bool(index)
+        # the loop is compiled per joint count (fitsmc.loop.joint_count, its signature's last type)
+        state["loop_joints"] = sorted({len(key[0][-1]) for key in index
+                                       if isinstance(key, tuple) and key and isinstance(key[0], tuple) and key[0]
+                                       and type(key[0][-1]).__name__ == "UniTuple"})
     except Exception:                   # a private numba detail moved: say nothing rather than fail
         return state
     state["kernels"] = sum(len(list(d.glob("*.nbi"))) for d in _package_cache_dirs(folder) if d.is_dir())
@@ -216,6 +222,8 @@ def info_text(doc: dict) -> str:
         L.append("numba cache: JIT disabled (NUMBA_DISABLE_JIT)")
     else:
         state = {True: "warm", False: "cold: the next run compiles (or run 'fitsmc warmup')", None: "unknown"}[c["loop_cached"]]
+        if c["loop_cached"] and c.get("loop_joints"):
+            state += f" for {', '.join(map(str, c['loop_joints']))} joints (another count compiles on its first run)"
         L.append(f"numba cache: {c['dir']}; {c['kernels']} compiled kernel indexes; simulation loop {state}")
         L.append(f"numba compile flags: fast comparison {c.get('numba_flags', 'not tried')} "
                  "(fitsmc._numba_flags; FITSMC_NUMBA_FLAGS=numba leaves numba's own)")
