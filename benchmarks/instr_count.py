@@ -191,6 +191,9 @@ def save_objects(out_dir: str) -> None:
     libs = [("run_loop", c.library) for c in loop.run_loop.overloads.values()]
     libs += [("fused", c.library) for c in fk.fused_run.overloads.values()]
     libs += [("cfunc " + key.split(":")[1], comp._cf._library) for key, comp in COMPONENTS.items() if comp.compiled]
+    # the steps the loop calls: one per joint count (LazyComponent.for_count)
+    libs += [(f"cfunc {key.split(':')[1]} n={n}", cf._library) for key, comp in COMPONENTS.items()
+             for n, cf in comp._counts.items()]
     os.makedirs(out_dir, exist_ok=True)
     index = []
     for k, (label, lib) in enumerate(libs):

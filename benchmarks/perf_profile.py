@@ -53,8 +53,9 @@ def write_perf_map(path: str | None = None) -> str:
                 if addr:
                     syms.append((addr, f"{label}:{name[-60:]}"))
     for key, comp in COMPONENTS.items():
-        if comp.compiled:
-            lib = comp._cf._library
+        # the step for any count, and the ones per joint count the loop calls (LazyComponent.for_count)
+        libs = ([comp._cf._library] if comp.compiled else []) + [cf._library for cf in comp._counts.values()]
+        for lib in libs:
             for name in _functions(lib):
                 addr = lib.get_pointer_to_function(name)
                 if addr:

@@ -260,6 +260,20 @@ def arm_packing():
     return flat(o, o2, m2.mass, m2.rot, w.M.shape)
 
 
+@case("chain.model_shapes", "chain.nominal_model")
+def nominal_models():
+    # a packed model as a controller reads it, pinned to its own joint count (1 and 4 joints: the
+    # model itself) and to one more and one fewer (refused: ok False)
+    out = []
+    for n in (1, 4):
+        p = dyn.pack_model(fitsmc.ed7220c(joints=n).model)
+        m, ok = dyn.nominal_model(p, n)
+        out += flat(ok, m.mass, m.rot, m.inertia, m.gravity, [len(s) for s in dyn.model_shapes(n)])
+        for k in (n + 1, n - 1):
+            out.append(float(dyn.nominal_model(p, k)[1]))
+    return out
+
+
 # ============================================================================ plant
 def _plant(arm, fric, q, qd, z, tau, dt):
     pw = pl.make_plant_work(arm.n)

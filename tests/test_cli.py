@@ -194,17 +194,21 @@ def test_usage_error_in_a_subprocess_has_no_traceback(tmp_path):
 
 
 def test_warmup_compiles_every_block(capsys):
-    """`fitsmc warmup` (run by `make install`) compiles every block cfunc and the loop."""
+    """`fitsmc warmup` (run by `make install`) compiles every block's step for each joint count
+    (the steps the loop calls, LazyComponent.for_count) and the loop for each count."""
     from fitsmc import _jit, controller, estimator, observer, reference, sensors  # noqa: F401
+    from fitsmc.warmup import WARM_JOINTS, components
 
     assert main(["warmup", "--quiet"]) == 0
     out = capsys.readouterr().out
-    assert "numba cache warm:" in out
+    assert "numba cache warm: 20 blocks for 1, 2, 3, 4, 5, 6, 7 joints (140 steps" in out
     import fitsmc.estimator.compensation as comp
-    for mod in (reference, sensors, observer, comp):
+    comps = components()
+    for mod in (reference, sensors, observer, comp, controller.fitsmc, controller.pid):
         for obj in vars(mod).values():
             if isinstance(obj, _jit.LazyComponent):
-                assert obj._cf is not None or _jit.JIT_DISABLED
+                assert obj in comps
+                assert all(obj.compiled_for(n) for n in WARM_JOINTS) or _jit.JIT_DISABLED
     # and the loop for every joint count of the ED-7220C preset (one compiled loop per count)
     if not _jit.JIT_DISABLED:
         from fitsmc.cli_commands import WARM_JOINTS

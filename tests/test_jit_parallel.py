@@ -128,8 +128,8 @@ def test_nothing_starts_when_the_blocks_are_compiled(monkeypatch, scenario):
     arm, fr, kw = scenario
     monkeypatch.setenv(jp.ENV, "1")
     blocks = _blocks(kw, arm.n)
-    assert jp.to_compile(blocks) == []
-    assert jp.start(blocks, run_loop, _probe(arm, fr), LOOP_STEPS_ARG) is None
+    assert jp.to_compile(blocks, arm.n) == []
+    assert jp.start(blocks, run_loop, _probe(arm, fr), LOOP_STEPS_ARG, arm.n) is None
 
 
 class _Started:
@@ -142,7 +142,7 @@ def _cold(monkeypatch, scenario, loop_on_disk=False):
     arm, fr, kw = scenario
     blocks = _blocks(kw, arm.n)
     comps = jp.components_of(blocks)
-    monkeypatch.setattr(jp, "to_compile", lambda b: comps)
+    monkeypatch.setattr(jp, "to_compile", lambda b, n: comps)
     monkeypatch.setattr(jp, "_on_disk", lambda f, s: loop_on_disk)
     monkeypatch.setattr(jp, "BlockCompile", _Started)
     monkeypatch.setattr(run_loop, "overloads", {}, raising=False)
@@ -152,7 +152,7 @@ def _cold(monkeypatch, scenario, loop_on_disk=False):
 def test_forced_mode_starts_a_child_for_the_missing_blocks(monkeypatch, scenario):
     monkeypatch.setenv(jp.ENV, "1")
     blocks, probe = _cold(monkeypatch, scenario)
-    started = jp.start(blocks, run_loop, probe, LOOP_STEPS_ARG)
+    started = jp.start(blocks, run_loop, probe, LOOP_STEPS_ARG, 4)
     assert isinstance(started, _Started)
     assert started.keys[0] == jp.DYNAMICS_KEY
     assert [k.split(":")[1] for k in started.keys[1:]] == [c.fn.__name__ for c in jp.components_of(blocks)]
@@ -162,7 +162,7 @@ def test_no_child_when_the_loop_is_ready(monkeypatch, scenario):
     """Then only blocks compile, and they cost less here than a child's start-up."""
     monkeypatch.setenv(jp.ENV, "1")
     blocks, probe = _cold(monkeypatch, scenario, loop_on_disk=True)
-    assert jp.start(blocks, run_loop, probe, LOOP_STEPS_ARG) is None
+    assert jp.start(blocks, run_loop, probe, LOOP_STEPS_ARG, 4) is None
 
 
 @pytest.mark.parametrize("what", ["worker", "one_cpu", "busy"])
@@ -172,33 +172,33 @@ def test_auto_needs_an_idle_second_core_outside_a_pool(monkeypatch, scenario, wh
     monkeypatch.setattr(jp, "_in_worker", lambda: False)
     monkeypatch.setattr(jp, "usable_cpus", lambda: 2)
     monkeypatch.setattr(jp, "spare_cores", lambda window_s=jp.PROBE_S: 1.0)
-    assert isinstance(jp.start(blocks, run_loop, probe, LOOP_STEPS_ARG), _Started)
+    assert isinstance(jp.start(blocks, run_loop, probe, LOOP_STEPS_ARG, 4), _Started)
     if what == "worker":
         monkeypatch.setattr(jp, "_in_worker", lambda: True)
     elif what == "one_cpu":
         monkeypatch.setattr(jp, "usable_cpus", lambda: 1)
     else:
         monkeypatch.setattr(jp, "spare_cores", lambda window_s=jp.PROBE_S: 0.3)
-    assert jp.start(blocks, run_loop, probe, LOOP_STEPS_ARG) is None
+    assert jp.start(blocks, run_loop, probe, LOOP_STEPS_ARG, 4) is None
 
 
 def test_off_means_off(monkeypatch, scenario):
     monkeypatch.setenv(jp.ENV, "0")
     blocks, probe = _cold(monkeypatch, scenario)
-    assert jp.start(blocks, run_loop, probe, LOOP_STEPS_ARG) is None
+    assert jp.start(blocks, run_loop, probe, LOOP_STEPS_ARG, 4) is None
 
 
 def test_no_child_for_the_mujoco_engine(monkeypatch, scenario):
     monkeypatch.setenv(jp.ENV, "1")
     blocks, probe = _cold(monkeypatch, scenario)
-    assert jp.start(blocks, run_loop, probe, LOOP_STEPS_ARG, engine="mujoco") is None
+    assert jp.start(blocks, run_loop, probe, LOOP_STEPS_ARG, 4, engine="mujoco") is None
 
 
 def test_a_block_without_a_lazy_component_keeps_everything_here(monkeypatch, scenario):
     monkeypatch.setenv(jp.ENV, "1")
     blocks, probe = _cold(monkeypatch, scenario)
     monkeypatch.setattr(jp, "components_of", lambda b: [None] * len(b))
-    assert jp.start(blocks, run_loop, probe, LOOP_STEPS_ARG) is None
+    assert jp.start(blocks, run_loop, probe, LOOP_STEPS_ARG, 4) is None
 
 
 @pytest.mark.parametrize("own,machine,expected", [
@@ -287,9 +287,9 @@ def test_a_block_edited_since_its_import_compiles_here(monkeypatch, tmp_path):
     import fitsmc_edited_block as mod
 
     comp = mod.Block.__dict__["step"]
-    assert jp.to_compile([mod.Block()]) == [comp]
+    assert jp.to_compile([mod.Block()], 2) == [comp]
     src.write_text(_EDITED_BLOCK.format(gain="10.0"))
-    assert jp.to_compile([mod.Block()]) == []
+    assert jp.to_compile([mod.Block()], 2) == []
 
 
 def test_a_cached_block_is_found_on_disk(scenario):
@@ -365,7 +365,9 @@ res = simulate(arm, fr, **kw)
 h = hashlib.sha256()
 for a in (res.time, res.q, res.qd, res.z, res.tau, res.friction, res.q_hat, res.qd_hat):
     h.update(np.ascontiguousarray(a).tobytes())
-hits = {k.split(":")[1]: c._cf._cache_hits for k, c in COMPONENTS.items() if c._cf is not None}
+# the steps the loop called: each block's for the arm's joint count (LazyComponent.for_count)
+hits = {k.split(":")[1]: cf._cache_hits for k, c in COMPONENTS.items() for cf in c._counts.values()}
+assert not any(c._cf is not None for c in COMPONENTS.values()), "a step for any count was compiled"
 from fitsmc import plant
 from numba.core.caching import FunctionCache
 entries = {}
@@ -423,7 +425,7 @@ def test_the_child_saves_only_the_block_cfuncs(tmp_path, monkeypatch, scenario):
     arm, fr, kw = scenario
     monkeypatch.setenv("NUMBA_CACHE_DIR", str(tmp_path))
     ctl = jp.components_of(_blocks(kw, arm.n))[4]
-    saved = _saved_by_child(tmp_path, [ctl.key])
+    saved = _saved_by_child(tmp_path, [ctl.key_for(arm.n)])
     assert saved == ["fitsmc_step"], saved
 
 

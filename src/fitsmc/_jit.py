@@ -51,6 +51,12 @@ CACHE_KERNELS: bool = os.environ.get("FITSMC_JIT_CHILD") != "1"
 #: (``LazyComponent.key``), so that the compile child finds the very object its parent reads
 COMPONENTS: dict = {}
 
+#: the options of every block cfunc: no reference counting (blocks neither allocate nor return
+#: arrays), IEEE division (see :func:`kernel`)
+CFUNC_OPTIONS = dict(nopython=True, _nrt=False, error_model="numpy")
+#: between a block step's key and a joint count in :meth:`LazyComponent.key_for`
+COUNT_MARK = "#joints="
+
 #: Python's generation-0 collection threshold while numba compiles (0: leave the collector alone)
 COMPILE_GC_THRESHOLD: int = 50_000
 
@@ -100,8 +106,10 @@ if not JIT_DISABLED and COMPILE_GC_THRESHOLD > 0:
     _nbevent.register("numba:compiler_lock", COMPILE_GC)
 
 
-class _TwinCache(FunctionCache):
-    """The on-disk cache of a :class:`Kernel`'s Python-callable twin, keyed on the kernel it calls.
+class TwinCache(FunctionCache):
+    """The on-disk cache of a closure that calls a kernel, keyed on that kernel: a :class:`Kernel`'s
+    Python-callable twin, and a block step compiled for one joint count
+    (:meth:`LazyComponent.for_count`, whose ``options`` name the count).
 
     numba keys a closure's cache entry on its cells pickled, and a dispatcher pickles with a uuid
     drawn once per process: every process missed the twin's entry, compiled it again (measured
@@ -160,7 +168,7 @@ class Kernel(CPUDispatcher):
             call.__qualname__ = f"{call.__qualname__}.{f.__module__}.{f.__qualname__}"
             pub = numba.njit(**opts)(call)
             if isinstance(self._cache, FunctionCache):      # cached as its kernel is
-                pub._cache = _TwinCache(call, self._cache, repr(sorted(opts.items())))
+                pub._cache = TwinCache(call, self._cache, repr(sorted(opts.items())))
             self.__dict__["_public_dispatcher"] = pub
         return pub
 
@@ -280,6 +288,7 @@ class LazyComponent:
         fn = getattr(fn, "py_func", fn)
         self.fn = fn
         self._cf = None
+        self._counts: dict = {}
         self.__doc__ = fn.__doc__
         self.__name__ = getattr(fn, "__name__", "component")
         self.key = f"{getattr(fn, '__module__', '')}:{getattr(fn, '__qualname__', self.__name__)}:{signature}"
@@ -296,9 +305,64 @@ class LazyComponent:
     def compile(self):
         if self._cf is None:
             # no reference counting inside blocks either (they neither allocate nor return arrays)
-            self._cf = numba.cfunc(self.signature, cache=True, nopython=True, _nrt=False,
-                                   error_model="numpy")(self.fn)
+            self._cf = numba.cfunc(self.signature, cache=True, **CFUNC_OPTIONS)(self.fn)
         return self._cf
+
+    # ------------------------------------------------------------ one cfunc per joint count
+    def key_for(self, n: int) -> str:
+        """The key of this step compiled for ``n`` joints (:meth:`for_count`; the compile child
+        of :mod:`fitsmc.jit_parallel` takes it)."""
+        return f"{self.key}{COUNT_MARK}{int(n)}"
+
+    def _count_cfunc(self, n: int):
+        """The (not yet compiled) cfunc of this step for ``n`` joints with its on-disk cache, or
+        None when the signature is no block kind's (:func:`fitsmc._per_count.make_step`)."""
+        from numba.core import sigutils
+        from numba.core.ccallback import CFunc
+
+        from ._per_count import make_step
+
+        step = make_step(self.fn, self.signature, n)
+        if step is None:
+            return None
+        cf = CFunc(step, sigutils.normalize_signature(self.signature), locals={}, options=dict(CFUNC_OPTIONS))
+        cf._cache = TwinCache(step, FunctionCache(self.fn), f"joints={int(n)}")
+        return cf
+
+    def for_count(self, n: int):
+        """This step compiled for ``n`` joints (loaded from the on-disk cache when it is there):
+        the kernel with every bus array's joint axis pinned to ``n``, so that ``n`` is a constant
+        in it (:mod:`fitsmc._per_count`; the simulation loop passes these).  The plain function
+        under ``NUMBA_DISABLE_JIT``; :meth:`compile`'s cfunc for a signature of no block kind."""
+        if JIT_DISABLED:
+            return self.fn
+        n = int(n)
+        cf = self._counts.get(n)
+        if cf is None:
+            cf = self._count_cfunc(n)
+            if cf is None:
+                return self.compile()
+            cf.compile()
+            self._counts[n] = cf
+        return cf
+
+    def compiled_for(self, n: int) -> bool:
+        """Whether this process has compiled (or loaded) :meth:`for_count` ``(n)`` already."""
+        return int(n) in self._counts
+
+    def cached_for(self, n: int) -> bool:
+        """Whether numba's on-disk cache holds :meth:`for_count` ``(n)`` for the current sources
+        (an index read as numba's own load does, no compile); any doubt reads True."""
+        try:
+            cf = self._count_cfunc(n)
+            if cf is None:
+                return True
+            from numba.core.registry import cpu_target
+
+            return cf._cache._index_key(cf._sig, cpu_target.target_context.codegen()) in \
+                cf._cache._cache_file._load_index()
+        except Exception:
+            return True
 
     def __get__(self, obj, owner=None):
         if JIT_DISABLED:
@@ -310,6 +374,31 @@ class LazyComponent:
         if JIT_DISABLED:
             return self.fn(*args)
         return self.compile()(*args)
+
+
+def component_of(block):
+    """The :class:`LazyComponent` behind ``block``'s ``step`` (the first class in its MRO that
+    defines ``step``), or None when that step is something else (a cfunc of its own, a plain
+    function)."""
+    for klass in type(block).__mro__:
+        if "step" in klass.__dict__:
+            comp = klass.__dict__["step"]
+            return comp if isinstance(comp, LazyComponent) else None
+    return None
+
+
+def block_step(block, n: int):
+    """What the simulation loop calls for ``block`` on an ``n``-joint arm: its step compiled for
+    ``n`` joints (:meth:`LazyComponent.for_count`), or its ``step`` as it is when that is no
+    :class:`LazyComponent` (a plain function read through the instance is unbound again, as a
+    cfunc would be under ``NUMBA_DISABLE_JIT``)."""
+    import types as _types
+
+    comp = component_of(block)
+    if comp is not None:
+        return comp.for_count(n)
+    step = block.step
+    return step.__func__ if isinstance(step, _types.MethodType) else step
 
 
 def component(signature):

@@ -36,7 +36,7 @@ if "--parts" in sys.argv:
                     ("observer", kw["observer"]), ("sensor", IdealEncoder(4)), ("actuator", IdealActuator(4)),
                     ("estimator", NoCompensation(4))]:
         tb = time.perf_counter()
-        type(b).__dict__["step"].compile()
+        type(b).__dict__["step"].for_count(arm.n)
         parts[name] = time.perf_counter() - tb
 t2a = time.perf_counter()
 simulate(arm, fr, **kw)

@@ -79,6 +79,21 @@ ACTUATOR_SIG = i8(A1, A1, f8, A1, A1)
 
 BLOCK_ORDER = ("reference", "sensor", "observer", "estimator", "controller", "actuator")
 
+#: a step's status when its arrays have another number of joints than it was compiled for
+#: (:mod:`fitsmc._per_count`) or than its nominal model (:func:`fitsmc.arm.chain.nominal_model`);
+#: no block's own code (blocks return small positive codes)
+OTHER_JOINTS = 1_000_001
+
+
+def error_text(block, code: int) -> str:
+    """What a block's non-zero step status ``code`` means: :data:`OTHER_JOINTS`, else the block's
+    own ``error_message`` (``code N`` without one)."""
+    code = int(code)
+    if code == OTHER_JOINTS:
+        return "its arrays have another number of joints than its step was compiled for or its model has"
+    msg = getattr(block, "error_message", None)
+    return msg(code) if msg is not None else f"code {code}"
+
 
 class Block:
     """Python side of a block: validated parameters, a state allocator and the compiled step.

@@ -17,6 +17,7 @@ from pathlib import Path
 
 from .cli_common import (EXIT_OK, EXIT_RUN_FAILED, EXIT_TERMINATED, UsageError, _RUN, _compile_notice,
                          _figure_formats, _formats, _json_dump, _load_config, _note, _out_dir)
+from .warmup import WARM_JOINTS, warmup_modules  # noqa: F401  (fitsmc.cli re-exports warmup_modules)
 
 
 def cmd_simulate(args) -> int:
@@ -199,61 +200,15 @@ def cmd_bench(args) -> int:
                      peers=args.peers, montecarlo=args.montecarlo)
 
 
-def warmup_modules() -> list:
-    """The modules whose compiled components ``fitsmc warmup`` compiles: every registered
-    block's module (:func:`fitsmc.blocks.registrations`), in block order, each once."""
-    from .blocks import registrations
-
-    out = []
-    for reg in registrations():
-        if reg.cls.__module__ not in out:
-            out.append(reg.cls.__module__)
-    return out
-
-
-#: the joint counts whose simulation loop ``fitsmc warmup`` compiles: the ED-7220C preset's
-#: (``fitsmc.ed7220c(joints=1..5)``) and the 6 and 7 of common URDF arms (UR5, Panda); an arm
-#: of another count compiles its loop on its first run
-WARM_JOINTS = (1, 2, 3, 4, 5, 6, 7)
-
-
 def cmd_warmup(args) -> int:
-    """Compile every registered block and the simulation loop into numba's on-disk cache."""
-    import importlib
+    """Compile every registered block's step and the simulation loop, for each joint count of
+    :data:`fitsmc.warmup.WARM_JOINTS`, into numba's on-disk cache (:func:`fitsmc.warmup.warmup`)."""
+    from .warmup import warmup
 
-    from ._jit import JIT_DISABLED, LazyComponent
-    from .bench_scenarios import kernel_scenario
-    from .jit_parallel import mode
-    from .simulation import simulate
-
-    mode()          # a bad FITSMC_JIT_PARALLEL is refused now, not by the simulate() after every block compiled
-    t0 = time.perf_counter()
-    count = 0
-    for modname in warmup_modules():
-        mod = importlib.import_module(modname)
-        for obj in list(vars(mod).values()):
-            if isinstance(obj, LazyComponent):
-                obj.compile()
-                count += 1
-        if not args.quiet:
-            print(f"warm: {modname} ({time.perf_counter() - t0:.1f} s)")
-    arm, fr, kw = kernel_scenario(t_final=1e-4)
-    simulate(arm, fr, **kw)              # the loop for 4 joints (one compiled loop per count serves every block set)
-    if not JIT_DISABLED:
-        # the loop is compiled once per joint count (fitsmc.loop.joint_count); its other argument
-        # types do not depend on the arm (numba types carry no shapes), so the run's signature
-        # with another count's is that count's loop
-        from numba.core import types as nbt
-
-        from .loop import run_loop
-
-        base = next(sig for sig in run_loop.overloads if len(sig[-1]) == arm.n)
-        for n in WARM_JOINTS:
-            run_loop.compile(base[:-1] + (nbt.UniTuple(nbt.int64, n),))
-            if not args.quiet:
-                print(f"warm: the simulation loop for {n} joint{'s' if n > 1 else ''} ({time.perf_counter() - t0:.1f} s)")
-    print(f"numba cache warm: {count} blocks and the simulation loop for {', '.join(map(str, WARM_JOINTS))} joints "
-          f"in {time.perf_counter() - t0:.1f} s")
+    rep = warmup(say=None if args.quiet else print)
+    child = f"; {rep['child_steps']} of them in a compile child" if rep["child_steps"] else ""
+    print(f"numba cache warm: {rep['blocks']} blocks for {', '.join(map(str, WARM_JOINTS))} joints "
+          f"({rep['steps']} steps{child}) and the simulation loop for each, in {rep['seconds']:.1f} s")
     return EXIT_OK
 
 

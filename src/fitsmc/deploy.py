@@ -19,7 +19,7 @@ import math
 import numpy as np
 
 from ._jit import JIT_DISABLED
-from .blocks import BLOCK_ORDER, N_TRUTH, TRUTH_Q
+from .blocks import BLOCK_ORDER, N_TRUTH, TRUTH_Q, error_text
 from .control import NO_INLINE, Bus, control_update
 from .sensors import ideal_actuator, ideal_encoder
 
@@ -210,7 +210,7 @@ class DeployedController:
             kind = BLOCK_ORDER[idx]
             blk = self.blocks.get(kind)
             name = blk.name if blk is not None else "ideal"
-            detail = blk.error_message(bcode) if hasattr(blk, "error_message") else f"code {bcode}"
+            detail = error_text(blk, bcode)
             raise RuntimeError(f"{kind} block {name!r} failed at t = {t:g} s: {detail}")
         self._t_prev = t
         return self._tau.copy()

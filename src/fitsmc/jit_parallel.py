@@ -211,26 +211,19 @@ def _cfunc_signature(component):
 def components_of(blocks) -> list:
     """The :class:`fitsmc._jit.LazyComponent` behind each block's ``step`` (None for a block
     whose step is something else, which then compiles where it is read)."""
-    out = []
-    for b in blocks:
-        comp = None
-        for klass in type(b).__mro__:
-            if "step" in klass.__dict__:
-                comp = klass.__dict__["step"]
-                break
-        out.append(comp if isinstance(comp, _jit.LazyComponent) else None)
-    return out
+    return [_jit.component_of(b) for b in blocks]
 
 
-def to_compile(blocks) -> list:
-    """The block components of a run that neither this process nor the cache has compiled and
-    that a child can import (a step defined in ``__main__`` is not the child's to find), from a
-    source file unchanged since this process read it (else the child would compile the edited
-    file, not the code this process runs)."""
+def to_compile(blocks, n: int) -> list:
+    """The block components of a run on an ``n``-joint arm whose step for ``n`` joints
+    (:meth:`fitsmc._jit.LazyComponent.for_count`, what the loop calls) neither this process nor
+    the cache has compiled and that a child can import (a step defined in ``__main__`` is not the
+    child's to find), from a source file unchanged since this process read it (else the child
+    would compile the edited file, not the code this process runs)."""
     return [c for c in components_of(blocks)
-            if c is not None and not c.compiled and not c.key.startswith("__main__:")
+            if c is not None and not c.compiled_for(n) and not c.key.startswith("__main__:")
             and c.source_stamp is not None and _jit.source_stamp(c.fn) == c.source_stamp
-            and not _on_disk(c.fn, _cfunc_signature(c))]
+            and not c.cached_for(n)]
 
 
 def loop_types(args, steps_index: int, components) -> tuple:
@@ -291,12 +284,14 @@ class BlockCompile:
             self.proc.wait()
 
 
-def start(blocks, loop, args, steps_index: int, engine: str = "fitsmc"):
+def start(blocks, loop, args, steps_index: int, joints: int, engine: str = "fitsmc"):
     """Start the block compile beside the loop's, or None when it would not pay (module docstring).
 
     ``loop`` is the loop dispatcher and ``args`` its arguments, with any placeholder at
-    ``steps_index`` (the blocks' cfuncs, which are not compiled yet).  Another ``engine`` than
-    fitsmc's runs no such loop: None, after the setting is checked (a bad one is refused alike).
+    ``steps_index`` (the blocks' cfuncs, which are not compiled yet); the child compiles each
+    block's step for ``joints`` joints (:meth:`fitsmc._jit.LazyComponent.for_count`).  Another
+    ``engine`` than fitsmc's runs no such loop: None, after the setting is checked (a bad one is
+    refused alike).
     """
     m = mode()
     if m == "0" or engine != "fitsmc" or _jit.JIT_DISABLED or not _jit.CACHE_KERNELS or not _python_executable():
@@ -306,7 +301,7 @@ def start(blocks, loop, args, steps_index: int, engine: str = "fitsmc"):
     comps = components_of(blocks)
     if any(c is None for c in comps):
         return None
-    pending = to_compile(blocks)
+    pending = to_compile(blocks, joints)
     if not pending or _package_stamps() != _STAMPS:
         return None     # nothing to compile, or fitsmc's sources changed since this process read them
     sig = loop_types(args, steps_index, comps)
@@ -322,7 +317,7 @@ def start(blocks, loop, args, steps_index: int, engine: str = "fitsmc"):
     else:
         first = []
     try:
-        child = BlockCompile(first + [c.key for c in pending])
+        child = BlockCompile(first + [c.key_for(joints) for c in pending])
     except OSError:
         return None
     _count_child()
@@ -367,9 +362,12 @@ def _child(keys) -> int:
                 bad = 1
             continue
         mod = key.split(":", 1)[0]
+        # a block step for one joint count (LazyComponent.key_for), or for any count
+        base, _, count = key.partition(_jit.COUNT_MARK)
         try:
             importlib.import_module(mod)
-            _jit.COMPONENTS[key].compile()
+            comp = _jit.COMPONENTS[base]
+            comp.for_count(int(count)) if count else comp.compile()
         except Exception:   # the parent compiles what is missing; exit 1 says something was
             bad = 1
     return bad

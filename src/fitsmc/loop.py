@@ -176,8 +176,7 @@ def pin_arguments(n, arm, fric, stop, q, qd, z, bus, log):
     (:func:`make_log`)."""
     K = log.time.shape[0]
     k = bus.sig.shape[0]
-    arm, bad_arm = pin_shapes(arm, ((n,), (n,), (n, 3, 3), (n, 3), (3, 3), (3,), (n,), (n, 3), (n, 3, 3), (n,),
-                                    (3,)))
+    arm, bad_arm = pin_shapes(arm, dyn.model_shapes(n))
     fric, bad_fric = pin_shapes(fric, ((n,), (n,), (n,), (n,), (n,), (n,), (n,), (n,)))
     state, bad_state = pin_shapes((stop, q, qd, z), ((4, n), (n,), (n,), (n,)))
     # Bus: ref, truth, q_meas, obs, tf_hat, tau_cmd, fb_new, sig, tau, fb, friction

@@ -12,13 +12,12 @@ from __future__ import annotations
 
 import math
 import time as _time
-import types
 
 import numpy as np
 
 from . import jit_parallel
-from ._jit import resolved_entry
-from .blocks import BLOCK_ORDER, truth_rows_read
+from ._jit import block_step, resolved_entry
+from .blocks import BLOCK_ORDER, error_text, truth_rows_read
 from .control import inline_codes, make_bus
 from .loop import (CHUNK_WALL_TIME, DIVERGENCE_LIMIT, ICONF_SIZE, LOG_FINITE, ST_BCODE, ST_BLOCK, ST_CODE, ST_FINITE,
                    ST_JOINT, ST_NLOG, ST_STEP, STATUS_SIZE, _check_state, _log_sample, drive_chunks, joint_count, make_log,
@@ -350,7 +349,7 @@ def simulate(arm, friction, *, reference, controller, observer=None, estimator=N
     model = kernel_model(arm.model)
     fmodel = kernel_model(friction.model)
     probe = loop_probe(model, fmodel, pw, q, qd, z, fconf, status)
-    parallel = jit_parallel.start(blocks, run_loop, probe, LOOP_STEPS_ARG, engine=engine)
+    parallel = jit_parallel.start(blocks, run_loop, probe, LOOP_STEPS_ARG, n, engine=engine)
     try:
         # hook: blocks that need the run length (a sensor's pre-drawn, seeded noise table) build
         # it in Python before their parameters are read; Block.prepare is a no-op by default
@@ -368,9 +367,8 @@ def simulate(arm, friction, *, reference, controller, observer=None, estimator=N
     states = tuple(np.ascontiguousarray(b.initial_state(q.copy(), t0), dtype=np.float64) for b in blocks)
     log = make_log(n_log, n, len(sig_names))
     bus = make_bus(n, len(sig_names))
-    # under NUMBA_DISABLE_JIT a block's step is a plain function, which binds to the instance
-    # when read through it; pass the function itself, as the cfunc would be
-    steps = tuple(b.step.__func__ if isinstance(b.step, types.MethodType) else b.step for b in blocks)
+    # each block's step compiled for this joint count, as the loop is (fitsmc._per_count)
+    steps = tuple(block_step(b, n) for b in blocks)
     bar = None
     if progress:
         from tqdm.auto import tqdm
@@ -436,7 +434,7 @@ def simulate(arm, friction, *, reference, controller, observer=None, estimator=N
         stp = int(status[ST_STEP])
         blk = blocks[bi]
         msg = (f"{names[bi]} block {blk.name!r} returned error code {int(status[ST_BCODE])} at plant step {stp} "
-               f"(t = {t0 + stp * dt_plant:.6g} s): {blk.error_message(int(status[ST_BCODE])) if hasattr(blk, 'error_message') else 'see block docs'}")
+               f"(t = {t0 + stp * dt_plant:.6g} s): {error_text(blk, status[ST_BCODE])}")
     lg = type(log)(*(a[:k] for a in log))
     cfg = dict(config) if config is not None else {}
     meta = environment_meta()

@@ -26,7 +26,7 @@ from typing import NamedTuple
 import numpy as np
 
 from .._jit import kernel
-from .._view import view2, view3
+from .._view import pin_shapes, view2, view3
 
 REVOLUTE = 0.0
 PRISMATIC = 1.0
@@ -190,6 +190,25 @@ def unpack_model(p, off):
     gravity = p[o:o + 3]
     o += 3
     return ArmModel(jtype, offset, rot, pos, base_rot, base_pos, mass, com, inertia, armature, gravity), o
+
+
+@kernel(inline="always")
+def model_shapes(n):
+    """The shapes of an ``n``-joint :class:`ArmModel`'s fields, in order (for
+    :func:`fitsmc._view.pin_shapes`)."""
+    return ((n,), (n,), (n, 3, 3), (n, 3), (3, 3), (3,), (n,), (n, 3), (n, 3, 3), (n,), (3,))
+
+
+@kernel(inline="always")
+def nominal_model(p, n):
+    """The packed model ``p`` (:func:`pack_model`) as an :class:`ArmModel` with its joint axis
+    pinned to ``n`` (:func:`fitsmc._view.pin_shapes`: where ``n`` is a compile-time constant, as in
+    a block step compiled for one joint count, LLVM knows every loop bound and stride of the
+    dynamics over it); returns ``(model, ok)``, ``ok`` False when the model has another number of
+    joints (then the model must not be used)."""
+    arm, _ = unpack_model(p, 0)
+    arm, bad = pin_shapes(arm, model_shapes(n))
+    return arm, not bad
 
 
 def work_size(n: int) -> int:

@@ -17,7 +17,8 @@ import numpy as np
 
 from .._jit import kernel
 from .chain import (PRISMATIC, REVOLUTE, ArmModel, ArmWork, dh_transforms, make_dh_model, make_model,  # noqa: F401
-                    make_work, pack_model, packed_model_size, unpack_model, work_from_buffer, work_size)
+                    make_work, model_shapes, nominal_model, pack_model, packed_model_size, unpack_model,
+                    work_from_buffer, work_size)
 from .coriolis import _cross, coriolis_matrix  # noqa: F401  (its own module, off the hot path)
 
 

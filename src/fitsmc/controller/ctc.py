@@ -11,7 +11,7 @@ import numpy as np
 
 from .._jit import component, kernel
 from ..arm import dynamics as dyn
-from ..blocks import CONTROLLER_SIG, OBS_QD, REF_Q, REF_QD, REF_QDD, register
+from ..blocks import CONTROLLER_SIG, OBS_QD, OTHER_JOINTS, REF_Q, REF_QD, REF_QDD, register
 from ..layout import Layout, blob, row
 from ..config.controller import CTCConfig
 from .base import ModelBasedController, finish_update, per_joint
@@ -24,7 +24,9 @@ STATE = Layout("controller 'ctc' state", scalars=("t_prev", "started"), blobs=("
 def ctc_step(p, st, t, q_meas, est, ref, tf_hat, tau, fb, sig):
     """One computed-torque update (layouts :data:`PARAMS`, :data:`STATE`); signal rows ``e, accel_cmd``."""
     n = tau.shape[0]
-    arm, _ = dyn.unpack_model(blob(p, PARAMS.model), 0)
+    arm, ok = dyn.nominal_model(blob(p, PARAMS.model), n)
+    if not ok:
+        return OTHER_JOINTS
     kp = row(p, PARAMS.kp, n)
     kd = row(p, PARAMS.kd, n)
     work, _ = dyn.work_from_buffer(blob(st, STATE.scratch), 0, n)

@@ -36,7 +36,7 @@ import numpy as np
 
 from .._jit import component, kernel
 from ..arm import dynamics as dyn
-from ..blocks import CONTROLLER_SIG, OBS_QD, REF_Q, REF_QD, REF_QDD, register
+from ..blocks import CONTROLLER_SIG, OBS_QD, OTHER_JOINTS, REF_Q, REF_QD, REF_QDD, register
 from ..layout import Layout, blob, row
 from ..config.controller import FITSMCConfig
 from ..config.types import validated
@@ -72,7 +72,9 @@ def fitsmc_step(p, st, t, q_meas, est, ref, tf_hat, tau, fb, sig):
     ``sliding`` its row of signals; signal rows ``s, e, e_dot, integral``.
     """
     n = tau.shape[0]
-    arm, _ = dyn.unpack_model(blob(p, PARAMS.model), 0)
+    arm, ok = dyn.nominal_model(blob(p, PARAMS.model), n)
+    if not ok:
+        return OTHER_JOINTS
     sw_kind = int(p[PARAMS.switch])
     inside = p[PARAMS.reaching_inside_mass] != 0.0
     fb_mode = int(p[PARAMS.feedback])

@@ -18,7 +18,7 @@ from typing import ClassVar, Literal
 
 from .._jit import component, kernel
 from ..arm import dynamics as dyn
-from ..blocks import CONTROLLER_SIG, OBS_QD, REF_Q, REF_QD, register
+from ..blocks import CONTROLLER_SIG, OBS_QD, OTHER_JOINTS, REF_Q, REF_QD, register
 from ..config.types import ControllerConfig, _J, _f
 from ..layout import Layout, blob, row
 from .base import ModelBasedController, finish_update, per_joint
@@ -52,7 +52,9 @@ class PDConfig(ControllerConfig):
 def pd_step(p, st, t, q_meas, est, ref, tf_hat, tau, fb, sig):
     """One PD update (layouts :data:`PARAMS`, :data:`STATE`); signal rows ``e, e_dot``."""
     n = tau.shape[0]
-    arm, _ = dyn.unpack_model(blob(p, PARAMS.model), 0)
+    arm, ok = dyn.nominal_model(blob(p, PARAMS.model), n)
+    if not ok:
+        return OTHER_JOINTS
     kp = row(p, PARAMS.kp, n)
     kd = row(p, PARAMS.kd, n)
     zero = row(st, STATE.zero, n)

@@ -28,7 +28,7 @@ import numpy as np
 
 from .._jit import component, kernel
 from ..arm import dynamics as dyn
-from ..blocks import CONTROLLER_SIG, OBS_QD, REF_Q, REF_QD, register
+from ..blocks import CONTROLLER_SIG, OBS_QD, OTHER_JOINTS, REF_Q, REF_QD, register
 from ..layout import Layout, blob, row
 from ..config.controller import PIDConfig
 from .base import ModelBasedController, finish_update, per_joint
@@ -46,7 +46,9 @@ def pid_step(p, st, t, q_meas, est, ref, tf_hat, tau, fb, sig):
     The state row ``zero`` stays zero: the velocity and acceleration of the G_hat RNEA call.
     """
     n = tau.shape[0]
-    arm, _ = dyn.unpack_model(blob(p, PARAMS.model), 0)
+    arm, ok = dyn.nominal_model(blob(p, PARAMS.model), n)
+    if not ok:
+        return OTHER_JOINTS
     kp = row(p, PARAMS.kp, n)
     ki = row(p, PARAMS.ki, n)
     kd = row(p, PARAMS.kd, n)

@@ -32,7 +32,7 @@ import numpy as np
 
 from .._jit import component, kernel
 from ..arm import dynamics as dyn
-from ..blocks import CONTROLLER_SIG, OBS_QD, REF_Q, REF_QD, REF_QDD, register
+from ..blocks import CONTROLLER_SIG, OBS_QD, OTHER_JOINTS, REF_Q, REF_QD, REF_QDD, register
 from ..layout import Layout, blob, row
 from ..config.controller import SMCConfig
 from .base import ModelBasedController, finish_update, per_joint
@@ -51,7 +51,9 @@ def smc_step(p, st, t, q_meas, est, ref, tf_hat, tau, fb, sig):
     ``st`` is the block's state, ``sv`` the sliding variable of one joint.
     """
     n = tau.shape[0]
-    arm, _ = dyn.unpack_model(blob(p, PARAMS.model), 0)
+    arm, ok = dyn.nominal_model(blob(p, PARAMS.model), n)
+    if not ok:
+        return OTHER_JOINTS
     sw_kind = int(p[PARAMS.switch])
     alpha = row(p, PARAMS.alpha, n)
     gain = row(p, PARAMS.switch_gain, n)
