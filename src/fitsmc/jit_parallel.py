@@ -1,6 +1,7 @@
-"""The first JIT on two cores: a run's block cfuncs, and the plant's forward dynamics, compile in
-a child process into the numba on-disk cache while this process compiles the loop; the loop
-then finds them in the cache.
+"""The first JIT on two cores: a run's block cfuncs (each block's step for the run's joint count,
+:meth:`fitsmc._jit.LazyComponent.for_count`), and the plant's forward dynamics, compile in a child
+process into the numba on-disk cache while this process compiles the loop; the loop then finds
+them in the cache.
 
 Why (measured with numba's pipeline timings on the kernel scenario, issue 14 item 3): on an
 empty cache the first result costs ~12.5 s of one core, of which ~8 s is the loop's critical
