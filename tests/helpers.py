@@ -40,3 +40,24 @@ def example_robot_file(rel: str):
     if not p.is_file():
         pytest.skip(f"{rel} not in example-robot-data")
     return p
+
+
+#: a block module in a file of its own (``.format(gain=...)``): an actuator whose step scales the
+#: command by ``GAIN``, to edit between two imports or two processes (the compile child's and the
+#: per-count cache's tests)
+GAIN_ACTUATOR_BLOCK = """
+from fitsmc._jit import component
+from fitsmc.blocks import ACTUATOR_SIG
+
+GAIN = {gain}
+
+
+def gain_actuator(p, st, t, tau_cmd, tau):
+    for i in range(tau.shape[0]):
+        tau[i] = GAIN * tau_cmd[i]
+    return 0
+
+
+class Block:
+    step = component(ACTUATOR_SIG)(gain_actuator)
+"""

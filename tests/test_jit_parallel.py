@@ -22,6 +22,7 @@ from fitsmc.control import make_bus
 from fitsmc.plant import kernel_model, make_plant_work
 from fitsmc.sensors import IdealActuator, IdealEncoder
 from fitsmc.simulation import LOOP_STEPS_ARG, loop_probe, simulate
+from helpers import GAIN_ACTUATOR_BLOCK
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -260,35 +261,17 @@ def test_a_stale_reading_is_not_the_window(monkeypatch):
     assert slept == [0.05]
 
 
-_EDITED_BLOCK = """
-from fitsmc._jit import component
-from fitsmc.blocks import ACTUATOR_SIG
-
-GAIN = {gain}
-
-
-def edited_actuator(p, st, t, tau_cmd, tau):
-    for i in range(tau.shape[0]):
-        tau[i] = GAIN * tau_cmd[i]
-    return 0
-
-
-class Block:
-    step = component(ACTUATOR_SIG)(edited_actuator)
-"""
-
-
 def test_a_block_edited_since_its_import_compiles_here(monkeypatch, tmp_path):
     """A child imports the file as it is now: for a file edited after this process imported it,
     the cache would then hold the edited code under this process's key (bitwise another run)."""
     src = tmp_path / "fitsmc_edited_block.py"
-    src.write_text(_EDITED_BLOCK.format(gain="1.0"))
+    src.write_text(GAIN_ACTUATOR_BLOCK.format(gain="1.0"))
     monkeypatch.syspath_prepend(str(tmp_path))
     import fitsmc_edited_block as mod
 
     comp = mod.Block.__dict__["step"]
     assert jp.to_compile([mod.Block()], 2) == [comp]
-    src.write_text(_EDITED_BLOCK.format(gain="10.0"))
+    src.write_text(GAIN_ACTUATOR_BLOCK.format(gain="10.0"))
     assert jp.to_compile([mod.Block()], 2) == []
 
 

@@ -20,6 +20,7 @@ from fitsmc import _per_count as pc
 from fitsmc.blocks import (ACTUATOR_SIG, BLOCK_ORDER, CONTROLLER_SIG, ESTIMATOR_SIG, N_TRUTH, OBSERVER_SIG,
                            OTHER_JOINTS, REFERENCE_SIG, SENSOR_SIG, error_text)
 
+from helpers import GAIN_ACTUATOR_BLOCK
 from test_layout import all_blocks
 
 pytestmark = pytest.mark.skipif(_jit.JIT_DISABLED, reason="per-count cfuncs are compiled code")
@@ -193,24 +194,6 @@ call(cf, a, b)
 print(json.dumps({"before": before, "hits": cf.cache_hits, "after": comp.cached_for(3), "out": b.tolist()}))
 """
 
-_COUNT_BLOCK = """
-from fitsmc._jit import component
-from fitsmc.blocks import ACTUATOR_SIG
-
-GAIN = {gain}
-
-
-def count_actuator(p, st, t, tau_cmd, tau):
-    for i in range(tau.shape[0]):
-        tau[i] = GAIN * tau_cmd[i]
-    return 0
-
-
-class Block:
-    step = component(ACTUATOR_SIG)(count_actuator)
-"""
-
-
 def _cache_run(tmp_path, cache):
     env = dict(os.environ, NUMBA_CACHE_DIR=str(cache))
     env.pop("NUMBA_DISABLE_JIT", None)
@@ -222,7 +205,7 @@ def _cache_run(tmp_path, cache):
 
 def test_a_step_for_one_count_is_cached_for_that_count_alone_and_sees_its_kernels_edits(tmp_path):
     src = tmp_path / "fitsmc_count_block.py"
-    src.write_text(_COUNT_BLOCK.format(gain="2.0"))
+    src.write_text(GAIN_ACTUATOR_BLOCK.format(gain="2.0"))
     cache = tmp_path / "cache"
     first = _cache_run(tmp_path, cache)
     assert first["before"] == {"2": False, "3": False}
@@ -233,9 +216,9 @@ def test_a_step_for_one_count_is_cached_for_that_count_alone_and_sees_its_kernel
     assert second["hits"] == 1 and second["out"] == [2.0] * 3
     # one index per (block, count), named after both
     names = sorted(p.name for p in cache.rglob("*.nbi"))
-    assert any("joints3" in nm and "count_actuator" in nm for nm in names), names
+    assert any("joints3" in nm and "gain_actuator" in nm for nm in names), names
     # an edit of the kernel's file: not the stale entry
-    src.write_text(_COUNT_BLOCK.format(gain="10.0") + "\n# edited\n")
+    src.write_text(GAIN_ACTUATOR_BLOCK.format(gain="10.0") + "\n# edited\n")
     third = _cache_run(tmp_path, cache)
     assert third["before"]["3"] is False and third["hits"] == 0 and third["out"] == [10.0] * 3
 
