@@ -283,3 +283,38 @@ def test_warmup_splits_the_steps_with_its_child_and_ends_with_all_of_them(monkey
     else:
         assert started == [] and log == keys[::-1] and rep["child_steps"] == 0
     assert rep["blocks"] == 4 and rep["steps"] == 8
+
+
+# ----------------------------------------------------------------------------- which step runs
+def _tripled(p, st, t, tau_cmd, tau):
+    for i in range(tau.shape[0]):
+        tau[i] = 3.0 * tau_cmd[i]
+    return 0
+
+
+def test_a_step_set_on_the_instance_is_the_one_the_loop_calls():
+    """Attribute lookup finds an instance's own ``step`` before its class's: so does the loop
+    (a cfunc of its own as it is, a LazyComponent compiled for the run's count)."""
+    import fitsmc
+    from fitsmc.sensors import IdealActuator
+    from fitsmc.simulation import simulate
+
+    own_cfunc = numba.cfunc(ACTUATOR_SIG)(_tripled)
+    a = IdealActuator(2)
+    a.step = own_cfunc
+    assert _jit.component_of(a) is None and _jit.block_step(a, 2) is own_cfunc
+    lazy = _jit.LazyComponent(ACTUATOR_SIG, _tripled)
+    b = IdealActuator(2)
+    b.step = lazy
+    assert _jit.component_of(b) is lazy and _jit.block_step(b, 2) is lazy.for_count(2)
+    # and a run with it applies three times the command
+    arm = fitsmc.ed7220c(joints=2)
+    from fitsmc.controller import PD
+    from fitsmc.friction import LuGre
+    from fitsmc.reference import Step
+
+    res = simulate(arm, LuGre(2), reference=Step(2, 0.0, 0.1), controller=PD(arm), actuator=b, t_final=2e-3,
+                   dt_plant=1e-3)
+    cmd = res.signals["tau_command"]
+    assert res.status == "ok" and np.any(cmd != 0.0)
+    np.testing.assert_array_equal(res.tau, 3.0 * cmd)

@@ -377,9 +377,13 @@ class LazyComponent:
 
 
 def component_of(block):
-    """The :class:`LazyComponent` behind ``block``'s ``step`` (the first class in its MRO that
-    defines ``step``), or None when that step is something else (a cfunc of its own, a plain
-    function)."""
+    """The :class:`LazyComponent` behind ``block``'s ``step`` (the instance's own ``step``, else
+    that of the first class in its MRO that defines one, as attribute lookup finds it), or None
+    when that step is something else (a cfunc of its own, a plain function)."""
+    own = getattr(block, "__dict__", {})
+    if "step" in own:
+        comp = own["step"]
+        return comp if isinstance(comp, LazyComponent) else None
     for klass in type(block).__mro__:
         if "step" in klass.__dict__:
             comp = klass.__dict__["step"]
