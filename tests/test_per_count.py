@@ -318,3 +318,40 @@ def test_a_step_set_on_the_instance_is_the_one_the_loop_calls():
     cmd = res.signals["tau_command"]
     assert res.status == "ok" and np.any(cmd != 0.0)
     np.testing.assert_array_equal(res.tau, 3.0 * cmd)
+
+
+_NO_FILE_BLOCK = r"""
+import numpy as np, fitsmc
+from fitsmc._jit import component
+from fitsmc.blocks import ACTUATOR_SIG
+from fitsmc.controller import PD
+from fitsmc.friction import LuGre
+from fitsmc.reference import Step
+from fitsmc.sensors import IdealActuator
+from fitsmc.simulation import simulate
+
+def half(p, st, t, tau_cmd, tau):
+    for i in range(tau.shape[0]):
+        tau[i] = 0.5 * tau_cmd[i]
+    return 0
+
+class Half(IdealActuator):
+    step = component(ACTUATOR_SIG)(half)
+
+arm = fitsmc.ed7220c(joints=3)
+r = simulate(arm, LuGre(3), reference=Step(3, 0.0, 0.1), controller=PD(arm), actuator=Half(3), t_final=2e-3,
+             dt_plant=1e-3)
+comp = Half.__dict__["step"]
+print(r.status, bool(np.all(r.tau == 0.5 * r.signals["tau_command"])), comp.cached_for(3), comp.compile() is not None)
+"""
+
+
+def test_a_block_whose_source_is_no_file_runs_uncached():
+    """``python -c`` (or exec'd code): numba has no file to cache the step beside, and its
+    ``cache=True`` raised a RuntimeError from deep inside the first run; the step now compiles
+    in the process, for any count and for the run's."""
+    out = subprocess.run([sys.executable, "-c", _NO_FILE_BLOCK], capture_output=True, text=True, timeout=300,
+                         env={k: v for k, v in os.environ.items() if k != "NUMBA_DISABLE_JIT"})
+    assert out.returncode == 0, out.stderr[-3000:]
+    # cached_for reads True in doubt (no compile child is started for it)
+    assert out.stdout.split() == ["ok", "True", "True", "True"]

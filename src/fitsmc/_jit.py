@@ -305,8 +305,18 @@ class LazyComponent:
     def compile(self):
         if self._cf is None:
             # no reference counting inside blocks either (they neither allocate nor return arrays)
-            self._cf = numba.cfunc(self.signature, cache=True, **CFUNC_OPTIONS)(self.fn)
+            self._cf = numba.cfunc(self.signature, cache=self._cacheable(), **CFUNC_OPTIONS)(self.fn)
         return self._cf
+
+    def _cacheable(self) -> bool:
+        """Whether numba can keep this step in its on-disk cache: not when its source is no file
+        (a step defined in ``exec``'d code or ``python -c``), where numba's ``cache=True`` raised
+        a RuntimeError from deep inside the first run; such a step compiles in each process."""
+        try:
+            FunctionCache(self.fn)
+        except RuntimeError:
+            return False
+        return True
 
     # ------------------------------------------------------------ one cfunc per joint count
     def key_for(self, n: int) -> str:
@@ -326,7 +336,8 @@ class LazyComponent:
         if step is None:
             return None
         cf = CFunc(step, sigutils.normalize_signature(self.signature), locals={}, options=dict(CFUNC_OPTIONS))
-        cf._cache = TwinCache(step, FunctionCache(self.fn), f"joints={int(n)}")
+        if self._cacheable():       # else numba's NullCache: compiled in each process
+            cf._cache = TwinCache(step, FunctionCache(self.fn), f"joints={int(n)}")
         return cf
 
     def for_count(self, n: int):
