@@ -248,7 +248,7 @@ class _FakeStep:
         return self
 
 
-@pytest.mark.parametrize("child", [True, False])
+@pytest.mark.parametrize("child", [True, False, "fails"])
 def test_warmup_splits_the_steps_with_its_child_and_ends_with_all_of_them(monkeypatch, child):
     from fitsmc import jit_parallel, warmup as wu
 
@@ -259,9 +259,12 @@ def test_warmup_splits_the_steps_with_its_child_and_ends_with_all_of_them(monkey
     class Child:
         def __init__(self, keys):
             started.append(list(keys))
-            saved.update(keys[:3])          # it has saved three steps when the parent looks
+            if child != "fails":
+                saved.update(keys[:3])      # it has saved three steps when the parent looks
 
         def join(self, timeout=None):
+            if child == "fails":            # it saved nothing and exits 1
+                return False
             saved.update(started[0])        # and the rest by the time it ends
             return True
 
@@ -270,12 +273,15 @@ def test_warmup_splits_the_steps_with_its_child_and_ends_with_all_of_them(monkey
 
     monkeypatch.setattr(wu, "components", lambda: comps)
     monkeypatch.setattr(wu, "WARM_JOINTS", (1, 2))
-    monkeypatch.setattr(wu, "_child_allowed", lambda: child)
+    monkeypatch.setattr(wu, "_child_allowed", lambda: bool(child))
     monkeypatch.setattr(jit_parallel, "BlockCompile", Child)
     rep = wu.warmup()
     keys = [c.key_for(n) for c in comps for n in (1, 2)]
     assert all(c.compiled_for(n) for c in comps for n in (1, 2))
-    if child:
+    if child == "fails":
+        # this process compiled every step itself, each once
+        assert started == [keys] and log == keys[::-1] and rep["child_steps"] == 0
+    elif child:
         assert started == [keys]
         # this process took the steps from the end until the first the child had saved, each once
         assert log == keys[3:][::-1]
