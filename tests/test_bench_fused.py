@@ -65,16 +65,17 @@ def test_bench_fused_reports_no_ratio_when_the_maps_disagree(monkeypatch):
                                                                  "steps": 10, "agrees": False})
     out = bf.bench_fused(repeats=1, t_final=0.002)
     assert out["kernel_vs_hand_fused"] is None and out["ratio"] is None
-    assert out["repeats"] == 5 and len(out["fused_cpu_s"]) == 5      # at least 5, alternating
+    assert out["repeats"] == bf.MIN_PAIRS == 8 and len(out["fused_cpu_s"]) == 8      # at least 8, alternating
     assert "no ratio" in bf.fused_lines(out)
 
 
 def test_bench_fused_keys_and_sentence():
-    out = bf.bench_fused(repeats=5, t_final=0.01)
+    out = bf.bench_fused(repeats=9, t_final=0.01)
     assert out["agrees"] and out["bitwise"]
+    assert out["repeats"] == 10 and len(out["fitsmc_cpu_s"]) == len(out["fused_cpu_s"]) == 10   # even: A B, B A
     assert out["kernel_vs_hand_fused"] > 0 and out["fitsmc_steps_per_s"] > 0 and out["fused_steps_per_s"] > 0
     r = out["ratio"]
-    assert r["min"] <= r["max"] and r["n"] == 5
+    assert r["min"] <= r["max"] and r["n"] == 10
     assert out["kernel_vs_hand_fused"] == pytest.approx(out["fitsmc_steps_per_s"] / out["fused_steps_per_s"])
     json.dumps(out)
     line = bf.fused_lines(out)

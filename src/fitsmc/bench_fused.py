@@ -19,7 +19,7 @@ none; :func:`pack_scenario` refuses them).  The controller's kinematics at ``q``
 with the plant's, although the scenario's nominal model equals the plant's: fitsmc's controller
 only knows the nominal model, so sharing them would measure a shortcut no fitsmc run may take.
 
-:func:`bench_fused` times both kernels in the same process, alternating repeats, and reports
+:func:`bench_fused` times both kernels in the same process, alternating pairs (each first in half), and reports
 ``kernel_vs_hand_fused`` = fitsmc steps/s over fused steps/s (``fitsmc bench --json``).
 """
 
@@ -95,6 +95,9 @@ def run_fused(t_final: float = 5.0, dt: float = 1e-4, log_period: float | None =
             "tau": log_x[:k, X_TAU], "code": int(status[0]), "steps": int(status[1])}
 
 
+#: the fewest alternating pairs :func:`bench_fused` times (an even number: A B, B A, ...)
+MIN_PAIRS = 8
+
 #: the largest |q_fitsmc - q_fused| [rad] at any plant step for the two kernels to count as the same map
 AGREEMENT_LIMIT_RAD = 1e-12
 
@@ -129,7 +132,10 @@ def check_agreement(t_final: float = 5.0, dt: float = 1e-4, packed=None) -> dict
 
 def bench_fused(repeats: int = 5, t_final: float = 5.0, log=None) -> dict:
     """fitsmc's kernel scenario (``simulate``, as ``fitsmc bench``'s kernel figure) and the hand-fused
-    kernel timed in the same process, alternating, ``max(5, repeats)`` runs each after a warm-up.
+    kernel timed in the same process, alternating, ``max(MIN_PAIRS, repeats)`` runs each (rounded
+    up to even) after a warm-up.  The pairs run in A B, B A order, each kernel first in half of
+    them, so that a drift of the machine's speed within a pair favours neither (with fitsmc
+    always first, five pairs read 0.86-1.03 within one bench on this VM).
 
     Times are CPU seconds of this process (``time.process_time``), so other load on a shared
     machine inflates neither side; the ratio counts only when the trajectories agree.
@@ -137,7 +143,8 @@ def bench_fused(repeats: int = 5, t_final: float = 5.0, log=None) -> dict:
     from .simulation import simulate
     from .bench_scenarios import Q_FINAL, kernel_scenario
 
-    repeats = max(5, int(repeats))
+    repeats = max(MIN_PAIRS, int(repeats))
+    repeats += repeats % 2
     check = check_agreement(t_final)
     if log:
         log(f"hand-fused kernel agrees with fitsmc's to {check['agreement_rad']:.1e} rad "
@@ -148,13 +155,20 @@ def bench_fused(repeats: int = 5, t_final: float = 5.0, log=None) -> dict:
     run_fused(t_final, packed=packed)
     t_fit, t_fus = [], []
     steps = int(round(t_final / 1e-4))
-    for _ in range(repeats):
+    def fitsmc_run():
         c0 = time.process_time()
         simulate(arm, fr, **kw)
         t_fit.append(time.process_time() - c0)
+
+    def fused_run_timed():
         c0 = time.process_time()
         run_fused(t_final, packed=packed)
         t_fus.append(time.process_time() - c0)
+
+    for k in range(repeats):
+        first, second = (fitsmc_run, fused_run_timed) if k % 2 == 0 else (fused_run_timed, fitsmc_run)
+        first()
+        second()
     fit = steps / np.median(t_fit)
     fus = steps / np.median(t_fus)
     ratio = float(fit / fus) if check["agrees"] else None
@@ -179,7 +193,7 @@ def fused_lines(fused: dict) -> str:
     else:
         verdict = (f"fitsmc's kernel runs at {fused['kernel_vs_hand_fused']:.2f}x of it "
                    f"({fused['fitsmc_steps_per_s']:,.0f} against {fused['fused_steps_per_s']:,.0f} steps/s, "
-                   f"CPU time, {fused['repeats']} alternating runs each)")
+                   f"CPU time, {fused['repeats']} alternating pairs, each kernel first in half of them)")
     return ("Hand-fused ceiling (`fitsmc.bench_fused`): the kernel scenario written by hand as one numba function "
             "(every block, the dynamics, the friction solve and RK4 inlined into loops over plain arrays, no "
             f"tuples or cfuncs); {agree}; {verdict}.")
