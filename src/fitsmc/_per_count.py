@@ -100,12 +100,15 @@ def make_step(fn, signature, n: int):
     ``signature``), or None when ``signature`` is no block kind's."""
     import numba
 
+    from ._jit import CFUNC_OPTIONS
+
     factory = wrapper_for(signature)
     if factory is None:
         return None
-    # the kernel's own source, inlined at numba-IR level (no compile unit of its own; not cached:
-    # numba's cache key has no compile options, see fitsmc.control._ir_inline)
-    inner = numba.njit(inline="always", _nrt=False, error_model="numpy", no_cpython_wrapper=True)(fn)
+    # the kernel's own source, inlined at numba-IR level with the cfunc's options (no compile unit
+    # of its own; not cached: numba's cache key has no compile options, see fitsmc.control._ir_inline)
+    opts = {k: v for k, v in CFUNC_OPTIONS.items() if k != "nopython"}
+    inner = numba.njit(inline="always", no_cpython_wrapper=True, **opts)(fn)
     step = factory(inner, int(n))
     # numba names a cache index after the qualname: one index per (block, count), so that two
     # processes saving two counts of one block never write one index
