@@ -63,23 +63,70 @@ def test_agreement_nan_and_shape_never_pass():
 def test_bench_fused_reports_no_ratio_when_the_maps_disagree(monkeypatch):
     monkeypatch.setattr(bf, "check_agreement", lambda t_final: {"agreement_rad": 1e-3, "bitwise": False,
                                                                  "steps": 10, "agrees": False})
-    out = bf.bench_fused(repeats=1, t_final=0.002)
+    out = bf.bench_fused(repeats=1, t_final=0.002, processes=1)
     assert out["kernel_vs_hand_fused"] is None and out["ratio"] is None
     assert out["repeats"] == bf.MIN_PAIRS == 8 and len(out["fused_cpu_s"]) == 8      # at least 8, alternating
     assert "no ratio" in bf.fused_lines(out)
 
 
 def test_bench_fused_keys_and_sentence():
-    out = bf.bench_fused(repeats=9, t_final=0.01)
+    out = bf.bench_fused(repeats=9, t_final=0.01, processes=2)
     assert out["agrees"] and out["bitwise"]
-    assert out["repeats"] == 10 and len(out["fitsmc_cpu_s"]) == len(out["fused_cpu_s"]) == 10   # even: A B, B A
+    # 10 pairs (even: A B, B A) in each of 2 processes
+    assert out["repeats"] == 10 and out["processes"] == 2
+    assert len(out["fitsmc_cpu_s"]) == len(out["fused_cpu_s"]) == 20
     assert out["kernel_vs_hand_fused"] > 0 and out["fitsmc_steps_per_s"] > 0 and out["fused_steps_per_s"] > 0
     r = out["ratio"]
-    assert r["min"] <= r["max"] and r["n"] == 10
-    assert out["kernel_vs_hand_fused"] == pytest.approx(out["fitsmc_steps_per_s"] / out["fused_steps_per_s"])
+    assert r["min"] <= r["ci95"][0] <= r["median"] <= r["ci95"][1] <= r["max"] and r["n"] == 20
+    assert len(r["processes"]) == 2
+    # the figure is the median of the pairs' ratios, each pair's two runs from one process
+    pairs = np.array(out["fused_cpu_s"]) / np.array(out["fitsmc_cpu_s"])
+    assert out["kernel_vs_hand_fused"] == pytest.approx(float(np.median(pairs)))
     json.dumps(out)
     line = bf.fused_lines(out)
     assert "bitwise" in line and "x of it" in line
+
+
+def test_pooled_ratio_is_the_median_of_every_pair_with_its_interval():
+    # process 1: fitsmc twice as fast in every pair; process 2: equal
+    per = [([1.0, 1.0, 1.0], [2.0, 2.0, 2.0]), ([1.0, 1.0], [1.0, 1.0])]
+    r = bf.pooled_ratio(per)
+    assert r["median"] == 2.0 and r["n"] == 5 and r["min"] == 1.0 and r["max"] == 2.0
+    assert r["processes"] == [2.0, 1.0]
+    assert 1.0 <= r["ci95"][0] <= r["ci95"][1] <= 2.0
+    assert bf.pooled_ratio(per) == r                       # a fixed seed: the same interval every time
+    same = bf.pooled_ratio([([1.0, 2.0], [1.0, 2.0])])
+    assert same["median"] == 1.0 and same["ci95"] == [1.0, 1.0]
+    # nothing timed, or a time that is no time, gives no ratio
+    assert bf.pooled_ratio([]) is None
+    assert bf.pooled_ratio([([1.0, 0.0], [1.0, 1.0])]) is None
+    assert bf.pooled_ratio([([1.0, np.nan], [1.0, 1.0])]) is None
+
+
+@pytest.mark.parametrize("bad", [0, 65, 1.5, True, "2"])
+def test_bench_fused_refuses_a_bad_process_count(bad):
+    with pytest.raises(ValueError, match=r"processes must be an integer in 1\.\.64"):
+        bf.bench_fused(processes=bad)
+
+
+def test_a_timing_process_that_fails_is_reported_with_its_last_line(monkeypatch):
+    monkeypatch.setattr(bf, "_PAIRS_CHILD", "raise SystemExit('no kernels here')")
+    with pytest.raises(RuntimeError, match=r"a timing process failed \(exit 1\): no kernels here"):
+        bf._pairs_in_process(2, 0.002, True)
+
+
+@pytest.mark.parametrize("fitsmc_first", [True, False])
+def test_time_pairs_alternates_which_kernel_runs_first(monkeypatch, fitsmc_first):
+    import fitsmc.simulation as sim
+
+    order = []
+    monkeypatch.setattr(sim, "simulate", lambda *a, **k: order.append("fitsmc"))
+    monkeypatch.setattr(bf, "run_fused", lambda *a, **k: order.append("fused"))
+    out = bf.time_pairs(4, 0.002, fitsmc_first=fitsmc_first)
+    assert len(out["fitsmc_cpu_s"]) == len(out["fused_cpu_s"]) == 4
+    a, b = ("fitsmc", "fused") if fitsmc_first else ("fused", "fitsmc")
+    # a warm-up run of each, then A B, B A, A B, B A
+    assert order == ["fitsmc", "fused", a, b, b, a, a, b, b, a]
 
 
 def test_pack_scenario_refuses_what_it_does_not_code():

@@ -5,8 +5,9 @@ Scenarios (each figure the median of ``repeats`` >= 5 timed runs after a warm-up
 * **kernel** - 4 joints (waist..wrist pitch), LuGre plant, FIT-SMC (computed torque + sliding
   mode) on the true state, 5 s at 0.1 ms with one control update per step: plant steps/s;
 * **fused** - the kernel scenario hand-fused into one numba function (:mod:`fitsmc.bench_fused`),
-  timed alternately with the kernel in CPU seconds: ``kernel_vs_hand_fused`` (fitsmc / fused
-  steps/s), counted only when the two trajectories agree to 1e-12 rad at every step;
+  timed alternately with the kernel in CPU seconds, in pairs in several fresh processes:
+  ``kernel_vs_hand_fused`` (fitsmc / fused steps/s, the median of every pair's ratio, with a 95 %
+  interval), counted only when the two trajectories agree to 1e-12 rad at every step;
 * **reference** - the same closed loop as a plain NumPy per-step loop
   (``benchmarks/numpy_loop.py``, checked against the kernel by ``tests/test_bench_reference.py``)
   on a short horizon: the ratio kernel / NumPy in steps/s;
@@ -84,9 +85,9 @@ def run_bench(*, json_out: bool = False, markdown: str | None = None, quick: boo
     _log(f"kernel ({t_kernel:g} s simulated, {repeats} runs)")
     details["kernel"] = bench_kernel(repeats, t_kernel)
     _log("hand-fused kernel (same scenario, alternating with fitsmc's)")
-    from .bench_fused import bench_fused
+    from .bench_fused import FUSED_PROCESSES, bench_fused
 
-    details["fused"] = bench_fused(repeats, t_kernel, log=_log)
+    details["fused"] = bench_fused(repeats, t_kernel, log=_log, processes=2 if quick else FUSED_PROCESSES)
     _log("plain NumPy loop")
     details["numpy"] = bench_numpy(max(1, min(repeats, 3)), t_numpy)
     _log("paper run")

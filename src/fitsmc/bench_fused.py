@@ -19,8 +19,9 @@ none; :func:`pack_scenario` refuses them).  The controller's kinematics at ``q``
 with the plant's, although the scenario's nominal model equals the plant's: fitsmc's controller
 only knows the nominal model, so sharing them would measure a shortcut no fitsmc run may take.
 
-:func:`bench_fused` times both kernels in the same process, alternating pairs (each first in half), and reports
-``kernel_vs_hand_fused`` = fitsmc steps/s over fused steps/s (``fitsmc bench --json``).
+:func:`bench_fused` times both kernels in alternating pairs (each first in half) in several fresh
+processes (:data:`FUSED_PROCESSES`), and reports ``kernel_vs_hand_fused`` = fitsmc steps/s over fused
+steps/s, the median of every pair's ratio (``fitsmc bench --json``).
 """
 
 from __future__ import annotations
@@ -130,31 +131,36 @@ def check_agreement(t_final: float = 5.0, dt: float = 1e-4, packed=None) -> dict
             "agrees": bool(d <= AGREEMENT_LIMIT_RAD), "limit_rad": AGREEMENT_LIMIT_RAD}
 
 
-def bench_fused(repeats: int = 5, t_final: float = 5.0, log=None) -> dict:
-    """fitsmc's kernel scenario (``simulate``, as ``fitsmc bench``'s kernel figure) and the hand-fused
-    kernel timed in the same process, alternating, ``max(MIN_PAIRS, repeats)`` runs each (rounded
-    up to even) after a warm-up.  The pairs run in A B, B A order, each kernel first in half of
-    them, so that a drift of the machine's speed within a pair favours neither (with fitsmc
-    always first, five pairs read 0.86-1.03 within one bench on this VM).
+#: separate processes the pairs are spread over (each times ``max(MIN_PAIRS, repeats)`` pairs):
+#: each process places both kernels' code and data anew, and one placement can favour one kernel
+#: in all of its pairs.  Measured (kernel scenario, 8 pairs per process, this VM): process medians
+#: 0.92, 1.00, 0.99, 1.00, 0.98 and 1.06, one process's pairs all within 1.04-1.08, and one
+#: bench's single process read 0.86 while every other run of that hour read 0.92-1.06.
+FUSED_PROCESSES = 4
 
-    Times are CPU seconds of this process (``time.process_time``), so other load on a shared
-    machine inflates neither side; the ratio counts only when the trajectories agree.
-    """
+#: the program of one timing process: ``pairs t_final fitsmc_first`` -> JSON of :func:`time_pairs`
+_PAIRS_CHILD = r"""
+import json, sys
+from fitsmc.bench_fused import time_pairs
+print(json.dumps(time_pairs(int(sys.argv[1]), float(sys.argv[2]), sys.argv[3] == "1")))
+"""
+
+
+def time_pairs(pairs: int, t_final: float = 5.0, fitsmc_first: bool = True) -> dict:
+    """Time ``pairs`` alternating pairs of fitsmc's kernel scenario (``simulate``) and the hand-fused
+    kernel in this process, after one warm-up run of each: CPU seconds (``time.process_time``)
+    per run, ``{"fitsmc_cpu_s": [...], "fused_cpu_s": [...]}``.  The pairs run in A B, B A order,
+    each kernel first in half of them (``fitsmc_first``: fitsmc in the first pair), so that a drift
+    of the machine's speed within a pair favours neither."""
     from .simulation import simulate
     from .bench_scenarios import Q_FINAL, kernel_scenario
 
-    repeats = max(MIN_PAIRS, int(repeats))
-    repeats += repeats % 2
-    check = check_agreement(t_final)
-    if log:
-        log(f"hand-fused kernel agrees with fitsmc's to {check['agreement_rad']:.1e} rad "
-            f"({'bitwise' if check['bitwise'] else 'not bitwise'}) over {check['steps']:,} steps")
     arm, fr, kw = kernel_scenario(t_final)
     packed = pack_scenario(arm, fr, kw["controller"], Q_FINAL)
     simulate(arm, fr, **kw)
     run_fused(t_final, packed=packed)
     t_fit, t_fus = [], []
-    steps = int(round(t_final / 1e-4))
+
     def fitsmc_run():
         c0 = time.process_time()
         simulate(arm, fr, **kw)
@@ -165,19 +171,86 @@ def bench_fused(repeats: int = 5, t_final: float = 5.0, log=None) -> dict:
         run_fused(t_final, packed=packed)
         t_fus.append(time.process_time() - c0)
 
-    for k in range(repeats):
-        first, second = (fitsmc_run, fused_run_timed) if k % 2 == 0 else (fused_run_timed, fitsmc_run)
+    for k in range(int(pairs)):
+        first, second = (fitsmc_run, fused_run_timed) if (k % 2 == 0) == fitsmc_first else (fused_run_timed, fitsmc_run)
         first()
         second()
-    fit = steps / np.median(t_fit)
-    fus = steps / np.median(t_fus)
-    ratio = float(fit / fus) if check["agrees"] else None
-    # per alternating pair: fitsmc steps/s over fused steps/s = fused time over fitsmc time
-    pairs = [b / a for a, b in zip(t_fit, t_fus)]
-    stats = ({"median": ratio, "min": float(min(pairs)), "max": float(max(pairs)), "n": repeats}
-             if ratio is not None else None)
-    return {"ratio": stats, "steps": steps, "repeats": repeats, "clock": "process_time",
-            "fitsmc_steps_per_s": float(fit), "fused_steps_per_s": float(fus),
+    return {"fitsmc_cpu_s": t_fit, "fused_cpu_s": t_fus}
+
+
+def _pairs_in_process(pairs: int, t_final: float, fitsmc_first: bool) -> dict:
+    """:func:`time_pairs` in a fresh Python process that imports this very fitsmc."""
+    import json
+    import os
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    env = dict(os.environ)
+    env.pop("NUMBA_DISABLE_JIT", None)
+    src = str(Path(__file__).resolve().parents[1])
+    env["PYTHONPATH"] = os.pathsep.join([src] + ([env["PYTHONPATH"]] if env.get("PYTHONPATH") else []))
+    out = subprocess.run([sys.executable, "-c", _PAIRS_CHILD, str(int(pairs)), repr(float(t_final)),
+                          "1" if fitsmc_first else "0"], env=env, capture_output=True, text=True)
+    if out.returncode != 0:
+        tail = (out.stderr.strip().splitlines() or ["no output"])[-1]
+        raise RuntimeError(f"bench_fused: a timing process failed (exit {out.returncode}): {tail}")
+    return json.loads(out.stdout.strip().splitlines()[-1])
+
+
+def pooled_ratio(per_process) -> dict | None:
+    """fitsmc steps/s over fused steps/s from the pairs of every process (``[(fitsmc_cpu_s,
+    fused_cpu_s), ...]``): the median of the per-pair ratios (fused time over fitsmc time, each
+    pair from one process), its 95 % interval (``scipy.stats.bootstrap`` over the pooled pairs,
+    percentile method, a fixed seed), the extreme pairs and each process's median."""
+    with np.errstate(divide="ignore", invalid="ignore"):      # a zero or NaN time is refused below
+        ratios = [np.asarray(fus, dtype=float) / np.asarray(fit, dtype=float) for fit, fus in per_process]
+    pooled = np.concatenate(ratios) if ratios else np.zeros(0)
+    if pooled.size == 0 or not np.all(np.isfinite(pooled)) or np.any(pooled <= 0):
+        return None
+    med = float(np.median(pooled))
+    if pooled.size >= 2 and np.ptp(pooled) > 0:
+        from scipy.stats import bootstrap
+
+        ci = bootstrap((pooled,), np.median, confidence_level=0.95, n_resamples=2000, method="percentile",
+                       random_state=np.random.default_rng(0)).confidence_interval
+        lo, hi = float(ci.low), float(ci.high)
+    else:
+        lo = hi = med
+    return {"median": med, "ci95": [lo, hi], "min": float(pooled.min()), "max": float(pooled.max()),
+            "n": int(pooled.size), "processes": [float(np.median(r)) for r in ratios]}
+
+
+def bench_fused(repeats: int = 5, t_final: float = 5.0, log=None, processes: int = FUSED_PROCESSES) -> dict:
+    """fitsmc's kernel scenario (``simulate``, as ``fitsmc bench``'s kernel figure) and the hand-fused
+    kernel timed alternately, ``max(MIN_PAIRS, repeats)`` pairs (rounded up to even, A B, B A:
+    :func:`time_pairs`) in each of ``processes`` fresh processes, one after the other; odd
+    processes start with the hand-fused kernel.
+
+    ``kernel_vs_hand_fused`` is the median of all the pairs' ratios (:func:`pooled_ratio`).  Times
+    are CPU seconds of each timing process, so other load on a shared machine inflates neither
+    side; the ratio counts only when the trajectories agree (checked here, at every plant step).
+    """
+    if isinstance(processes, bool) or not isinstance(processes, int) or not 1 <= processes <= 64:
+        raise ValueError(f"bench_fused: processes must be an integer in 1..64, got {processes!r}")
+    repeats = max(MIN_PAIRS, int(repeats))
+    repeats += repeats % 2
+    check = check_agreement(t_final)
+    if log:
+        log(f"hand-fused kernel agrees with fitsmc's to {check['agreement_rad']:.1e} rad "
+            f"({'bitwise' if check['bitwise'] else 'not bitwise'}) over {check['steps']:,} steps; "
+            f"timing {repeats} pairs in each of {processes} processes")
+    per = []
+    for k in range(processes):
+        r = _pairs_in_process(repeats, t_final, fitsmc_first=k % 2 == 0)
+        per.append((r["fitsmc_cpu_s"], r["fused_cpu_s"]))
+    t_fit = [x for fit, _ in per for x in fit]
+    t_fus = [x for _, fus in per for x in fus]
+    steps = int(round(t_final / 1e-4))
+    stats = pooled_ratio(per) if check["agrees"] else None
+    ratio = stats["median"] if stats is not None else None
+    return {"ratio": stats, "steps": steps, "repeats": repeats, "processes": processes, "clock": "process_time",
+            "fitsmc_steps_per_s": float(steps / np.median(t_fit)), "fused_steps_per_s": float(steps / np.median(t_fus)),
             "fitsmc_cpu_s": [float(x) for x in t_fit], "fused_cpu_s": [float(x) for x in t_fus],
             "kernel_vs_hand_fused": ratio, "agreement_rad": check["agreement_rad"], "bitwise": check["bitwise"],
             "agrees": check["agrees"]}
@@ -191,9 +264,14 @@ def fused_lines(fused: dict) -> str:
         verdict = (f"it disagrees with fitsmc's ({fused['agreement_rad']:.1e} rad > {AGREEMENT_LIMIT_RAD:g} rad), "
                    "so no ratio is reported")
     else:
-        verdict = (f"fitsmc's kernel runs at {fused['kernel_vs_hand_fused']:.2f}x of it "
-                   f"({fused['fitsmc_steps_per_s']:,.0f} against {fused['fused_steps_per_s']:,.0f} steps/s, "
-                   f"CPU time, {fused['repeats']} alternating pairs, each kernel first in half of them)")
+        r = fused["ratio"]
+        procs = r.get("processes") or []
+        spread = (f"; the processes' medians {min(procs):.2f}-{max(procs):.2f}" if len(procs) > 1 else "")
+        verdict = (f"fitsmc's kernel runs at {fused['kernel_vs_hand_fused']:.2f}x of it, the median of "
+                   f"{r['n']} alternating pairs (95 % interval {r['ci95'][0]:.2f}-{r['ci95'][1]:.2f}{spread}; "
+                   f"{fused['repeats']} pairs in each of {fused.get('processes', 1)} fresh processes, each kernel "
+                   f"first in half of them; {fused['fitsmc_steps_per_s']:,.0f} against "
+                   f"{fused['fused_steps_per_s']:,.0f} steps/s, CPU time)")
     return ("Hand-fused ceiling (`fitsmc.bench_fused`): the kernel scenario written by hand as one numba function "
             "(every block, the dynamics, the friction solve and RK4 inlined into loops over plain arrays, no "
             f"tuples or cfuncs); {agree}; {verdict}.")
