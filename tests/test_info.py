@@ -36,6 +36,9 @@ def test_info_json_holds_the_arm_versions_and_cache(capsys):
         # the faster numba flag comparison is in use and fitsmc info says so (fitsmc._numba_flags)
         assert cache["numba_flags"] == "installed"
         assert "numba compile flags: fast comparison installed" in envinfo.info_text(doc)
+        # and numba inlines without its callee copies (fitsmc._numba_inline)
+        assert cache["numba_inline"] == "installed"
+        assert "numba inlining: without the callee copies installed" in envinfo.info_text(doc)
 
 
 def test_an_absent_optional_package_is_reported_absent(monkeypatch):

@@ -35,11 +35,14 @@ warnings.filterwarnings("ignore", category=NumbaExperimentalFeatureWarning)
 JIT_DISABLED: bool = bool(_nbconfig.DISABLE_JIT)
 
 # numba's compile flags compared without rebuilding their values on every typing-template lookup
-# (same answers, checked before installing; a quarter of the loop's first compile): see the module
+# (same answers, checked before installing; a quarter of the loop's first compile), and numba's
+# IR inlining without its copies of a callee it has just built (the same code; ~1.3 s of a first
+# result): see the modules
 if not JIT_DISABLED:
-    from . import _numba_flags
+    from . import _numba_flags, _numba_inline
 
     _numba_flags.install()
+    _numba_inline.install()
 
 #: False in the child process of :mod:`fitsmc.jit_parallel`: it compiles a run's block cfuncs
 #: into the on-disk cache while its parent compiles the loop, and saves only those cfuncs (the

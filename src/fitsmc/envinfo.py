@@ -100,13 +100,14 @@ def cache_state() -> dict:
     tree; ``loop_cached``: whether the simulation loop's current source has a cached build (the
     cold-cache test) and ``loop_joints`` the joint counts it has one for (the loop is compiled
     per count, :func:`fitsmc.loop.joint_count`); ``None`` where numba does not say (JIT disabled).  ``numba_flags``: whether
-    the faster comparison of numba's compile flags is in use (:mod:`fitsmc._numba_flags`)."""
+    the faster comparison of numba's compile flags is in use (:mod:`fitsmc._numba_flags`);
+    ``numba_inline``: whether numba inlines without its callee copies (:mod:`fitsmc._numba_inline`)."""
     from ._jit import JIT_DISABLED
-    from . import _numba_flags
+    from . import _numba_flags, _numba_inline
 
     state: dict = {"jit_disabled": JIT_DISABLED, "dir": None, "kernels": None, "loop_cached": None, "loop_joints": None,
                    "numba_cache_dir_env": os.environ.get("NUMBA_CACHE_DIR") or None,
-                   "numba_flags": _numba_flags.STATE}
+                   "numba_flags": _numba_flags.STATE, "numba_inline": _numba_inline.STATE}
     cache = None if JIT_DISABLED else _loop_cache()
     if cache is None:
         return state
@@ -227,4 +228,6 @@ def info_text(doc: dict) -> str:
         L.append(f"numba cache: {c['dir']}; {c['kernels']} compiled kernel indexes; simulation loop {state}")
         L.append(f"numba compile flags: fast comparison {c.get('numba_flags', 'not tried')} "
                  "(fitsmc._numba_flags; FITSMC_NUMBA_FLAGS=numba leaves numba's own)")
+        L.append(f"numba inlining: without the callee copies {c.get('numba_inline', 'not tried')} "
+                 "(fitsmc._numba_inline; FITSMC_NUMBA_INLINE=numba leaves numba's own)")
     return "\n".join(L)
