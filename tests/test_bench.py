@@ -23,6 +23,11 @@ def test_bench_quick_json(tmp_path):
         assert k in data, k
     assert data["kernel_steps_per_s"] > 0 and data["step_latency_us"] > 0
     assert data["details"]["batch"]["serial_equals_parallel"]
+    # the paper run timed at least PAPER_REPEATS times; the fused ratio from 2 processes in quick mode
+    from fitsmc.bench_scenarios import PAPER_REPEATS
+
+    assert data["details"]["paper"]["wall_s"]["n"] >= PAPER_REPEATS == 15
+    assert data["details"]["fused"]["processes"] == 2 and len(data["details"]["fused"]["ratio"]["processes"]) == 2
     text = md.read_text()
     assert text.startswith("# Benchmarks")
     # every target with the issue that set it, and "met" computed against that very target

@@ -11,7 +11,8 @@ Scenarios (each figure the median of ``repeats`` >= 5 timed runs after a warm-up
 * **reference** - the same closed loop as a plain NumPy per-step loop
   (``benchmarks/numpy_loop.py``, checked against the kernel by ``tests/test_bench_reference.py``)
   on a short horizon: the ratio kernel / NumPy in steps/s;
-* **paper** - ``fitsmc reproduce``'s main run (RED + FFNN + FIT-SMC, 5 s) after JIT, and whether
+* **paper** - ``fitsmc reproduce``'s main run (RED + FFNN + FIT-SMC, 5 s) after JIT (at least
+  ``PAPER_REPEATS`` = 15 runs: this VM alternates between two speeds every few seconds), and whether
   it is converged (Table 3 at its step and at a quarter of it within 1 % or one sample);
 * **jit** - in fresh processes with an empty numba cache directory: the compile time of the
   first result as a user gets it (blocks compiled in a child beside the loop when a core is

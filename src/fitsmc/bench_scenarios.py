@@ -98,7 +98,15 @@ def bench_numpy(repeats: int, t_final: float) -> dict | None:
     return {"steps": steps, "wall_s": _stats(times), "steps_per_s": _stats([steps / t for t in times])}
 
 
+#: the fewest timed paper runs: this VM runs at two speeds that alternate every few seconds (the
+#: paper run 0.13 s in one and 0.17-0.19 s in the other, the hand-fused kernel 0.10 against 0.12 s
+#: in the same minutes), so five runs in under a second all fell in one of them
+PAPER_REPEATS = 15
+
+
 def bench_paper(repeats: int) -> dict:
+    """``fitsmc reproduce``'s main run after a warm-up, timed ``max(repeats, PAPER_REPEATS)``
+    times, and its convergence at a quarter of the step."""
     from . import config as C
     from .build import build
     from .paper import _convergence, _variant, joint_metrics, paper_config_path
@@ -107,7 +115,7 @@ def bench_paper(repeats: int) -> dict:
     run = build(cfg)
     run.simulate()                                 # warm-up
     times = []
-    for _ in range(repeats):
+    for _ in range(max(int(repeats), PAPER_REPEATS)):
         t0 = time.perf_counter()
         res = run.simulate()
         times.append(time.perf_counter() - t0)
