@@ -22,7 +22,7 @@ $(BIN)/python:
 	$(PYTHON) -m venv $(VENV)
 	$(BIN)/python -m pip install --quiet --upgrade pip
 
-# the install ends by compiling every kernel into numba's cache (about 2 min once, on two cores: the loop and every
+# the install ends by compiling every kernel into numba's cache (about 1-2 min once, on two cores: the loop and every
 # block's step for 1-7 joints), so no run, test or benchmark afterwards pays the JIT
 $(VENV)/.installed: pyproject.toml $(CONSTRAINTS) | $(BIN)/python
 	$(BIN)/python -m pip install --quiet $(PIN) -e .

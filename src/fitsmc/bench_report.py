@@ -167,8 +167,11 @@ def jit_lines(j: dict) -> list[str]:
                 "now about 0.4 s.  numba's compile flags are compared without rebuilding their ~40 values on each of "
                 "type inference's template-cache lookups (`fitsmc._numba_flags`, the same answers, checked before "
                 "use; `FITSMC_NUMBA_FLAGS=numba` turns it off): the loop's compile took 10.8 s with numba's own "
-                "comparison and 7.7-8.3 s with it.  `make install` ends with `fitsmc warmup`, which puts the loop and "
+                "comparison and 7.7-8.3 s with it.  numba inlines an `inline=\"always\"` kernel without its two deep "
+                "copies of the callee IR it has just built (`fitsmc._numba_inline`, the same compiled code, tested; "
+                "`FITSMC_NUMBA_INLINE=numba` turns it off): those copies were 1.0-1.4 s of a serial first result.  "
+                "`make install` ends with `fitsmc warmup`, which puts the loop and "
                 "every block's step, once per joint count from 1 to 7 (both are compiled for their count, "
-                "`fitsmc.loop.joint_count`, `fitsmc._per_count`), into the on-disk cache once (about 2 min on this "
+                "`fitsmc.loop.joint_count`, `fitsmc._per_count`), into the on-disk cache once (about 1-2 min on this "
                 "VM's two cores, with a compile child), so users and the test suite start from the cold-start figure above."]
     return out
