@@ -138,18 +138,51 @@ def check(values, hash_, eq, original=None) -> str | None:
     return None
 
 
+def env_choice(var: str, ours: str, stacklevel: int = 3) -> str | None:
+    """What the environment variable ``var`` (one of :data:`SETTINGS`, any case) says of a numba
+    speed-up of fitsmc's (``ours`` names it): None to install it, ``"off"`` for numba's own, and
+    for any other value ``"not installed: ..."`` with a RuntimeWarning that names the two choices
+    (a typo must not pass for either: numba's own is kept), pointing ``stacklevel`` frames up
+    (3: the caller of the ``install`` that calls this)."""
+    setting = os.environ.get(var, "").strip().lower()
+    if setting in ("", "fitsmc"):
+        return None
+    if setting == "numba":
+        return "off"
+    warnings.warn(f"fitsmc: {var} must be 'fitsmc' ({ours}, also when unset) or 'numba' (numba's own), "
+                  f"got {setting!r}; numba's own is used", RuntimeWarning, stacklevel=stacklevel)
+    return f"not installed: {var}={setting!r} is neither 'fitsmc' nor 'numba'"
+
+
+def reason(check_fn, *args) -> str | None:
+    """``check_fn(*args)``: why not to install a speed-up (None: nothing against it); an exception
+    it raises is the reason too (numba's internals moved: leave them alone)."""
+    try:
+        return check_fn(*args)
+    except Exception as e:
+        return f"{type(e).__name__}: {e}"
+
+
+def swap(cls, methods: dict, original: dict) -> None:
+    """Put ``methods`` (name: function) on numba's ``cls``, keeping the ones they replace in ``original``."""
+    original.update({name: getattr(cls, name) for name in methods})
+    for name, fn in methods.items():
+        setattr(cls, name, fn)
+
+
+def swap_back(cls, original: dict) -> None:
+    """numba's own methods kept by :func:`swap` back on ``cls``; ``original`` is emptied."""
+    for name, fn in original.items():
+        setattr(cls, name, fn)
+    original.clear()
+
+
 def install() -> str:
     """Put the fast methods on numba's ``TargetConfig`` when they check out; returns :data:`STATE`."""
     global STATE
-    setting = os.environ.get("FITSMC_NUMBA_FLAGS", "").strip().lower()
-    if setting == "numba":
-        STATE = "off"
-        return STATE
-    if setting not in SETTINGS:
-        # a typo must not pass for either choice: numba's own methods, and a warning that says so
-        STATE = f"not installed: FITSMC_NUMBA_FLAGS={setting!r} is neither 'fitsmc' nor 'numba'"
-        warnings.warn(f"fitsmc: FITSMC_NUMBA_FLAGS must be 'fitsmc' (the fast comparison, also when unset) or "
-                      f"'numba' (numba's own), got {setting!r}; numba's own is used", RuntimeWarning, stacklevel=2)
+    refused = env_choice("FITSMC_NUMBA_FLAGS", "the fast comparison")
+    if refused is not None:
+        STATE = refused
         return STATE
     try:
         from numba.core.targetconfig import TargetConfig
@@ -163,17 +196,11 @@ def install() -> str:
         return STATE
     original = {"values": TargetConfig.values, "__hash__": TargetConfig.__hash__,
                 "__eq__": TargetConfig.__eq__}
-    try:
-        why = check(fast_values, fast_hash, fast_eq, original)
-    except Exception as e:              # numba's internals moved: leave them alone
-        why = f"{type(e).__name__}: {e}"
+    why = reason(check, fast_values, fast_hash, fast_eq, original)
     if why is not None:
         STATE = f"not installed: {why}"
         return STATE
-    ORIGINAL.update(original)
-    TargetConfig.values = fast_values
-    TargetConfig.__hash__ = fast_hash
-    TargetConfig.__eq__ = fast_eq
+    swap(TargetConfig, {"values": fast_values, "__hash__": fast_hash, "__eq__": fast_eq}, ORIGINAL)
     STATE = "installed"
     return STATE
 
@@ -185,7 +212,5 @@ def uninstall() -> None:
         return
     from numba.core.targetconfig import TargetConfig
 
-    for k, v in ORIGINAL.items():
-        setattr(TargetConfig, k, v)
-    ORIGINAL.clear()
+    swap_back(TargetConfig, ORIGINAL)
     STATE = "not tried"

@@ -36,16 +36,14 @@ from __future__ import annotations
 
 import copy
 import inspect
-import os
-import warnings
+
+from ._numba_flags import env_choice, reason, swap, swap_back
 
 #: ``"installed"``, ``"off"`` (``FITSMC_NUMBA_INLINE=numba``), ``"not installed: <reason>"``, or
 #: ``"not tried"`` before :func:`install` ran
 STATE = "not tried"
 #: numba's own ``InlineWorker.inline_function``, kept for :func:`uninstall`
 ORIGINAL: dict = {}
-#: the values of ``FITSMC_NUMBA_INLINE`` (lower case): unset or ``fitsmc`` installs, ``numba`` does not
-SETTINGS = ("", "fitsmc", "numba")
 #: ``id`` of every block of the callee IRs being inlined now (nested inlining adds its own)
 _FRESH: set = set()
 
@@ -99,42 +97,39 @@ def check(worker_cls, block_cls) -> str | None:
     return None
 
 
+def _check_numba() -> str | None:
+    from numba.core import ir
+    from numba.core.inline_closurecall import InlineWorker
+
+    return check(InlineWorker, ir.Block)
+
+
 def install() -> str:
     """Put :func:`inline_function` on numba's ``InlineWorker`` when it checks out; returns :data:`STATE`."""
     global STATE
-    setting = os.environ.get("FITSMC_NUMBA_INLINE", "").strip().lower()
-    if setting == "numba":
-        STATE = "off"
-        return STATE
-    if setting not in SETTINGS:
-        STATE = f"not installed: FITSMC_NUMBA_INLINE={setting!r} is neither 'fitsmc' nor 'numba'"
-        warnings.warn(f"fitsmc: FITSMC_NUMBA_INLINE must be 'fitsmc' (inlining without the copies, also when unset) "
-                      f"or 'numba' (numba's own), got {setting!r}; numba's own is used", RuntimeWarning, stacklevel=2)
-        return STATE
-    if ORIGINAL:
-        return STATE
-    try:
-        from numba.core import ir
-        from numba.core.inline_closurecall import InlineWorker
-
-        why = check(InlineWorker, ir.Block)
-    except Exception as e:              # numba's internals moved: leave them alone
-        why = f"{type(e).__name__}: {e}"
-    if why is not None:
-        STATE = f"not installed: {why}"
-        return STATE
-    ORIGINAL["inline_function"] = InlineWorker.inline_function
-    InlineWorker.inline_function = inline_function
-    STATE = "installed"
+    STATE = _install()
     return STATE
+
+
+def _install() -> str:
+    """:func:`install`'s new :data:`STATE`."""
+    refused = env_choice("FITSMC_NUMBA_INLINE", "inlining without the copies", stacklevel=4)
+    if refused is not None or ORIGINAL:
+        return refused if refused is not None else STATE
+    why = reason(_check_numba)
+    if why is not None:
+        return f"not installed: {why}"
+    from numba.core.inline_closurecall import InlineWorker
+
+    swap(InlineWorker, {"inline_function": inline_function}, ORIGINAL)
+    return "installed"
 
 
 def uninstall() -> None:
     """numba's own method back (tests)."""
     global STATE
-    if not ORIGINAL:
-        return
-    from numba.core.inline_closurecall import InlineWorker
+    if ORIGINAL:
+        from numba.core.inline_closurecall import InlineWorker
 
-    InlineWorker.inline_function = ORIGINAL.pop("inline_function")
-    STATE = "not tried"
+        swap_back(InlineWorker, ORIGINAL)
+        STATE = "not tried"
