@@ -115,6 +115,13 @@ def test_a_timing_process_that_fails_is_reported_with_its_last_line(monkeypatch)
         bf._pairs_in_process(2, 0.002, True)
 
 
+def test_a_timing_process_that_hangs_is_stopped_and_reported(monkeypatch):
+    monkeypatch.setattr(bf, "_PAIRS_CHILD", "import time; time.sleep(30)")
+    monkeypatch.setattr(bf, "PAIRS_TIMEOUT_S", 0.5)
+    with pytest.raises(RuntimeError, match=r"did not finish in 0.5 s \(2 pairs of 0.002 s simulated\)"):
+        bf._pairs_in_process(2, 0.002, True)
+
+
 @pytest.mark.parametrize("fitsmc_first", [True, False])
 def test_time_pairs_alternates_which_kernel_runs_first(monkeypatch, fitsmc_first):
     import fitsmc.simulation as sim

@@ -137,6 +137,8 @@ def check_agreement(t_final: float = 5.0, dt: float = 1e-4, packed=None) -> dict
 #: 0.92, 1.00, 0.99, 1.00, 0.98 and 1.06, one process's pairs all within 1.04-1.08, and one
 #: bench's single process read 0.86 while every other run of that hour read 0.92-1.06.
 FUSED_PROCESSES = 4
+#: the longest one timing process may take [s] (8 pairs of the bench's 5 s runs take about 4 s)
+PAIRS_TIMEOUT_S = 600.0
 
 #: the program of one timing process: ``pairs t_final fitsmc_first`` -> JSON of :func:`time_pairs`
 _PAIRS_CHILD = r"""
@@ -190,8 +192,13 @@ def _pairs_in_process(pairs: int, t_final: float, fitsmc_first: bool) -> dict:
     env.pop("NUMBA_DISABLE_JIT", None)
     src = str(Path(__file__).resolve().parents[1])
     env["PYTHONPATH"] = os.pathsep.join([src] + ([env["PYTHONPATH"]] if env.get("PYTHONPATH") else []))
-    out = subprocess.run([sys.executable, "-c", _PAIRS_CHILD, str(int(pairs)), repr(float(t_final)),
-                          "1" if fitsmc_first else "0"], env=env, capture_output=True, text=True)
+    try:
+        out = subprocess.run([sys.executable, "-c", _PAIRS_CHILD, str(int(pairs)), repr(float(t_final)),
+                              "1" if fitsmc_first else "0"], env=env, capture_output=True, text=True,
+                             timeout=PAIRS_TIMEOUT_S)
+    except subprocess.TimeoutExpired:
+        raise RuntimeError(f"bench_fused: a timing process did not finish in {PAIRS_TIMEOUT_S:g} s "
+                           f"({int(pairs)} pairs of {float(t_final):g} s simulated)") from None
     if out.returncode != 0:
         tail = (out.stderr.strip().splitlines() or ["no output"])[-1]
         raise RuntimeError(f"bench_fused: a timing process failed (exit {out.returncode}): {tail}")
