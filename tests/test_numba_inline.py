@@ -167,6 +167,12 @@ def test_check_refuses_what_it_does_not_rely_on():
 
     assert "__deepcopy__ of its own" in ni.check(InlineWorker, OwnCopy)
 
+    class OwnState(ir.Block):
+        def __getstate__(self):
+            return {}
+
+    assert "defines ['__getstate__']" in ni.check(InlineWorker, OwnState)
+
 
 def test_the_setting_turns_it_off_and_a_typo_keeps_numbas_own(monkeypatch):
     from numba.core.inline_closurecall import InlineWorker

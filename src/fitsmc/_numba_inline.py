@@ -94,6 +94,11 @@ def check(worker_cls, block_cls) -> str | None:
             return f"numba's InlineWorker.{name} takes {have}, not {want}"
     if "__deepcopy__" in vars(block_cls):
         return "numba's ir.Block has a __deepcopy__ of its own"
+    # _block_deepcopy copies any other block's __dict__, as Python does for a class without these
+    for cls in block_cls.__mro__[:-1]:
+        own = {"__slots__", "__getstate__", "__setstate__", "__reduce__", "__reduce_ex__", "__copy__"} & set(vars(cls))
+        if own:
+            return f"numba's ir.Block ({cls.__name__}) defines {sorted(own)}"
     return None
 
 
